@@ -55,3 +55,16 @@ def euler_from_quat(x: float, y: float, z: float, w: float) -> tuple[float, floa
     pitch = math.asin(sinp)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def euler_enu_to_ned(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """ENU/FLU Z-Y-X Euler angles (rad) to NED/FRD ones: roll kept, pitch negated, yaw mirrored.
+
+    Exact for every attitude (the two frames differ by fixed axis swaps on both sides).
+    """
+    return (roll, -pitch, yaw_enu_to_ned(yaw))
+
+
+def euler_ned_to_enu(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """NED/FRD Z-Y-X Euler angles (rad) to ENU/FLU ones (inverse of ``euler_enu_to_ned``)."""
+    return (roll, -pitch, yaw_ned_to_enu(yaw))

@@ -1,0 +1,299 @@
+"""Frontier detection: free cells bordering unknown space, clustered, split, each with a goal.
+
+After Yamauchi, "A frontier-based approach for autonomous exploration" (CIRA 1997), with the
+clustering and splitting numbers of the reference allocator (reference_spec.md 3.1):
+
+1. A frontier cell is a FREE cell with at least one 4-neighbour UNKNOWN that is neither
+   8-adjacent to an OCCUPIED cell nor within ``obstacle_clearance_m`` (centre to centre) of
+   one. Beyond the map edge there is nothing unknown, so the edge makes no frontier.
+2. Frontier cells are grouped into 8-connected clusters; clusters with fewer than
+   ``min_cells`` cells are dropped.
+3. A cluster of ``n`` cells is cut into ``floor(n / max_cells)`` chunks when that is >= 2
+   (else it stays whole): its cells are ordered along the boundary and cut into consecutive
+   runs of ``ceil(n / n_parts)`` cells. The order is a breadth-first walk inside the
+   cluster from an extreme cell found by a double BFS sweep, with closed loops cut open
+   first so the walk goes round them one way (``flightstack.mapping.regions.order_along``;
+   the reference orders the pixels with a greedy nearest-neighbour walk).
+4. A chunk's goal is the chunk cell nearest the chunk's centroid that is traversable and,
+   when reachability is required and the robot position is known, in the robot's
+   8-connected traversable component. Goals are therefore always FREE cells (the reference
+   puts about a fifth of its goals on unknown cells, reference_spec.md 3.2). A chunk with no
+   such cell is dropped.
+
+The output order is deterministic: clusters in raster order of their first cell (row-major),
+then chunks in walk order.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TypeVar, cast
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.profiles import check_profile
+from flightstack.core.types import BoolArray, Frontier, GridSpec, IntArray
+from flightstack.mapping.regions import flood_fill, label_regions, order_along
+
+_F = TypeVar("_F", bound=Callable[..., object])
+_UNKNOWN, _FREE, _OCCUPIED = -1, 0, 1
+
+
+def _jit(func: _F) -> _F:
+    """Compile ``func`` with numba in nopython mode, cached on disk, keeping its type."""
+    return cast(_F, numba.njit(cache=True, nogil=True)(func))
+
+
+@dataclass(frozen=True, slots=True)
+class FrontierConfig:
+    """Frontier detection settings.
+
+    Attributes:
+        min_cells: Clusters with fewer cells are dropped.
+        max_cells: A cluster of n cells is split into floor(n / max_cells) chunks when >= 2.
+        obstacle_clearance_m: Frontier cells must be farther than this from every occupied
+            cell centre, m (and are never 8-adjacent to one, even at 0).
+        require_reachable: Keep only goals in the robot's traversable component (needs
+            ``robot_xy``; without it only traversability is checked).
+    """
+
+    min_cells: int = 10
+    max_cells: int = 35
+    obstacle_clearance_m: float = 0.2
+    require_reachable: bool = True
+
+    def __post_init__(self) -> None:
+        """Validate; raise ``ConfigError``."""
+        if self.min_cells < 1 or self.max_cells < 1:
+            raise ConfigError("FrontierConfig needs min_cells >= 1 and max_cells >= 1")
+        if not (math.isfinite(self.obstacle_clearance_m) and self.obstacle_clearance_m >= 0.0):
+            raise ConfigError(f"obstacle_clearance_m must be >= 0: {self.obstacle_clearance_m}")
+
+    @classmethod
+    def for_profile(cls, name: str) -> FrontierConfig:
+        """Settings of a profile: paper 25/35/0 m, default 10/35/0.2 m, arena 8/20/0.25 m.
+
+        Args:
+            name: ``paper``, ``default`` or ``arena``.
+
+        Returns:
+            The profile's ``FrontierConfig``.
+
+        Raises:
+            ConfigError: For an unknown profile name.
+        """
+        profile = check_profile(name)
+        if profile == "paper":
+            return cls(min_cells=25, max_cells=35, obstacle_clearance_m=0.0)
+        if profile == "arena":
+            return cls(min_cells=8, max_cells=20, obstacle_clearance_m=0.25)
+        return cls()
+
+
+def frontier_cells(
+    grid_states: npt.NDArray[np.integer], spec: GridSpec, obstacle_clearance_m: float
+) -> BoolArray:
+    """Bool mask of frontier cells (step 1 of the module docstring).
+
+    Args:
+        grid_states: (rows, cols) ``CellState`` codes.
+        spec: Grid geometry (its resolution scales the clearance).
+        obstacle_clearance_m: Minimum distance to an occupied cell centre, m.
+
+    Returns:
+        Bool (rows, cols), True on frontier cells.
+    """
+    states = np.ascontiguousarray(grid_states, dtype=np.int8)
+    return np.asarray(_frontier_mask(states, _halo_offsets(spec, obstacle_clearance_m)))
+
+
+def _halo_offsets(spec: GridSpec, clearance_m: float) -> IntArray:
+    """(k, 2) offsets: the disk of radius clearance (cells, centre to centre) and the 3x3."""
+    radius = clearance_m / spec.resolution_m
+    half = max(1, math.floor(radius + 1e-9))
+    dr, dc = np.mgrid[-half : half + 1, -half : half + 1]
+    keep = (dr * dr + dc * dc <= radius * radius + 1e-9) | ((np.abs(dr) <= 1) & (np.abs(dc) <= 1))
+    return np.stack([dr[keep], dc[keep]], axis=1).astype(np.int64)
+
+
+def detect_frontiers(
+    grid_states: npt.NDArray[np.integer],
+    spec: GridSpec,
+    config: FrontierConfig,
+    robot_xy: tuple[float, float] | None = None,
+    traversable: BoolArray | None = None,
+) -> list[Frontier]:
+    """Find the frontiers of a map, each with a free (and reachable) goal cell.
+
+    Args:
+        grid_states: (rows, cols) int8 ``CellState`` codes (``OccupancyGrid.states()``).
+        spec: Geometry of the grid.
+        config: Detection settings.
+        robot_xy: Robot position in the world frame, m; enables the reachability filter.
+        traversable: (rows, cols) bool, where the robot may stand (e.g. from
+            ``flightstack.planning.traversable_mask``); FREE cells when ``None``.
+
+    Returns:
+        The frontiers, in deterministic order (clusters in raster order, then chunks along
+        the boundary). ``cluster_id`` numbers the kept clusters from 0.
+
+    Raises:
+        InvalidInput: If the arrays do not match ``spec`` or ``robot_xy`` is off the grid
+            while reachability is required.
+    """
+    states = np.asarray(grid_states)
+    if states.shape != spec.shape:
+        raise InvalidInput(f"grid_states shape {states.shape} != spec shape {spec.shape}")
+    if traversable is None:
+        traversable = np.asarray(states == _FREE)
+    elif traversable.shape != spec.shape:
+        raise InvalidInput(f"traversable shape {traversable.shape} != spec shape {spec.shape}")
+    cells = frontier_cells(states, spec, config.obstacle_clearance_m)
+    cell_r, cell_c, starts = label_regions(cells, config.min_cells)
+    if starts.shape[0] <= 1:
+        return []
+    # Only clusters that will be split (n_parts >= 2) need the walk order.
+    cell_r, cell_c = order_along(cell_r, cell_c, starts, 2 * config.max_cells)
+    goal_ok = np.ascontiguousarray(_goal_mask(traversable, spec, config, robot_xy))
+    chunks = _chunk_kernel(cell_r, cell_c, starts, config.max_cells, goal_ok)
+    return _to_frontiers(spec, *chunks)
+
+
+def _goal_mask(
+    traversable: BoolArray,
+    spec: GridSpec,
+    config: FrontierConfig,
+    robot_xy: tuple[float, float] | None,
+) -> BoolArray:
+    """Cells a goal may sit on: traversable and, if required, in the robot's component."""
+    trav = np.asarray(traversable, dtype=bool)
+    if not config.require_reachable or robot_xy is None:
+        return trav
+    row, col = spec.cell_of(float(robot_xy[0]), float(robot_xy[1]))
+    if not spec.contains_cell(row, col):
+        raise InvalidInput(f"robot_xy {robot_xy} lies outside the grid")
+    if trav[row, col]:
+        seeds = np.array([[row, col]], dtype=np.int64)
+    else:
+        # A robot standing on a non-traversable cell (e.g. inside an inflation halo) can
+        # still step into any traversable component within clearance + 2 cells of it.
+        radius = math.ceil(config.obstacle_clearance_m / spec.resolution_m - 1e-9) + 2
+        r0, c0 = max(row - radius, 0), max(col - radius, 0)
+        near_r, near_c = np.nonzero(trav[r0 : row + radius + 1, c0 : col + radius + 1])
+        seeds = np.stack([near_r + r0, near_c + c0], axis=1).astype(np.int64)
+    return flood_fill(trav, seeds)
+
+
+def _to_frontiers(
+    spec: GridSpec,
+    cluster: IntArray,
+    size: IntArray,
+    centroid_rc: npt.NDArray[np.float64],
+    goal_rc: IntArray,
+) -> list[Frontier]:
+    """Build ``Frontier`` values from the kernel's per-chunk arrays (goal -1 = dropped)."""
+    res = spec.resolution_m
+    out: list[Frontier] = []
+    for i in range(cluster.shape[0]):
+        if goal_rc[i, 0] < 0:
+            continue
+        goal = (int(goal_rc[i, 0]), int(goal_rc[i, 1]))
+        centroid_xy = (
+            spec.origin_x + (float(centroid_rc[i, 1]) + 0.5) * res,
+            spec.origin_y + (float(centroid_rc[i, 0]) + 0.5) * res,
+        )
+        out.append(
+            Frontier(goal, spec.center_of(*goal), centroid_xy, int(size[i]), int(cluster[i]))
+        )
+    return out
+
+
+@_jit
+def _frontier_mask(
+    states: npt.NDArray[np.int8], halo: npt.NDArray[np.int64]
+) -> npt.NDArray[np.bool_]:
+    """FREE cells with a 4-neighbour UNKNOWN and no OCCUPIED cell at any ``halo`` offset."""
+    rows, cols = states.shape
+    mask = np.zeros((rows, cols), dtype=np.bool_)
+    for r in range(rows):
+        for c in range(cols):
+            if states[r, c] != _FREE or not (
+                (r > 0 and states[r - 1, c] == _UNKNOWN)
+                or (r + 1 < rows and states[r + 1, c] == _UNKNOWN)
+                or (c > 0 and states[r, c - 1] == _UNKNOWN)
+                or (c + 1 < cols and states[r, c + 1] == _UNKNOWN)
+            ):
+                continue
+            clear = True
+            for k in range(halo.shape[0]):
+                rr = r + halo[k, 0]
+                cc = c + halo[k, 1]
+                if 0 <= rr < rows and 0 <= cc < cols and states[rr, cc] == _OCCUPIED:
+                    clear = False
+                    break
+            mask[r, c] = clear
+    return mask
+
+
+@_jit
+def _chunk_goal(
+    lr: npt.NDArray[np.int64], lc: npt.NDArray[np.int64], goal_ok: npt.NDArray[np.bool_]
+) -> tuple[float, float, int]:
+    """Centroid (row, col) of a chunk's cells and the index of its goal (-1 if none)."""
+    mean_r = lr.sum() / lr.shape[0]
+    mean_c = lc.sum() / lc.shape[0]
+    best = -1
+    best_d = math.inf
+    for i in range(lr.shape[0]):
+        if goal_ok[lr[i], lc[i]]:
+            d = (lr[i] - mean_r) ** 2 + (lc[i] - mean_c) ** 2
+            if d < best_d:  # strict: ties go to the first cell in walk order
+                best_d = d
+                best = i
+    return mean_r, mean_c, best
+
+
+@_jit
+def _chunk_kernel(
+    cell_r: npt.NDArray[np.int64],
+    cell_c: npt.NDArray[np.int64],
+    starts: npt.NDArray[np.int64],
+    max_cells: int,
+    goal_ok: npt.NDArray[np.bool_],
+) -> tuple[IntArray, IntArray, npt.NDArray[np.float64], IntArray]:
+    """Cut each (ordered) cluster into chunks and pick each chunk's goal.
+
+    Returns:
+        Per chunk: cluster index, size, centroid (row, col) and goal (row, col), -1 if none.
+    """
+    n_clusters = starts.shape[0] - 1
+    total = 0
+    for k in range(n_clusters):
+        total += max(1, (starts[k + 1] - starts[k]) // max_cells)
+    cluster = np.empty(total, dtype=np.int64)
+    size = np.empty(total, dtype=np.int64)
+    centroid = np.empty((total, 2), dtype=np.float64)
+    goal = np.full((total, 2), -1, dtype=np.int64)
+    m = 0
+    for k in range(n_clusters):
+        n = starts[k + 1] - starts[k]
+        parts = n // max_cells
+        step = n if parts <= 1 else -(-n // parts)
+        for first in range(starts[k], starts[k + 1], step):
+            lr = cell_r[first : min(first + step, starts[k + 1])]
+            lc = cell_c[first : min(first + step, starts[k + 1])]
+            mean_r, mean_c, best = _chunk_goal(lr, lc, goal_ok)
+            cluster[m] = k
+            size[m] = lr.shape[0]
+            centroid[m, 0] = mean_r
+            centroid[m, 1] = mean_c
+            if best >= 0:
+                goal[m, 0] = lr[best]
+                goal[m, 1] = lc[best]
+            m += 1
+    return cluster[:m], size[:m], centroid[:m], goal[:m]

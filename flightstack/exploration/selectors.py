@@ -1,0 +1,335 @@
+"""Frontier selectors: the baselines of the paper's section 5.4 and their registry.
+
+A selector is a function of (grid, frontiers, pose) to an index into the frontier list,
+packed as a :class:`SelectionContext`. The same objects run in the training evaluator and
+in the flying executive. Methods (names used by the evaluator, the executive and the CLI):
+
+* ``random``: uniform over the frontiers (Eq. 3);
+* ``nearest``: the smallest Euclidean distance from the robot (Eq. 4);
+* ``nearest_path``: the smallest planner (8-connected path) distance; ours, not the paper's;
+* ``ig``: the largest information gain, the number of unknown cells within the sensor range
+  visible by line of sight from the frontier (Eq. 5-6, see ``visibility``);
+* ``hybrid25`` / ``hybrid50`` / ``hybrid75``: Eq. 7 with alpha = 0.25 / 0.5 / 0.75, IG and
+  distance normalised by their per-step maxima;
+* ``tare``: TARE's local planner as the paper describes it (Eq. 8-10), see ``tare``;
+* ``omniscient``: a reference that knows the true world, see ``omniscient``;
+* ``policy``: the learned policy (``flightstack.policy.OnnxPolicySelector``, loaded lazily).
+
+Ties always go to the lowest index, so every deterministic selector is reproducible.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Final, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.visibility import count_visible, make_kernel
+from flightstack.planning import PlannerConfig, distance_field, traversable_mask
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+UNKNOWN: Final = -1
+OCCUPIED: Final = 1
+
+SELECTOR_NAMES: Final[tuple[str, ...]] = (
+    "random",
+    "nearest",
+    "nearest_path",
+    "ig",
+    "hybrid25",
+    "hybrid50",
+    "hybrid75",
+    "tare",
+    "omniscient",
+    "policy",
+)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class SelectionContext:
+    """Everything a selector may look at for one decision (all in the map's world frame).
+
+    Attributes:
+        states: (rows, cols) int8 cell states, -1 unknown, 0 free, 1 occupied.
+        spec: Geometry of ``states``.
+        frontiers: The candidates; the selector returns an index into this list.
+        pose: The robot's pose, ENU, m.
+        rng: The only source of randomness a selector may use.
+        traversable: (rows, cols) bool planner mask for ``states`` (computed when None).
+        distance_field: (rows, cols) float64 planner distance from the robot's cell, in
+            cells (inf = unreachable); computed when None.
+        sensor_range_m: Range of the mapping sensor, m (IG radius, TARE visibility).
+        planner: Planner set-up used when a mask or a field must be computed here.
+        true_occupied: (rows, cols) bool, the real obstacles rasterised on ``spec``; given
+            only to the omniscient reference (flightstack never sees the simulator).
+    """
+
+    states: npt.NDArray[np.int8]
+    spec: GridSpec
+    frontiers: Sequence[Frontier]
+    pose: Pose
+    rng: np.random.Generator
+    traversable: BoolArray | None = None
+    distance_field: FloatArray | None = None
+    sensor_range_m: float = 3.0
+    planner: PlannerConfig | None = None
+    true_occupied: BoolArray | None = None
+
+    def __post_init__(self) -> None:
+        """Check shapes: a mismatched mask would silently pick the wrong frontier."""
+        shape = self.spec.shape
+        if self.states.shape != shape:
+            raise InvalidInput(f"states {self.states.shape} do not match spec {shape}")
+        for name in ("traversable", "distance_field", "true_occupied"):
+            value = getattr(self, name)
+            if value is not None and value.shape != shape:
+                raise InvalidInput(f"{name} {value.shape} does not match spec {shape}")
+        if not (math.isfinite(self.sensor_range_m) and self.sensor_range_m > 0):
+            raise InvalidInput(f"sensor_range_m must be > 0, got {self.sensor_range_m}")
+
+    @property
+    def robot_cell(self) -> tuple[int, int]:
+        """(row, col) of the robot, clipped into the grid."""
+        r, c = self.spec.cell_of(self.pose.x, self.pose.y)
+        return (min(max(r, 0), self.spec.rows - 1), min(max(c, 0), self.spec.cols - 1))
+
+    @functools.cached_property
+    def planner_config(self) -> PlannerConfig:
+        """The planner set-up (the default one when none was given)."""
+        return self.planner if self.planner is not None else PlannerConfig()
+
+    @functools.cached_property
+    def traversable_mask(self) -> BoolArray:
+        """The given traversable mask, or one computed from ``states``."""
+        if self.traversable is not None:
+            return self.traversable
+        return traversable_mask(self.states, self.spec, self.planner_config, self.robot_cell)
+
+    @functools.cached_property
+    def robot_distance_field(self) -> FloatArray:
+        """The given distance field (cells), or one computed from the robot's cell."""
+        if self.distance_field is not None:
+            return self.distance_field
+        cut = self.planner_config.allow_corner_cutting
+        return distance_field(self.traversable_mask, self.robot_cell, allow_corner_cutting=cut)
+
+    @functools.cached_property
+    def goals_xy(self) -> FloatArray:
+        """(n, 2) frontier goal positions, m."""
+        return np.array([f.goal_xy for f in self.frontiers], dtype=np.float64).reshape(-1, 2)
+
+    @functools.cached_property
+    def goal_cells(self) -> IntArray:
+        """(n, 2) frontier goal cells (row, col)."""
+        return np.array([f.goal_cell for f in self.frontiers], dtype=np.int64).reshape(-1, 2)
+
+
+@runtime_checkable
+class FrontierSelector(Protocol):
+    """Picks the next frontier. ``select`` returns an index into ``ctx.frontiers``."""
+
+    name: str
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return the index of the chosen frontier (raises ``InvalidInput`` if none)."""
+        ...
+
+
+def require_frontiers(ctx: SelectionContext) -> int:
+    """Return the number of frontiers, raising ``InvalidInput`` when there are none."""
+    n = len(ctx.frontiers)
+    if n == 0:
+        raise InvalidInput("cannot select among zero frontiers")
+    return n
+
+
+def euclidean_distances_m(ctx: SelectionContext) -> FloatArray:
+    """(n,) Euclidean distance from the robot to each frontier goal, m."""
+    return np.hypot(ctx.goals_xy[:, 0] - ctx.pose.x, ctx.goals_xy[:, 1] - ctx.pose.y)
+
+
+def path_distances_m(ctx: SelectionContext) -> FloatArray:
+    """(n,) planner distance from the robot to each frontier goal, m (inf = unreachable)."""
+    cells = ctx.goal_cells
+    inside = ctx.spec.contains_cell(cells[:, 0], cells[:, 1])
+    out = np.full(cells.shape[0], np.inf)
+    field = ctx.robot_distance_field
+    out[inside] = field[cells[inside, 0], cells[inside, 1]] * ctx.spec.resolution_m
+    return out
+
+
+def information_gain(ctx: SelectionContext, radius_m: float | None = None) -> IntArray:
+    """Eq. 5: unknown cells within the sensor range visible from each frontier goal.
+
+    Args:
+        ctx: The decision context.
+        radius_m: Sensor range, m; ``ctx.sensor_range_m`` when None.
+
+    Returns:
+        (n,) int64 cell counts; occupied cells block the rays, unknown ones do not.
+    """
+    kernel = make_kernel(radius_m or ctx.sensor_range_m, ctx.spec.resolution_m)
+    blocked = ctx.states == OCCUPIED
+    unknown = ctx.states == UNKNOWN
+    return count_visible(blocked, unknown, ctx.goal_cells, kernel)
+
+
+def hybrid_scores(ctx: SelectionContext, alpha: float) -> FloatArray:
+    """Eq. 7: ``alpha IG/IG_max - (1 - alpha) d/d_max`` with per-step maxima.
+
+    A zero maximum (no unknown cell in view of any frontier, or the robot on every goal)
+    makes that term zero instead of dividing by zero.
+    """
+    ig = information_gain(ctx).astype(np.float64)
+    dist = euclidean_distances_m(ctx)
+    ig_max = float(ig.max())
+    d_max = float(dist.max())
+    ig_term = ig / ig_max if ig_max > 0 else np.zeros_like(ig)
+    d_term = dist / d_max if d_max > 0 else np.zeros_like(dist)
+    scores: FloatArray = alpha * ig_term - (1.0 - alpha) * d_term
+    return scores
+
+
+@dataclass
+class RandomSelector:
+    """Eq. 3: a frontier drawn uniformly at random (from ``ctx.rng``)."""
+
+    name: str = "random"
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return a uniformly random index."""
+        return int(ctx.rng.integers(require_frontiers(ctx)))
+
+
+@dataclass
+class NearestSelector:
+    """Eq. 4: the frontier nearest the robot in Euclidean distance."""
+
+    name: str = "nearest"
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return the index of the Euclidean-nearest frontier goal."""
+        require_frontiers(ctx)
+        return int(np.argmin(euclidean_distances_m(ctx)))
+
+
+@dataclass
+class NearestPathSelector:
+    """The frontier with the shortest planned path (Euclidean nearest if none is reachable)."""
+
+    name: str = "nearest_path"
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return the index of the frontier nearest along the planner's distance field."""
+        require_frontiers(ctx)
+        dist = path_distances_m(ctx)
+        if not np.isfinite(dist).any():
+            return int(np.argmin(euclidean_distances_m(ctx)))
+        return int(np.argmin(dist))
+
+
+@dataclass
+class InformationGainSelector:
+    """Eq. 6: the frontier with the largest line-of-sight information gain."""
+
+    name: str = "ig"
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return the index of the frontier that would reveal the most unknown cells."""
+        require_frontiers(ctx)
+        return int(np.argmax(information_gain(ctx)))
+
+
+@dataclass
+class HybridSelector:
+    """Eq. 7: trade information gain (weight alpha) against Euclidean distance."""
+
+    alpha: float = 0.5
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        """Validate alpha and derive the method name (``hybrid50`` for 0.5)."""
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"HybridSelector.alpha must be in [0, 1], got {self.alpha}")
+        if not self.name:
+            self.name = f"hybrid{round(100 * self.alpha):02d}"
+
+    def select(self, ctx: SelectionContext) -> int:
+        """Return the index of the frontier with the best Eq. 7 utility."""
+        require_frontiers(ctx)
+        return int(np.argmax(hybrid_scores(ctx, self.alpha)))
+
+
+def _tare(**kwargs: Any) -> FrontierSelector:
+    from flightstack.exploration.tare import TareConfig, TareLocalSelector
+
+    return TareLocalSelector(TareConfig(**kwargs))
+
+
+def _omniscient(**kwargs: Any) -> FrontierSelector:
+    from flightstack.exploration.omniscient import OmniscientConfig, OmniscientSelector
+
+    return OmniscientSelector(OmniscientConfig(**kwargs))
+
+
+def _policy(**kwargs: Any) -> FrontierSelector:
+    # flightstack.policy sits above exploration; it is resolved by name (like the app's
+    # bridge registry) so exploration never imports it statically.
+    try:
+        module = importlib.import_module("flightstack.policy")
+        cls = module.OnnxPolicySelector
+    except (ImportError, AttributeError) as e:
+        raise ConfigError(
+            "method 'policy' needs flightstack.policy.OnnxPolicySelector (and onnxruntime); "
+            "it is not available in this installation"
+        ) from e
+    selector: FrontierSelector = cls(**kwargs)
+    return selector
+
+
+_FACTORIES: Final[dict[str, Callable[..., FrontierSelector]]] = {
+    "random": lambda **kw: RandomSelector(**kw),
+    "nearest": lambda **kw: NearestSelector(**kw),
+    "nearest_path": lambda **kw: NearestPathSelector(**kw),
+    "ig": lambda **kw: InformationGainSelector(**kw),
+    "hybrid25": lambda **kw: HybridSelector(alpha=0.25, **kw),
+    "hybrid50": lambda **kw: HybridSelector(alpha=0.5, **kw),
+    "hybrid75": lambda **kw: HybridSelector(alpha=0.75, **kw),
+    "tare": _tare,
+    "omniscient": _omniscient,
+    "policy": _policy,
+}
+
+
+def make_selector(name: str, **kwargs: Any) -> FrontierSelector:
+    """Build a selector by method name.
+
+    Args:
+        name: One of ``SELECTOR_NAMES``.
+        **kwargs: Passed to the selector's constructor or config (e.g. ``model_path`` for
+            ``policy``, ``TareConfig`` fields for ``tare``).
+
+    Returns:
+        A fresh selector.
+
+    Raises:
+        ConfigError: Unknown name, bad arguments, or ``policy`` not installed.
+    """
+    factory = _FACTORIES.get(name)
+    if factory is None:
+        raise ConfigError(f"unknown selector {name!r}; expected one of {', '.join(SELECTOR_NAMES)}")
+    try:
+        return factory(**kwargs)
+    except TypeError as e:
+        raise ConfigError(f"bad arguments for selector {name!r}: {e}") from e

@@ -1,0 +1,165 @@
+"""Traversable mask: free space minus obstacles inflated by the robot radius.
+
+A cell is traversable when it is free (or unknown, if the config allows unknown space) and its
+centre lies farther than ``robot_radius_m`` from the centre of every occupied cell. Unknown
+cells are never inflated: only evidence of an obstacle is.
+
+Inflation stamps a disc of the radius around every occupied cell that borders a non-occupied
+one (the nearest occupied cell to any non-occupied cell always does, so this is exact), which
+is much cheaper than a distance transform on sparse forest maps.
+
+Start cell. The robot may sit inside the inflation ring, e.g. after new scans revealed a close
+obstacle. Rather than clearing a square around it as the reference does (reference_spec.md
+5.2), we let it *leave*: the start cell is forced traversable, and so is every passable cell
+reachable from it through inflated cells along which the clearance (distance to the nearest
+occupied cell) strictly increases at every step. Inside the ring the robot therefore never
+gets closer to an obstacle than it already is, and leaves the ring within a few steps. If the
+start is in a gap narrower than the robot (no such escape exists), only the start cell is
+added and the planner reports no path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from flightstack.core.errors import InvalidInput
+from flightstack.core.types import GridSpec
+from flightstack.mapping import CellState
+from flightstack.planning._kernels import MOVE_DC, MOVE_DR, njit_cached
+from flightstack.planning.astar import check_cell
+from flightstack.planning.config import PlannerConfig
+
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+_FAR = np.iinfo(np.int64).max
+
+
+def disc_offsets(radius_cells: float) -> tuple[IntArray, IntArray]:
+    """Offsets (d_row, d_col) of the cells whose centre lies within ``radius_cells`` (not 0, 0)."""
+    reach = math.floor(radius_cells + 1e-9)
+    dr, dc = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    inside = (dr**2 + dc**2 <= radius_cells**2 + 1e-9) & ((dr != 0) | (dc != 0))
+    return dr[inside].astype(np.int64), dc[inside].astype(np.int64)
+
+
+@njit_cached
+def _is_boundary(occupied: BoolArray, r: int, c: int) -> bool:
+    rows, cols = occupied.shape
+    for k in range(4):
+        nr = r + MOVE_DR[k]
+        nc = c + MOVE_DC[k]
+        if 0 <= nr < rows and 0 <= nc < cols and not occupied[nr, nc]:
+            return True
+    return False
+
+
+@njit_cached
+def _inflate_kernel(occupied: BoolArray, off_r: IntArray, off_c: IntArray) -> BoolArray:
+    """Occupied cells plus every cell within the disc offsets of one."""
+    rows, cols = occupied.shape
+    out = occupied.copy()
+    for r in range(rows):
+        for c in range(cols):
+            if not occupied[r, c] or not _is_boundary(occupied, r, c):
+                continue
+            for k in range(off_r.shape[0]):
+                nr = r + off_r[k]
+                nc = c + off_c[k]
+                if 0 <= nr < rows and 0 <= nc < cols:
+                    out[nr, nc] = True
+    return out
+
+
+@njit_cached
+def _clearance_sq(occupied: BoolArray, r: int, c: int, reach: int) -> int:
+    """Squared distance (cells²) to the nearest occupied cell within ``reach``, else huge."""
+    rows, cols = occupied.shape
+    best = _FAR
+    for nr in range(max(0, r - reach), min(rows, r + reach + 1)):
+        for nc in range(max(0, c - reach), min(cols, c + reach + 1)):
+            if occupied[nr, nc]:
+                best = min(best, (nr - r) ** 2 + (nc - c) ** 2)
+    return best
+
+
+@njit_cached
+def _open_escape(
+    trav: BoolArray, passable: BoolArray, occupied: BoolArray, sr: int, sc: int, radius: float
+) -> None:
+    """Make the start and its strictly-increasing-clearance escape cells traversable, in place."""
+    rows, cols = trav.shape
+    reach = int(np.floor(radius + 1e-9))
+    limit = radius * radius + 1e-9
+    trav[sr, sc] = True
+    if _clearance_sq(occupied, sr, sc, reach) > limit:
+        return
+    seen = np.zeros((rows, cols), dtype=np.bool_)
+    stack = [(sr, sc)]
+    seen[sr, sc] = True
+    while len(stack) > 0:
+        r, c = stack.pop()
+        here = _clearance_sq(occupied, r, c, reach)
+        for k in range(8):
+            nr = r + MOVE_DR[k]
+            nc = c + MOVE_DC[k]
+            if not (0 <= nr < rows and 0 <= nc < cols) or seen[nr, nc] or not passable[nr, nc]:
+                continue
+            there = _clearance_sq(occupied, nr, nc, reach)
+            if there <= here:
+                continue
+            seen[nr, nc] = True
+            if there <= limit:
+                trav[nr, nc] = True
+                stack.append((nr, nc))
+
+
+def check_states(states: npt.ArrayLike, spec: GridSpec) -> npt.NDArray[np.integer]:
+    """``states`` as an array; raises ``InvalidInput`` unless it is integer and fits ``spec``."""
+    arr = np.asarray(states)
+    if arr.shape != spec.shape:
+        raise InvalidInput(f"states shape {arr.shape} does not match the grid {spec.shape}")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise InvalidInput(f"states must be an integer array (int8), got {arr.dtype}")
+    return arr
+
+
+def traversable_mask(
+    states: npt.ArrayLike,
+    spec: GridSpec,
+    config: PlannerConfig,
+    start_cell: tuple[int, int] | None = None,
+) -> BoolArray:
+    """Where the robot centre may be: passable cells not within the robot radius of an obstacle.
+
+    Args:
+        states: int8 cell states, shape (rows, cols): -1 unknown, 0 free, anything else
+            occupied.
+        spec: The grid geometry (for the resolution).
+        config: Robot radius and whether unknown space is passable.
+        start_cell: (row, col) of the robot; forced traversable, with an escape route out of
+            the inflation ring (see the module docstring).
+
+    Returns:
+        bool array (rows, cols), C-contiguous.
+
+    Raises:
+        InvalidInput: ``states`` does not match ``spec`` or ``start_cell`` is outside it.
+    """
+    arr = check_states(states, spec)
+    free: BoolArray = np.equal(arr, CellState.FREE)
+    unknown: BoolArray = np.equal(arr, CellState.UNKNOWN)
+    occupied = ~(free | unknown)
+    passable = free if config.unknown_is_blocked else free | unknown
+    radius = config.robot_radius_m / spec.resolution_m
+    trav = passable.copy()
+    if radius > 0.0 and occupied.any():
+        off_r, off_c = disc_offsets(radius)
+        trav &= ~_inflate_kernel(occupied, off_r, off_c)
+    if start_cell is not None:
+        sr, sc = check_cell(start_cell, arr.shape, "start")
+        _open_escape(trav, passable, occupied, sr, sc, radius)
+    return trav

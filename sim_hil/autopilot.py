@@ -1,0 +1,437 @@
+"""The emulated onboard autopilot: arming, modes, take-off/landing, setpoints and watchdogs.
+
+This is the one object the protocol servers talk to (``/work/sim_interface.md``): they call
+its command methods from the simulator's single loop thread and read ``snapshot()``. The
+simulator drives it with ``tick(now_s)`` every loop and ``control(state, v_odom, dt_s)`` at
+the control rate; ``control`` returns the ``AttitudeCommand`` the physics kernel tracks.
+
+Behaviour per ``AutopilotKind`` (mimicking the real firmware, see ``shared/protocol_notes.md``):
+
+* ``ARDUCOPTER``: boots in GUIDED (configurable). Arming runs the pre-arm checks and refuses
+  with ``"PreArm: <reason>"``; take-off (NAV_TAKEOFF) needs GUIDED and armed; a position target
+  is held forever, a velocity target times out after ``GUID_TIMEOUT`` (3 s) and the vehicle
+  holds; LAND descends at ``LAND_SPEED`` and disarms on touchdown; auto-disarm after
+  ``DISARM_DELAY`` on the ground; battery and position-loss failsafes land; optional GCS
+  heartbeat failsafe (``FS_GCS_ENABLE``) once ``gcs_heartbeat`` has been called.
+* ``PX4``: boots in POSCTL. OFFBOARD needs a live setpoint stream to enter (and to arm in);
+  when the stream stops for ``COM_OF_LOSS_T`` (0.5 s) the vehicle switches to HOLD and, after
+  ``COM_FAIL_ACT_T`` (5 s), to LAND; disarms ``COM_DISARM_LAND`` after landing.
+* ``CRAZYFLIE``: no modes. Streamed setpoints (commander) take priority over the high-level
+  commander; the supervisor watchdog levels out after 500 ms without setpoints and cuts the
+  motors after 2 s; ``notify_setpoint_stop`` hands control back to the high-level commander;
+  the brushed CF 2.1 auto-arms on the first flight command when the checks pass.
+
+Frames: ENU world, metres, radians, seconds. Internals live in ``autopilot_core.py``.
+"""
+
+from __future__ import annotations
+
+from sim_hil.autopilot_core import (
+    AutopilotConfig,
+    AutopilotCore,
+    AutopilotKind,
+    LandedState,
+    Mode,
+    VehicleSnapshot,
+)
+from sim_hil.params import CommandResult, ParamStore
+
+__all__ = [
+    "Autopilot",
+    "AutopilotConfig",
+    "AutopilotKind",
+    "CommandResult",
+    "LandedState",
+    "Mode",
+    "ParamStore",
+    "VehicleSnapshot",
+]
+
+
+class Autopilot(AutopilotCore):
+    """The emulated flight controller (see the module docstring for behaviour per kind).
+
+    Args:
+        kind: Which firmware to emulate.
+        vehicle: Airframe parameters (default: Crazyflie for ``CRAZYFLIE``, generic otherwise).
+        battery: The battery the simulator discharges (default: a fresh pack of the vehicle).
+        config: Autopilot options (rates, boot mode, decks).
+        home_enu: Home position, ENU, m.
+    """
+
+    def __init__(
+        self,
+        kind: AutopilotKind = AutopilotKind.ARDUCOPTER,
+        vehicle: VehicleParams | None = None,
+        battery: Battery | None = None,
+        config: AutopilotConfig | None = None,
+        home_enu: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        super().__init__(kind, vehicle, battery, config, home_enu)
+        self._stream_last_s: float | None = None
+        self._stream_target: Target | None = None
+        self._velocity_last_s = 0.0
+        self._priority = _Priority.NONE
+        self._watchdog_ref_s = 0.0
+        self._hl_landing = False
+        self._takeoff_height: float | None = None
+        self._failsafe_since_s: float | None = None
+        self._rtl_returning = False
+        self._armed_at_s = 0.0
+        self._landed_at_s: float | None = None
+        self._gcs_heartbeat_s: float | None = None
+        self._refusal_said_s = -1.0e9
+        if kind is AutopilotKind.CRAZYFLIE:
+            self.params.on_change("kalman.resetEstimation", self._on_reset_estimation)
+            self.params.on_change("stabilizer.stop", self._on_emergency_stop_param)
+
+    # ----------------------------------------------------------------- arming and modes
+    def arm(self) -> CommandResult:
+        """Arm after the pre-arm checks (refusal reasons as the firmware words them)."""
+        if self._armed:
+            return CommandResult.ok()
+        if self._mode not in _ARMABLE[self.kind]:
+            return self._refuse(f"Arm: mode {self._mode.value} not armable")
+        fails = self.prearm_failures()
+        if self.kind is AutopilotKind.PX4 and self._mode is Mode.OFFBOARD and not self._stream_ok():
+            fails = (*fails, "no offboard signal")
+        if fails:
+            return self._refuse(_PREFIX[self.kind] + fails[0])
+        self._armed = True
+        self._armed_at_s = self._now_s
+        self._landed_at_s = None
+        self._landed = LandedState.ON_GROUND
+        self.controller.reset(self._est)
+        self._target = self._ground_target()
+        self._say(SEV_INFO, "Arming motors")
+        return CommandResult.ok()
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        """Disarm; in the air only with ``force`` (the vehicle then falls)."""
+        if not self._armed:
+            return CommandResult.ok()
+        if not force and self._landed is not LandedState.ON_GROUND:
+            return self._refuse("Disarm refused: vehicle is flying (use force)")
+        self._disarm("Disarming motors" + (" (forced)" if force else ""))
+        return CommandResult.ok()
+
+    def set_mode(self, mode: Mode) -> CommandResult:
+        """Switch flight mode (refused when the firmware has no such mode or lacks position)."""
+        if mode not in _MODES[self.kind]:
+            return self._refuse(f"Mode {mode.value} not available on {self.kind.value}")
+        if mode is self._mode:
+            return CommandResult.ok()
+        if mode in _NEEDS_POSITION and not self._est.position_valid:
+            return self._refuse(f"Mode change to {mode.value} failed: requires position")
+        if mode is Mode.OFFBOARD and not self._stream_ok():
+            return self._refuse("Switching to OFFBOARD rejected: no offboard signal")
+        self._enter_mode(mode)
+        return CommandResult.ok()
+
+    # ------------------------------------------------------------ take-off, land, go-to
+    def takeoff(
+        self, height_m: float, duration_s: float | None = None, yaw_rad: float | None = None
+    ) -> CommandResult:
+        """Climb to ``height_m`` above the ground (NAV_TAKEOFF / high-level takeoff)."""
+        if not (math.isfinite(height_m) and 0.05 <= height_m <= 100.0):
+            return self._refuse(f"Takeoff refused: bad height {height_m}")
+        if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+            return self._refuse(f"Takeoff refused: bad duration {duration_s}")
+        check = self._takeoff_allowed()
+        if not check.accepted:
+            return check
+        e = self._est
+        yaw = e.yaw if yaw_rad is None else yaw_rad
+        speed = self._limits().speed_up_m_s
+        if self.kind is AutopilotKind.PX4:
+            speed = self.params.get_float("MPC_TKO_SPEED")
+            self._mode = Mode.HOLD
+        dur = duration_s or MinJerkSegment.duration_for(abs(height_m - e.z), speed, 1.0)
+        self._fly_segment((e.x, e.y, height_m), yaw, dur)
+        self._takeoff_height = height_m
+        self._landed = LandedState.TAKING_OFF
+        self._ground_s = 0.0
+        self._say(SEV_INFO, f"Takeoff to {height_m:.2f} m")
+        return CommandResult.ok()
+
+    def land(self, duration_s: float | None = None) -> CommandResult:
+        """Land where the vehicle is (LAND mode; high-level land to z = 0 on the Crazyflie)."""
+        if self.kind is not AutopilotKind.CRAZYFLIE:
+            return self.set_mode(Mode.LAND) if self._mode is not Mode.LAND else CommandResult.ok()
+        if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+            return self._refuse(f"Land refused: bad duration {duration_s}")
+        if self._priority is _Priority.STREAM:
+            return self._refuse(_HL_BLOCKED)
+        if not self._armed:
+            return CommandResult.ok()
+        e = self._est
+        speed = 0.5 * self._limits().speed_down_m_s
+        dur = duration_s or MinJerkSegment.duration_for(e.z, speed, 1.0)
+        self._fly_segment((e.x, e.y, 0.0), self._target_yaw(), dur)
+        self._hl_landing = True
+        self._landed = LandedState.LANDING
+        self._say(SEV_INFO, "Landing")
+        return CommandResult.ok()
+
+    def go_to(
+        self,
+        x: float,
+        y: float,
+        z: float,
+        yaw_rad: float | None,
+        duration_s: float | None,
+        relative: bool = False,
+    ) -> CommandResult:
+        """Fly a smooth straight segment to (x, y, z) (ENU; relative to the present position)."""
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            return self._refuse("go_to refused: non-finite target")
+        if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+            return self._refuse(f"go_to refused: bad duration {duration_s}")
+        if self.kind is AutopilotKind.CRAZYFLIE and self._priority is _Priority.STREAM:
+            return self._refuse(_HL_BLOCKED)
+        if not self._armed or self._landed is LandedState.ON_GROUND:
+            return self._refuse("go_to refused: not flying")
+        if self.kind is AutopilotKind.ARDUCOPTER and self._mode is not Mode.GUIDED:
+            return self._refuse("go_to refused: mode is not GUIDED")
+        e = self._est
+        goal = (e.x + x, e.y + y, e.z + z) if relative else (x, y, z)
+        yaw = self._target_yaw() if yaw_rad is None else yaw_rad + (e.yaw if relative else 0.0)
+        dist = math.dist(goal, (e.x, e.y, e.z))
+        dur = duration_s or MinJerkSegment.duration_for(dist, self._limits().speed_xy_m_s)
+        if self.kind is AutopilotKind.PX4:
+            self._mode = Mode.HOLD
+        self._fly_segment(goal, yaw, dur)
+        return CommandResult.ok()
+
+    def hl_stop(self) -> CommandResult:
+        """High-level stop: the Crazyflie stops its motors; MAVLink vehicles brake and hold."""
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            if self._priority is not _Priority.STREAM:
+                self._target = Target(TargetKind.OFF)
+                self._priority = _Priority.NONE
+                self._hl_landing = False
+            return CommandResult.ok()
+        if self._armed and self._landed is not LandedState.ON_GROUND:
+            self._target = self._hold_here()
+        return CommandResult.ok()
+
+    # ------------------------------------------------------------------ streamed setpoints
+    def set_position_target(
+        self,
+        x: float,
+        y: float,
+        z: float,
+        yaw_rad: float | None = None,
+        vx: float = 0.0,
+        vy: float = 0.0,
+        vz: float = 0.0,
+        yaw_rate_rad_s: float | None = None,
+    ) -> None:
+        """Streamed position setpoint (ENU, m; velocity feed-forward, m/s; yaw or yaw rate)."""
+        if not all(math.isfinite(v) for v in (x, y, z, vx, vy, vz)):
+            return
+        yaw = self._target_yaw() if yaw_rad is None or not math.isfinite(yaw_rad) else yaw_rad
+        rate = yaw_rate_rad_s if yaw_rad is None else None
+        self._on_stream(Target(TargetKind.POSITION, x, y, z, yaw, vx, vy, vz, rate))
+
+    def set_velocity_target(
+        self,
+        vx: float,
+        vy: float,
+        vz: float,
+        yaw_rate_rad_s: float = 0.0,
+        hold_z_m: float | None = None,
+    ) -> None:
+        """Streamed velocity setpoint (ENU world, m/s), holding ``hold_z_m`` when given."""
+        if not all(math.isfinite(v) for v in (vx, vy, vz, yaw_rate_rad_s)):
+            return
+        if hold_z_m is not None and not math.isfinite(hold_z_m):
+            return
+        e = self._est
+        t = Target(TargetKind.VELOCITY, e.x, e.y, e.z, self._target_yaw(), vx, vy, vz,
+                   yaw_rate_rad_s, hold_z_m)
+        self._velocity_last_s = self._now_s
+        self._on_stream(t)
+
+    def stop_motors(self) -> None:
+        """Stop setpoint / emergency stop: the motors stop now."""
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            off = Target(TargetKind.OFF)
+            self._priority = _Priority.STREAM
+            self._watchdog_ref_s = self._now_s
+            self._stream_target = off
+            self._target = off
+            self._hl_landing = False
+        elif self._armed:
+            self._disarm("Emergency stop: motors stopped")
+
+    def notify_setpoint_stop(self, remain_valid_ms: int) -> None:
+        """Crazyflie: streamed setpoints end; the last stays valid ``remain_valid_ms``."""
+        if self.kind is not AutopilotKind.CRAZYFLIE or self._priority is not _Priority.STREAM:
+            return
+        self._priority = _Priority.NONE
+        self._watchdog_ref_s = self._now_s - (_CF_SHUTDOWN_S - max(remain_valid_ms, 0) / 1000.0)
+
+    # ---------------------------------------------------------------- position and home
+    def external_pose(
+        self,
+        x: float,
+        y: float,
+        z: float,
+        yaw_rad: float | None = None,
+        timestamp_s: float | None = None,
+    ) -> None:
+        """Mocap / extpos sample (ENU, m); ``timestamp_s`` is its vehicle-clock validity time."""
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            return
+        now = self._now_s
+        t = now if timestamp_s is None or not now - 1.0 <= timestamp_s <= now else timestamp_s
+        yaw = yaw_rad if yaw_rad is not None and math.isfinite(yaw_rad) else None
+        self.estimator.correct(x, y, z, t, yaw)
+        self._version += 1
+
+    def set_home(self, x: float, y: float, z: float) -> None:
+        """Set the home position (ENU, m)."""
+        if all(math.isfinite(v) for v in (x, y, z)):
+            self._home = (x, y, z)
+            self._version += 1
+
+    def gcs_heartbeat(self) -> None:
+        """A ground-station heartbeat arrived (enables ArduPilot's FS_GCS failsafe)."""
+        self._gcs_heartbeat_s = self._now_s
+
+    def notify_crash(self, event: CollisionEvent) -> None:
+        """The physics reported a crash: the flight is over."""
+        if self._crashed:
+            return
+        self._crashed = True
+        self._armed = False
+        self._target = Target(TargetKind.OFF)
+        what = f"pole {event.pole_index}" if event.kind == "pole" else "the ground"
+        self._say(SEV_CRITICAL, f"Crash detected: hit {what} at {event.speed_m_s:.1f} m/s")
+        self._say(SEV_CRITICAL, "Crash: Disarming")
+
+    # --------------------------------------------------------------- the control loop
+    def control(
+        self, state: RigidBodyState, v_odom: tuple[float, float, float], dt_s: float
+    ) -> AttitudeCommand:
+        """One control-rate step: estimate, supervise, and command the attitude loops.
+
+        Args:
+            state: Ground truth (attitude, rates, ground contact; the estimator's IMU side).
+            v_odom: Onboard velocity estimate (drifting odometry), ENU, m/s.
+            dt_s: Time since the previous call, s.
+
+        Returns:
+            The attitude command the physics holds until the next call.
+        """
+        self._state = state
+        self.estimator.predict(self._now_s, v_odom, state.yaw)
+        self._est = self.estimator.estimate(self._now_s)
+        self._version += 1
+        self._battery_checks(dt_s)
+        touchdown = self._update_landed(state, dt_s)
+        if self._crashed or not self._armed:
+            return MOTORS_OFF
+        if touchdown:
+            self._on_touchdown()
+        _SUPERVISORS[self.kind](self)
+        self._auto_disarm()
+        if not self._armed:
+            return MOTORS_OFF
+        self._update_takeoff()
+        if self._landed is LandedState.ON_GROUND and self._hold_on_ground():
+            return self._run_target_idle()
+        return self._run_target(self._est, dt_s)
+
+    def _run_target_idle(self) -> AttitudeCommand:
+        saved = self._target
+        self._target = Target(TargetKind.IDLE)
+        cmd = self._run_target(self._est, 0.0)
+        self._target = saved
+        self.controller.reset(self._est)
+        return cmd
+
+    def _hold_on_ground(self) -> bool:
+        """True when the vehicle should stay at idle on the ground rather than fly."""
+        t = self._target
+        if t.kind in (TargetKind.OFF, TargetKind.IDLE, TargetKind.DESCEND):
+            return True
+        if self.kind is AutopilotKind.ARDUCOPTER:
+            return True  # ArduCopter needs NAV_TAKEOFF to leave the ground in GUIDED
+        wants_up = t.kind is TargetKind.TRAJECTORY or t.vz > 0.05 or t.z > self._est.z + 0.05
+        if t.kind is TargetKind.VELOCITY:
+            wants_up = t.vz > 0.05 or (t.hold_z is not None and t.hold_z > self._est.z + 0.05)
+        return not wants_up
+
+    def _battery_checks(self, dt_s: float) -> None:
+        old, new = self._update_battery_level(dt_s)
+        if new == old:
+            return
+        b = self.battery
+        text = f"Battery {new}: {b.voltage_v:.2f} V, used {b.consumed_mah:.0f} mAh"
+        self._say(SEV_CRITICAL if new == LEVEL_CRITICAL else SEV_WARNING, text)
+        if not self._armed or self._landed is LandedState.ON_GROUND:
+            return
+        action = 0
+        if self.kind is AutopilotKind.ARDUCOPTER:
+            key = "BATT_FS_CRT_ACT" if new == LEVEL_CRITICAL else "BATT_FS_LOW_ACT"
+            action = {1: 1, 2: 2}.get(int(self.params.get(key)), 0)
+        elif self.kind is AutopilotKind.PX4 and new == LEVEL_CRITICAL:
+            action = {2: 1, 3: 2}.get(int(self.params.get("COM_LOW_BAT_ACT")), 0)
+        if action == 1 and self._mode is not Mode.LAND:
+            self._say(SEV_CRITICAL, "Battery failsafe: landing")
+            self._enter_mode(Mode.LAND)
+        elif action == 2 and self._mode not in (Mode.RTL, Mode.LAND):
+            self._say(SEV_CRITICAL, "Battery failsafe: returning home")
+            self._enter_mode(Mode.RTL)
+
+    def _on_touchdown(self) -> None:
+        self._landed_at_s = self._now_s
+        self._say(SEV_INFO, "Landed")
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            if self._hl_landing or self._priority is _Priority.HIGH_LEVEL:
+                self._target = Target(TargetKind.OFF)
+                self._priority = _Priority.NONE
+                self._hl_landing = False
+            return
+        if self._mode in (Mode.LAND, Mode.RTL):
+            self._rtl_returning = False
+            if self.kind is AutopilotKind.ARDUCOPTER:
+                self._disarm("Disarming: landed")
+            else:
+                self._target = Target(TargetKind.IDLE)
+
+    def _auto_disarm(self) -> None:
+        if self._landed is not LandedState.ON_GROUND or self.kind is AutopilotKind.CRAZYFLIE:
+            return
+        now = self._now_s
+        if self.kind is AutopilotKind.ARDUCOPTER:
+            delay = self.params.get_float("DISARM_DELAY")
+            since = max(self._armed_at_s, self._landed_at_s or 0.0)
+            if delay > 0.0 and now - since >= delay:
+                self._disarm("Disarming motors: auto disarm")
+            return
+        if self._landed_at_s is not None:
+            delay = self.params.get_float("COM_DISARM_LAND")
+            if delay >= 0.0 and now - self._landed_at_s >= delay:
+                self._disarm("Disarmed by landing")
+        else:
+            delay = self.params.get_float("COM_DISARM_PRFLT")
+            if delay > 0.0 and now - self._armed_at_s >= delay:
+                self._disarm("Disarmed: no takeoff")
+
+    def _update_takeoff(self) -> None:
+        h = self._takeoff_height
+        if h is None or self._landed is not LandedState.TAKING_OFF:
+            if self._landed is LandedState.TAKING_OFF and h is None and self._air_s > 0.1:
+                self._landed = LandedState.IN_AIR
+            self._takeoff_height = None if self._landed is not LandedState.TAKING_OFF else h
+            return
+        t = self._target
+        overridden = t.kind is not TargetKind.TRAJECTORY
+        done = t.segment is not None and t.segment.sample(self._now_s).done
+        if (overridden and self._air_s > 0.1) or (done and self._est.z >= 0.9 * h):
+            self._landed = LandedState.IN_AIR
+            self._takeoff_height = None
+            self._say(SEV_INFO, "Takeoff complete")

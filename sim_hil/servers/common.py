@@ -1,0 +1,85 @@
+"""Pieces shared by the emulator's protocol servers: counters and link-fault injection.
+
+A server counts what it drops in a ``stats`` dict (``bad_crc``, ``unknown_id``, ...). Link
+faults are optional: a ``FaultModel`` (``sim_hil.faults.LinkFaults`` satisfies it) can drop a
+packet in either direction and delay outgoing packets on the vehicle clock.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+
+class FaultModel(Protocol):
+    """What a server needs from ``sim_hil.faults.LinkFaults``."""
+
+    def drop(self, rng: np.random.Generator) -> bool:
+        """True when this packet is lost."""
+        ...
+
+    def delay_s(self) -> float:
+        """Extra one-way latency for this packet, s (vehicle clock)."""
+        ...
+
+
+def count(stats: dict[str, int], key: str, n: int = 1) -> None:
+    """Add ``n`` to ``stats[key]``."""
+    stats[key] = stats.get(key, 0) + n
+
+
+class FaultyLink:
+    """Applies a ``FaultModel`` to one server's packets and holds delayed ones.
+
+    Args:
+        faults: The fault model, or None for a perfect link.
+        rng: Source of the drop decisions.
+        stats: The server's counters (``fault_drop_rx``, ``fault_drop_tx``).
+        send: Puts one outgoing packet on the wire.
+    """
+
+    def __init__(
+        self,
+        faults: FaultModel | None,
+        rng: np.random.Generator,
+        stats: dict[str, int],
+        send: Callable[[bytes], None],
+    ) -> None:
+        self._faults = faults
+        self._rng = rng
+        self._stats = stats
+        self._send = send
+        self._now_s = 0.0
+        self._held: list[tuple[float, int, bytes]] = []
+        self._tie = itertools.count()
+
+    def set_time(self, now_s: float) -> None:
+        """Advance the vehicle clock and release the delayed packets that are due."""
+        self._now_s = now_s
+        while self._held and self._held[0][0] <= now_s:
+            self._send(heapq.heappop(self._held)[2])
+
+    def drop_incoming(self) -> bool:
+        """True (and counted) when an incoming packet is lost."""
+        if self._faults is not None and self._faults.drop(self._rng):
+            count(self._stats, "fault_drop_rx")
+            return True
+        return False
+
+    def transmit(self, data: bytes) -> None:
+        """Send ``data`` now, later, or never, as the fault model says."""
+        if self._faults is None:
+            self._send(data)
+            return
+        if self._faults.drop(self._rng):
+            count(self._stats, "fault_drop_tx")
+            return
+        delay = self._faults.delay_s()
+        if delay > 0.0:
+            heapq.heappush(self._held, (self._now_s + delay, next(self._tie), data))
+        else:
+            self._send(data)

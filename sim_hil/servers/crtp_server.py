@@ -1,0 +1,246 @@
+"""The emulator's CRTP endpoint: a Crazyflie as cflib's own UDP link driver sees it.
+
+Wire protocol (``cflib/crtp/udpdriver.py``): one CRTP packet per UDP datagram, no framing or
+checksum; byte 0 is the header ``port << 4 | 0b1100 | channel``, then 0-30 payload bytes.
+Connect with ``udp://HOST:PORT``; replies go back to the sender's address. cflib never
+retransmits over UDP, so every request below is answered:
+
+* 15 link control: echo (ch 0, link statistics pings echoed verbatim), source (ch 1:
+  ``Bitcraze Crazyflie`` + padding), the ``0xFF`` null/scan probe.
+* 13 platform: protocol version (reports 12), firmware and device name; arming and crash
+  recovery on the platform channel; the app channel (ch 2) echoes its packets.
+* 5 log and 2 param: ``crtp_log`` and ``crtp_params``; 4 memory: no memories.
+* 3 / 7 / 8 / 6 / 9 setpoints, high-level commander, localization and supervisor:
+  ``crtp_commander``.
+
+Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
+counted in ``stats`` and dropped; ``poll`` never blocks.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+from collections import Counter
+
+import numpy as np
+
+from sim_hil.autopilot import Autopilot, VehicleSnapshot
+from sim_hil.servers.common import FaultModel, FaultyLink, count
+from sim_hil.servers.crtp_commander import BadSetpointError, CrtpCommander
+from sim_hil.servers.crtp_log import CrtpLog
+from sim_hil.servers.crtp_params import CrtpParams
+from sim_hil.servers.crtp_toc import LogContext, supervisor_info
+
+CRTP_PROTOCOL_VERSION = 12
+FIRMWARE_VERSION = b"2024.10.emulated"
+DEVICE_TYPE_NAME = b"CF21"
+MAX_PAYLOAD = 30
+MAX_READS_PER_POLL = 512
+P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC = 0, 2, 3, 4, 5, 6
+P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
+NULL_HEADER = 0xFF
+
+
+def header(port: int, channel: int) -> int:
+    """CRTP header byte as cflib builds it (reserved bits set)."""
+    return (port & 0x0F) << 4 | 0x0C | (channel & 0x03)
+
+
+class CrtpServer:
+    """CRTP-over-UDP endpoint of one emulated Crazyflie.
+
+    Args:
+        autopilot: The emulated autopilot (Crazyflie flavour).
+        host: Address to bind, e.g. ``127.0.0.1``.
+        port: UDP port to bind (cflib's scan probes 19850-19859); 0 picks a free one.
+        rng: Source of randomness for link-fault decisions.
+        faults: Optional link-fault model.
+    """
+
+    def __init__(
+        self,
+        autopilot: Autopilot,
+        host: str,
+        port: int,
+        rng: np.random.Generator,
+        faults: FaultModel | None = None,
+    ) -> None:
+        self._ap = autopilot
+        self.stats: dict[str, int] = {}
+        self.received: Counter[str] = Counter()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        self._sock.bind((host, port))
+        self._client: tuple[str, int] | None = None
+        self._link = FaultyLink(faults, rng, self.stats, self._send_raw)
+        self._log = CrtpLog()
+        self._params = CrtpParams(autopilot.params, self.stats)
+        self._commander = CrtpCommander(autopilot, self.stats)
+        self._closed = False
+
+    @property
+    def endpoint(self) -> str:
+        """The cflib URI of this endpoint, e.g. ``udp://127.0.0.1:19850``."""
+        host, port = self._sock.getsockname()[:2]
+        return f"udp://{host}:{port}"
+
+    @property
+    def log_toc_crc(self) -> int:
+        """CRC32 of the log TOC (what cflib's TOC cache is keyed by)."""
+        return self._log.crc
+
+    def _send_raw(self, data: bytes) -> None:
+        if self._client is None:
+            return
+        try:
+            self._sock.sendto(data, self._client)
+        except OSError:
+            count(self.stats, "socket_errors")
+
+    def _reply(self, port: int, channel: int, payload: bytes) -> None:
+        self._link.transmit(bytes([header(port, channel)]) + payload[:MAX_PAYLOAD])
+
+    def poll(self, now_s: float) -> None:
+        """Drain the socket, answer requests, send due log data (vehicle clock ``now_s``)."""
+        if self._closed:
+            return
+        self._link.set_time(now_s)
+        snap = self._ap.snapshot()
+        for _ in range(MAX_READS_PER_POLL):
+            try:
+                data, addr = self._sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                count(self.stats, "socket_errors")
+                continue
+            if self._link.drop_incoming():
+                continue
+            self._handle_datagram(data, (str(addr[0]), int(addr[1])), snap, now_s)
+        self._commander.check_watchdog(now_s)
+        snap = self._ap.snapshot()
+        for payload in self._log.due_data(snap, self._log_context()):
+            self._reply(P_LOG, 2, payload)
+
+    def _log_context(self) -> LogContext:
+        store = self._ap.params
+        disabled = "commander.enHighLevel" in store and store.get("commander.enHighLevel") == 0
+        return LogContext(self._commander.state.hl_active, disabled)
+
+    def _handle_datagram(
+        self, data: bytes, addr: tuple[str, int], snap: VehicleSnapshot, now_s: float
+    ) -> None:
+        if not data or len(data) > MAX_PAYLOAD + 1:
+            count(self.stats, "bad_length")
+            return
+        self._client = addr
+        head, payload = data[0], bytes(data[1:])
+        if head == NULL_HEADER and not payload:
+            self.received["null"] += 1
+            self._link.transmit(bytes([NULL_HEADER]))
+            return
+        port, channel = head >> 4, head & 0x03
+        key = f"P{port}C{channel}" + (f":{payload[0]}" if payload else "")
+        self.received[key] += 1
+        count(self.stats, "rx_packets")
+        try:
+            self._dispatch(port, channel, payload, snap, now_s)
+        except (BadSetpointError, struct.error, IndexError):
+            count(self.stats, "bad_packet")
+
+    def _dispatch(
+        self, port: int, channel: int, payload: bytes, snap: VehicleSnapshot, now_s: float
+    ) -> None:
+        if port == P_LINK:
+            self._link_control(channel, payload)
+        elif port == P_PLATFORM:
+            self._platform(channel, payload)
+        elif port == P_LOG:
+            self._logging(channel, payload)
+        elif port == P_PARAM:
+            self._param(channel, payload)
+        elif port == P_MEM:
+            self._memory(channel, payload)
+        elif port == P_COMMANDER:
+            self._commander.legacy_rpyt(payload, snap)
+        elif port == P_GENERIC:
+            self._commander.generic(channel, payload, snap)
+        elif port == P_HL:
+            self._commander.high_level(payload)
+        elif port == P_LOC:
+            self._commander.localization(channel, payload, now_s)
+        elif port == P_SUPERVISOR:
+            info = supervisor_info(snap, self._log_context())
+            reply = self._commander.supervisor(channel, payload, info, now_s)
+            if reply is not None:
+                self._reply(P_SUPERVISOR, channel, reply)
+        else:
+            count(self.stats, "unknown_port")
+
+    def _link_control(self, channel: int, payload: bytes) -> None:
+        if channel == 0:
+            self._reply(P_LINK, 0, payload)  # echo: link statistics pings
+        elif channel == 1:
+            self._reply(P_LINK, 1, b"Bitcraze Crazyflie".ljust(MAX_PAYLOAD, b"\0"))
+        elif channel != 2:  # 2 = sink: swallow
+            count(self.stats, "unsupported")
+
+    def _platform(self, channel: int, payload: bytes) -> None:
+        if channel == 2:
+            self._reply(P_PLATFORM, 2, payload)  # app channel: an echoing app
+            return
+        if not payload:
+            raise BadSetpointError("empty platform request")
+        cmd = payload[0]
+        if channel == 1:
+            answers = {
+                0: bytes([0, CRTP_PROTOCOL_VERSION]),
+                1: bytes([1]) + FIRMWARE_VERSION,
+                2: bytes([2]) + DEVICE_TYPE_NAME,
+            }
+            if cmd in answers:
+                self._reply(P_PLATFORM, 1, answers[cmd])
+            else:
+                count(self.stats, "unsupported")
+        elif channel == 0 and cmd == 1 and len(payload) >= 2:
+            self._ap.arm() if payload[1] else self._ap.disarm()  # legacy arming request
+        elif channel != 0 or cmd not in (0, 2, 3):
+            count(self.stats, "unsupported")
+
+    def _logging(self, channel: int, payload: bytes) -> None:
+        if not payload:
+            raise BadSetpointError("empty log request")
+        reply = self._log.toc(payload) if channel == 0 else None
+        if channel == 1:
+            reply = self._log.settings(payload)
+        if reply is None:
+            count(self.stats, "bad_packet")
+            return
+        self._reply(P_LOG, channel, reply)
+
+    def _param(self, channel: int, payload: bytes) -> None:
+        handlers = {
+            0: self._params.toc,
+            1: self._params.read,
+            2: self._params.write,
+            3: self._params.misc,
+        }
+        reply = handlers[channel](payload)
+        if reply is None:
+            count(self.stats, "bad_packet")
+            return
+        self._reply(P_PARAM, channel, reply)
+
+    def _memory(self, channel: int, payload: bytes) -> None:
+        if channel == 0 and payload[:1] == b"\x01":
+            self._reply(P_MEM, 0, b"\x01\x00")  # CMD_INFO_NBR: no memories
+        elif channel == 0 and payload:
+            self._reply(P_MEM, 0, payload[:2])  # details of a memory we do not have
+        else:
+            count(self.stats, "unsupported")
+
+    def close(self) -> None:
+        """Close the socket; later polls do nothing."""
+        self._closed = True
+        self._sock.close()

@@ -1,0 +1,236 @@
+"""The emulator's MAVLink 2 endpoint: the vehicle side of an ArduCopter- or PX4-like autopilot.
+
+Wire protocol: MAVLink 2 (pymavlink's ``ardupilotmega`` dialect, a superset of ``common``) as
+system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), over the transports of
+``mavlink_transport`` (``udpout:``, ``udpin:``/``udp:``, ``tcpin:``, ``tcp:`` URLs, as
+pymavlink spells them). Optional MAVLink 2 signing with a 32-byte key: unsigned or badly signed
+packets are then dropped and every packet we send is signed.
+
+What it sends: HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA with ArduCopter
+custom modes, or MAV_AUTOPILOT_PX4 with PX4's packed main/sub mode, by ``autopilot.kind``) and
+the streams of ``mavlink_config.DEFAULT_RATES_HZ`` on the vehicle clock; STATUSTEXT as the
+autopilot queues it; replies to commands, parameters, missions, TIMESYNC and FTP.
+
+Robustness: random bytes, truncated frames (a UDP datagram that ends inside a packet), bad CRCs
+or signatures, unknown message ids and invalid values are counted in ``stats`` and dropped;
+``poll`` never blocks and reads a bounded amount per call.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from flightstack.core.errors import ConfigError
+from sim_hil.autopilot import Autopilot, AutopilotKind, VehicleSnapshot
+from sim_hil.servers import mavlink_telemetry as tm
+from sim_hil.servers.common import FaultModel, FaultyLink, count
+from sim_hil.servers.mavlink_commands import MavlinkCommands
+from sim_hil.servers.mavlink_config import MavlinkServerConfig
+from sim_hil.servers.mavlink_inbound import MavlinkInbound
+from sim_hil.servers.mavlink_params import MavlinkParams
+from sim_hil.servers.mavlink_transport import MavlinkTransport, Peer
+
+STATUSTEXT_CHUNK = 50
+# MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_SIGNING_EPOCH_S = 1_420_070_400
+_HANDLER_ERRORS = (ValueError, TypeError, ArithmeticError, KeyError, IndexError, struct.error)
+
+
+class _Writer:
+    """The file-like object pymavlink writes packed packets to."""
+
+    def __init__(self, link: FaultyLink) -> None:
+        self._link = link
+
+    def write(self, data: bytes | bytearray) -> None:
+        self._link.transmit(bytes(data))
+
+
+def _bad_data_key(reason: str) -> str:
+    text = reason.lower()
+    for needle, key in (
+        ("prefix", "bad_prefix"),
+        ("crc", "bad_crc"),
+        ("signature", "bad_signature"),
+        ("length", "bad_length"),
+    ):
+        if needle in text:
+            return key
+    return "malformed"
+
+
+class MavlinkServer:
+    """MAVLink endpoint of one emulated vehicle.
+
+    Args:
+        autopilot: The emulated autopilot (its ``kind`` picks ArduCopter or PX4 behaviour).
+        url: pymavlink connection string, e.g. ``udpout:127.0.0.1:14550``, ``udpin:0.0.0.0:14540``,
+            ``tcpin:127.0.0.1:5760``.
+        rng: Source of randomness for link-fault decisions.
+        faults: Optional link-fault model (drops, delays).
+        signing_key: 32-byte MAVLink 2 signing secret; None disables signing.
+        config: Identity, geodetic origin, stream rates; defaults to ``MavlinkServerConfig()``.
+
+    Raises:
+        ConfigError: A malformed URL or signing key.
+    """
+
+    def __init__(
+        self,
+        autopilot: Autopilot,
+        url: str,
+        rng: np.random.Generator,
+        faults: FaultModel | None = None,
+        *,
+        signing_key: bytes | None = None,
+        config: MavlinkServerConfig | None = None,
+    ) -> None:
+        self._ap = autopilot
+        self._cfg = config or MavlinkServerConfig()
+        self.stats: dict[str, int] = {}
+        self.received: Counter[str] = Counter()
+        self.sent: Counter[str] = Counter()
+        self._transport = MavlinkTransport(url)
+        self._link = FaultyLink(faults, rng, self.stats, self._transport.send)
+        self._mav = mavlink2.MAVLink(
+            _Writer(self._link), self._cfg.system_id, self._cfg.component_id
+        )
+        if signing_key is not None:
+            self._setup_signing(signing_key)
+        self._udp_parser = self._new_parser()
+        self._stream_parsers: dict[Peer, Any] = {}
+        self._ctx = tm.TelemetryContext(self._cfg, autopilot.kind, self._cfg.origin)
+        self._sched = tm.StreamScheduler(dict(self._cfg.rates_hz))
+        self._params = MavlinkParams(
+            autopilot.params, autopilot.kind is AutopilotKind.PX4, self.stats
+        )
+        commands = MavlinkCommands(autopilot, self._ctx, self._sched, self._mav)
+        self._inbound = MavlinkInbound(
+            autopilot, self._ctx, self._sched, self._params, commands, self._mav,
+            self._send, self._flush_statustext, self.stats,
+        )  # fmt: skip
+        self._statustext_id = 0
+        self._closed = False
+
+    @property
+    def endpoint(self) -> str:
+        """The URL this server serves, with the bound port filled in."""
+        return self._transport.endpoint
+
+    def _setup_signing(self, key: bytes) -> None:
+        if not isinstance(key, bytes | bytearray) or len(key) != 32:
+            raise ConfigError("MAVLink signing key must be 32 bytes")
+        signing = self._mav.signing
+        signing.secret_key = bytes(key)
+        signing.sign_outgoing = True
+        signing.link_id = 0
+        # The signing timestamp is wall-clock time by the MAVLink spec, not the vehicle clock.
+        signing.timestamp = int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+
+    def _new_parser(self) -> Any:
+        parser = mavlink2.MAVLink(None, self._cfg.system_id, self._cfg.component_id)
+        parser.robust_parsing = True
+        parser.signing = self._mav.signing  # one signing state: keys, stream timestamps
+        return parser
+
+    def poll(self, now_s: float) -> None:
+        """Drain the sockets, answer requests, send due telemetry (vehicle clock ``now_s``)."""
+        if self._closed:
+            return
+        self._link.set_time(now_s)
+        snap = self._ap.snapshot()
+        for data, peer, is_stream in self._transport.receive():
+            if self._link.drop_incoming():
+                continue
+            for msg in self._parse(data, peer, is_stream):
+                self._dispatch(msg, peer, snap)
+        snap = self._ap.snapshot()
+        self._flush_statustext("")
+        for msg in self._params.pending_batch(self._mav, self._cfg.params_per_poll):
+            self._send(msg)
+        for name in self._sched.due(snap.time_s):
+            for msg in tm.BUILDERS[name](self._mav, snap, self._ctx):
+                self._send(msg)
+        self.stats["socket_errors"] = self._transport.errors
+
+    def _parse(self, data: bytes, peer: Peer, is_stream: bool) -> list[Any]:
+        parser = self._stream_parsers.get(peer) if is_stream else self._udp_parser
+        if parser is None:
+            parser = self._stream_parsers[peer] = self._new_parser()
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except (mavlink2.MAVError, struct.error, ValueError, IndexError):
+            count(self.stats, "malformed")
+            msgs = []
+            parser = self._reset_parser(peer, is_stream)
+        if not is_stream and parser.buf_len() > 0:
+            # A datagram ended inside a packet: drop the tail rather than glue it to the next.
+            count(self.stats, "truncated")
+            self._reset_parser(peer, is_stream)
+        return [m for m in msgs if self._accept(m)]
+
+    def _reset_parser(self, peer: Peer, is_stream: bool) -> Any:
+        parser = self._new_parser()
+        if is_stream:
+            self._stream_parsers[peer] = parser
+        else:
+            self._udp_parser = parser
+        return parser
+
+    def _accept(self, msg: Any) -> bool:
+        if isinstance(msg, mavlink2.MAVLink_bad_data):
+            count(self.stats, _bad_data_key(str(msg.reason)))
+            return False
+        if isinstance(msg, mavlink2.MAVLink_unknown):
+            count(self.stats, "unknown_id")
+            return False
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (self._cfg.system_id, self._cfg.component_id):
+            count(self.stats, "own_echo")
+            return False
+        return True
+
+    def _dispatch(self, msg: Any, peer: Peer, snap: VehicleSnapshot) -> None:
+        self._transport.add_peer(peer)
+        self.received[msg.get_type()] += 1
+        count(self.stats, "rx_messages")
+        try:
+            self._inbound.handle(msg, snap)
+        except _HANDLER_ERRORS:
+            count(self.stats, "handler_error")
+
+    def _send(self, msg: Any) -> None:
+        self._mav.send(msg)
+        self.sent[msg.get_type()] += 1
+
+    def _flush_statustext(self, reason: str) -> None:
+        """Send what the autopilot queued; make sure ``reason`` (a refusal) is among it."""
+        texts = self._ap.statustext_drain()
+        if reason and all(reason != text for _, text in texts):
+            texts.append((mavlink2.MAV_SEVERITY_CRITICAL, reason))
+        for severity, text in texts:
+            self._send_statustext(int(severity), text)
+
+    def _send_statustext(self, severity: int, text: str) -> None:
+        raw = text.encode("ascii", errors="replace")
+        if len(raw) <= STATUSTEXT_CHUNK:
+            self._send(self._mav.statustext_encode(severity, raw))
+            return
+        # MAVLink 2 chunking: one id, increasing chunk_seq; the last chunk is shorter than 50.
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [raw[i : i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+        if len(chunks[-1]) == STATUSTEXT_CHUNK:
+            chunks.append(b"")
+        for seq, chunk in enumerate(chunks):
+            self._send(self._mav.statustext_encode(severity, chunk, self._statustext_id, seq))
+
+    def close(self) -> None:
+        """Close the sockets; later polls do nothing."""
+        self._closed = True
+        self._transport.close()

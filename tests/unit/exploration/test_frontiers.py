@@ -1,0 +1,304 @@
+"""Frontier detection on hand-made maps with known answers, plus properties on scanned maps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.types import GridSpec, Pose, RangeScan
+from flightstack.exploration.frontiers import (
+    _OFFSETS,
+    FrontierConfig,
+    _boundary_order,
+    _clusters,
+    detect_frontiers,
+    frontier_cells,
+)
+from flightstack.mapping import CellState, MapperConfig, OccupancyGrid
+
+UNK, FREE, OCC = int(CellState.UNKNOWN), int(CellState.FREE), int(CellState.OCCUPIED)
+EIGHT = np.ones((3, 3), dtype=bool)
+
+
+def spec_for(rows: int, cols: int, res: float = 0.1) -> GridSpec:
+    return GridSpec(0.0, 0.0, res, rows, cols)
+
+
+def square_map(rows: int = 20, lo: int = 5, hi: int = 15) -> np.ndarray:
+    states = np.full((rows, rows), UNK, dtype=np.int8)
+    states[lo:hi, lo:hi] = FREE
+    return states
+
+
+def border(lo: int, hi: int) -> set[tuple[int, int]]:
+    return {(r, c) for r in range(lo, hi) for c in range(lo, hi)} - {
+        (r, c) for r in range(lo + 1, hi - 1) for c in range(lo + 1, hi - 1)
+    }
+
+
+def as_set(mask: np.ndarray) -> set[tuple[int, int]]:
+    return {(int(r), int(c)) for r, c in np.argwhere(mask)}
+
+
+def cfg(min_cells: int = 1, max_cells: int = 1000, clearance: float = 0.0) -> FrontierConfig:
+    return FrontierConfig(min_cells, max_cells, clearance, require_reachable=True)
+
+
+def test_free_square_in_unknown_has_exactly_its_border_as_frontier() -> None:
+    states = square_map()
+    spec = spec_for(20, 20)
+    assert as_set(frontier_cells(states, spec, 0.0)) == border(5, 15)
+    found = detect_frontiers(states, spec, cfg(10, 100))
+    assert len(found) == 1
+    front = found[0]
+    assert front.size_cells == 36
+    assert front.cluster_id == 0
+    assert front.centroid_xy == pytest.approx((1.0, 1.0))  # centre of cells 5..14
+    assert front.goal_cell in border(5, 15)
+    best = min((r - 9.5) ** 2 + (c - 9.5) ** 2 for r, c in border(5, 15))
+    assert (front.goal_cell[0] - 9.5) ** 2 + (front.goal_cell[1] - 9.5) ** 2 == best
+    assert front.goal_xy == pytest.approx(spec.center_of(*front.goal_cell))
+
+
+def test_cluster_below_min_size_is_dropped() -> None:
+    states = square_map(rows=9, lo=3, hi=6)  # 3x3 free block: 8 frontier cells
+    spec = spec_for(9, 9)
+    assert detect_frontiers(states, spec, cfg(min_cells=9)) == []
+    (front,) = detect_frontiers(states, spec, cfg(min_cells=8))
+    assert front.size_cells == 8
+    assert abs(front.goal_cell[0] - 4) + abs(front.goal_cell[1] - 4) == 1  # nearest the centre
+
+
+def long_strip() -> tuple[np.ndarray, GridSpec]:
+    states = np.full((10, 100), UNK, dtype=np.int8)
+    states[:5, :] = FREE  # frontier: row 4, all 100 columns
+    return states, spec_for(10, 100)
+
+
+def test_long_straight_frontier_splits_into_two_chunks_of_fifty() -> None:
+    states, spec = long_strip()
+    assert as_set(frontier_cells(states, spec, 0.0)) == {(4, c) for c in range(100)}
+    found = detect_frontiers(states, spec, FrontierConfig.for_profile("paper"))
+    assert [f.size_cells for f in found] == [50, 50]
+    assert [f.cluster_id for f in found] == [0, 0]
+    assert found[0].goal_cell[0] == found[1].goal_cell[0] == 4
+    assert found[0].goal_cell[1] in (24, 25)  # walk starts at the raster-first end
+    assert found[1].goal_cell[1] in (74, 75)
+    assert found[0].centroid_xy == pytest.approx(spec.center_of(4, 24) + np.array([0.05, 0]))
+    assert found[1].centroid_xy == pytest.approx(spec.center_of(4, 74) + np.array([0.05, 0]))
+
+
+def test_split_sizes_follow_the_reference_rule() -> None:
+    states = np.full((10, 106), UNK, dtype=np.int8)
+    states[:5, :] = FREE  # 106 cells, max 35: floor(106/35) = 3 parts of ceil(106/3) = 36
+    found = detect_frontiers(states, spec_for(10, 106), cfg(25, 35))
+    assert [f.size_cells for f in found] == [36, 36, 34]
+    assert [f.goal_cell[1] for f in found] == sorted(f.goal_cell[1] for f in found)
+
+
+def test_frontier_cells_next_to_an_obstacle_are_excluded() -> None:
+    states = square_map()
+    states[5, 9] = OCC
+    spec = spec_for(20, 20)
+    paper = border(5, 15) - {(5, 8), (5, 9), (5, 10)}  # never 8-adjacent to an obstacle
+    assert as_set(frontier_cells(states, spec, 0.0)) == paper
+    wide = border(5, 15) - {(5, c) for c in range(7, 12)}  # 0.2 m = 2 cells, centre to centre
+    assert as_set(frontier_cells(states, spec, 0.2)) == wide
+    for front in detect_frontiers(states, spec, cfg(clearance=0.2)):
+        assert front.goal_cell in wide
+
+
+def test_map_edge_is_not_a_frontier() -> None:
+    spec = spec_for(12, 12)
+    assert detect_frontiers(np.full((12, 12), FREE, dtype=np.int8), spec, cfg()) == []
+    states = np.full((12, 12), UNK, dtype=np.int8)
+    states[:, :6] = FREE  # free half touching three map edges
+    assert as_set(frontier_cells(states, spec, 0.0)) == {(r, 5) for r in range(12)}
+
+
+def walled_map() -> tuple[np.ndarray, GridSpec]:
+    states = np.full((24, 24), UNK, dtype=np.int8)
+    states[2:22, 2:22] = FREE
+    states[2:22, 12] = OCC  # wall splitting the free area into two pockets
+    return states, spec_for(24, 24)
+
+
+def test_unreachable_pocket_is_dropped_when_reachability_is_required() -> None:
+    states, spec = walled_map()
+    robot_xy = spec.center_of(10, 5)
+    both = detect_frontiers(states, spec, cfg(5))
+    assert {f.goal_cell[1] < 12 for f in both} == {True, False}
+    left = detect_frontiers(states, spec, cfg(5), robot_xy=robot_xy)
+    assert left
+    assert all(f.goal_cell[1] < 12 for f in left)
+    lax = FrontierConfig(5, 1000, 0.0, require_reachable=False)
+    assert detect_frontiers(states, spec, lax, robot_xy=robot_xy) == both
+
+
+def test_traversable_mask_limits_goals_and_drops_chunks_without_one() -> None:
+    states, spec = long_strip()
+    traversable = states == FREE
+    traversable[:, 50:] = False
+    found = detect_frontiers(states, spec, cfg(25, 35), traversable=traversable)
+    assert len(found) == 1
+    assert found[0].goal_cell[1] < 50
+
+
+def test_robot_on_a_blocked_cell_reaches_its_neighbourhood() -> None:
+    states, spec = walled_map()
+    traversable = states == FREE
+    traversable[9:12, 4:7] = False  # robot inside an inflation halo
+    found = detect_frontiers(
+        states, spec, cfg(5), robot_xy=spec.center_of(10, 5), traversable=traversable
+    )
+    assert found
+    assert all(f.goal_cell[1] < 12 for f in found)
+
+
+def test_invalid_inputs_raise() -> None:
+    states, spec = walled_map()
+    with pytest.raises(InvalidInput):
+        detect_frontiers(states[:-1], spec, cfg())
+    with pytest.raises(InvalidInput):
+        detect_frontiers(states, spec, cfg(), traversable=np.ones((3, 3), dtype=bool))
+    with pytest.raises(InvalidInput):
+        detect_frontiers(states, spec, cfg(), robot_xy=(-5.0, 1.0))
+
+
+def test_profiles_and_validation() -> None:
+    paper = FrontierConfig.for_profile("paper")
+    assert (paper.min_cells, paper.max_cells, paper.obstacle_clearance_m) == (25, 35, 0.0)
+    default = FrontierConfig.for_profile("default")
+    assert (default.min_cells, default.max_cells, default.obstacle_clearance_m) == (10, 35, 0.2)
+    arena = FrontierConfig.for_profile("arena")
+    assert (arena.min_cells, arena.max_cells, arena.obstacle_clearance_m) == (8, 20, 0.25)
+    with pytest.raises(ConfigError):
+        FrontierConfig.for_profile("sim")
+    with pytest.raises(ConfigError):
+        FrontierConfig(min_cells=0)
+    with pytest.raises(ConfigError):
+        FrontierConfig(obstacle_clearance_m=-0.1)
+
+
+def cast_to_poles(poles: np.ndarray, radius: float, origin: Pose, angles: np.ndarray) -> np.ndarray:
+    """Distance along each world ray to the first pole surface (inf = none)."""
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    rel = poles - np.array(origin.xy)
+    b = d @ rel.T
+    disc = b * b - (np.sum(rel * rel, axis=1) - radius**2)
+    t = b - np.sqrt(np.maximum(disc, 0.0))
+    return np.asarray(np.where((disc >= 0.0) & (t > 0.0), t, np.inf).min(axis=1))
+
+
+def scanned_map(
+    seed: int, side_m: float = 8.0, scans: int = 3
+) -> tuple[np.ndarray, GridSpec, Pose]:
+    rng = np.random.default_rng(seed)
+    spec = GridSpec.centered(side_m, 0.1)
+    grid = OccupancyGrid(spec, MapperConfig.for_profile("default"))
+    poles = rng.uniform(-side_m / 2, side_m / 2, (int(rng.integers(0, 12)), 2))
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    pose = Pose(0.0, 0.0)
+    for _ in range(scans):
+        xy = rng.uniform(-side_m / 3, side_m / 3, 2)
+        if len(poles) and np.min(np.hypot(*(poles - xy).T)) < 0.5:
+            continue
+        pose = Pose(float(xy[0]), float(xy[1]))
+        dist = cast_to_poles(poles, 0.25, pose, angles) if len(poles) else np.full(360, np.inf)
+        grid.integrate(RangeScan.from_readings(angles, dist, 10.0), pose)
+    return np.array(grid.states()), spec, pose
+
+
+@given(st.integers(0, 10_000), st.sampled_from(["paper", "default", "arena"]))
+@settings(max_examples=40, deadline=None)
+def test_goals_are_free_frontier_cells_and_chunks_respect_sizes(seed: int, profile: str) -> None:
+    states, spec, pose = scanned_map(seed)
+    config = FrontierConfig.for_profile(profile)
+    found = detect_frontiers(states, spec, config, robot_xy=pose.xy)
+    cells = frontier_cells(states, spec, config.obstacle_clearance_m)
+    reach, _ = ndimage.label(states == FREE, structure=EIGHT)
+    robot_label = reach[spec.cell_of(*pose.xy)]
+    for front in found:
+        assert states[front.goal_cell] == FREE
+        assert cells[front.goal_cell]
+        assert reach[front.goal_cell] == robot_label
+        assert front.size_cells >= 1
+    per_cluster: dict[int, list[int]] = {}
+    for front in found:
+        per_cluster.setdefault(front.cluster_id, []).append(front.size_cells)
+    for sizes in per_cluster.values():
+        # A cluster is one FREE 8-connected piece, so its chunks are all kept or all dropped.
+        n = sum(sizes)
+        assert n >= config.min_cells
+        parts = n // config.max_cells
+        if parts <= 1:
+            assert sizes == [n]
+        else:
+            step = math.ceil(n / parts)
+            assert sizes == [step] * (len(sizes) - 1) + [n - step * (len(sizes) - 1)]
+    assert [f.cluster_id for f in found] == sorted(f.cluster_id for f in found)
+
+
+@given(st.integers(0, 10_000))
+@settings(max_examples=20, deadline=None)
+def test_detection_is_deterministic(seed: int) -> None:
+    states, spec, pose = scanned_map(seed)
+    config = FrontierConfig.for_profile("default")
+    first = detect_frontiers(states, spec, config, robot_xy=pose.xy)
+    again = detect_frontiers(states.copy(), spec, config, robot_xy=pose.xy)
+    assert first == again
+
+
+@given(st.integers(0, 10_000), st.floats(0.2, 0.7))
+@settings(max_examples=40, deadline=None)
+def test_clusters_match_scipy_label(seed: int, density: float) -> None:
+    mask = np.random.default_rng(seed).random((23, 31)) < density
+    cell_r, cell_c, starts = _clusters(mask, 3, _OFFSETS)
+    labels, _count = ndimage.label(mask, structure=EIGHT)
+    sizes = np.bincount(labels.ravel())[1:]
+    assert np.array_equal(np.diff(starts), sizes[sizes >= 3])
+    for k in range(len(starts) - 1):
+        got = labels[cell_r[starts[k] : starts[k + 1]], cell_c[starts[k] : starts[k + 1]]]
+        assert np.all(got == got[0])
+    first_labels = [labels[cell_r[s], cell_c[s]] for s in starts[:-1]]
+    assert first_labels == sorted(first_labels)  # raster order of the clusters
+
+
+@pytest.mark.parametrize("thickness", [1.0, 2.5, 4.0])
+def test_ring_chunks_are_contiguous_arcs(thickness: float) -> None:
+    rows, cols = np.indices((80, 80))
+    dist = np.hypot(rows - 39.5, cols - 39.5)
+    ring = (dist <= 30.0) & (dist > 30.0 - thickness)
+    lr, lc = (a.astype(np.int64) for a in np.nonzero(ring))
+    order = _boundary_order(lr, lc, _OFFSETS)
+    assert sorted(order.tolist()) == list(range(len(lr)))
+    parts = len(lr) // 35
+    step = math.ceil(len(lr) / parts)
+    for first in range(0, len(lr), step):
+        chunk = np.zeros_like(ring)
+        members = order[first : first + step]
+        chunk[lr[members], lc[members]] = True
+        assert ndimage.label(chunk, structure=EIGHT)[1] == 1
+
+
+def test_first_scan_ring_splits_into_quarter_arcs() -> None:
+    spec = GridSpec.centered(20.0, 0.1)
+    grid = OccupancyGrid(spec, MapperConfig.for_profile("paper"))
+    angles = np.linspace(-np.pi, np.pi, 720)
+    grid.integrate(RangeScan.from_readings(angles, np.full(720, np.inf), 30.0), Pose(0.0, 0.0))
+    found = detect_frontiers(grid.states(), spec, FrontierConfig.for_profile("paper"), (0.0, 0.0))
+    total = int(frontier_cells(grid.states(), spec, 0.0).sum())
+    assert sum(f.size_cells for f in found) == total
+    assert len(found) == total // 35
+    for front in found:
+        assert math.hypot(*front.goal_xy) == pytest.approx(3.0, abs=0.15)
+        assert math.hypot(*front.centroid_xy) == pytest.approx(3.0, abs=0.6)
+    bearings = sorted(math.atan2(f.goal_xy[1], f.goal_xy[0]) for f in found)
+    gaps = np.diff([*bearings, bearings[0] + 2 * math.pi])
+    assert np.all(gaps > 2 * math.pi / len(found) * 0.7)  # spread round the ring

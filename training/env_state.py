@@ -1,0 +1,194 @@
+"""The state behind ``FrontierSelectionEnv``: the running episode and the current decision.
+
+Kept apart from the gymnasium adapter so that the evaluator and tests can read it, and so
+each piece of the step (observe, plan, move) is a small function.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from flightstack.core.errors import NoPathFound
+from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.frontiers import detect_frontiers
+from flightstack.exploration.observation import Observation, encode
+from flightstack.mapping import OccupancyGrid
+from flightstack.planning import astar, path_length_cells, traversable_mask
+from sim_hil.world import World
+from training.profiles import EnvConfig
+
+FloatArray = npt.NDArray[np.float64]
+Cell = tuple[int, int]
+
+_FOUR = ndimage.generate_binary_structure(2, 1)
+_EIGHT = ndimage.generate_binary_structure(2, 2)
+
+
+@dataclass
+class Episode:
+    """Mutable state of one episode.
+
+    Attributes:
+        world: The forest.
+        grid: The occupancy map being built.
+        pose: The drone's pose, ENU, m.
+        seed: The episode seed (world, start and noise derive from it).
+        rng: Sensor-noise generator.
+        steps: Decisions taken (failed ones included).
+        failed_steps: Decisions that did not move the drone.
+        path_m: Total planned path length so far, m.
+        trajectory: Every planned path point so far (x, y), m, from the start.
+        coverage: (path_m, known fraction) after each scan.
+        failed: Goal cells that failed since the last move.
+        true_occupied: The world rasterised on the grid, computed on demand.
+    """
+
+    world: World
+    grid: OccupancyGrid
+    pose: Pose
+    seed: int
+    rng: np.random.Generator
+    steps: int = 0
+    failed_steps: int = 0
+    path_m: float = 0.0
+    trajectory: list[tuple[float, float]] = field(default_factory=list)
+    coverage: list[tuple[float, float]] = field(default_factory=list)
+    failed: set[Cell] = field(default_factory=set)
+    true_occupied: npt.NDArray[np.bool_] | None = None
+
+    def __post_init__(self) -> None:
+        """Start the trajectory at the start pose."""
+        if not self.trajectory:
+            self.trajectory.append((self.pose.x, self.pose.y))
+
+    def move_to(self, goal_xy: tuple[float, float], points: FloatArray, length_m: float) -> None:
+        """Teleport to ``goal_xy`` (yaw 0, height kept) after flying ``points``."""
+        self.pose = Pose(float(goal_xy[0]), float(goal_xy[1]), self.pose.z, 0.0)
+        self.trajectory.extend((float(x), float(y)) for x, y in points[1:])
+        self.path_m += length_m
+        self.steps += 1
+        self.failed.clear()
+
+    def record_coverage(self, known_fraction: float) -> None:
+        """Append (distance so far, known fraction) to the coverage curve."""
+        self.coverage.append((self.path_m, float(known_fraction)))
+
+
+@dataclass(frozen=True, eq=False)
+class Decision:
+    """What the agent decides on after a scan.
+
+    Attributes:
+        states: (rows, cols) int8 map.
+        traversable: (rows, cols) bool planner mask from the robot's cell.
+        labels: (rows, cols) int32 connected components of ``traversable``.
+        robot_cell: The robot's (row, col), clipped into the grid.
+        candidates: The frontiers offered (all detected ones in ``paper``).
+        reachable: (len(candidates),) bool, the planner can reach the goal.
+        observation: The encoder's output for ``candidates``.
+        action_mask: (K,) bool, the slots the agent may choose.
+    """
+
+    states: npt.NDArray[np.int8]
+    traversable: npt.NDArray[np.bool_]
+    labels: npt.NDArray[np.int32]
+    robot_cell: Cell
+    candidates: list[Frontier]
+    reachable: npt.NDArray[np.bool_]
+    observation: Observation
+    action_mask: npt.NDArray[np.bool_]
+
+    @property
+    def index(self) -> npt.NDArray[np.int64]:
+        """(K,) candidate index of each slot, -1 for padding."""
+        return self.observation.frontier_index
+
+    @property
+    def any_reachable(self) -> bool:
+        """True while some candidate can be reached."""
+        return bool(self.reachable.any())
+
+    def is_reachable(self, cell: Cell) -> bool:
+        """True when ``cell`` is in the robot's traversable component."""
+        lab = self.labels[cell]
+        return bool(lab > 0 and lab == self.labels[self.robot_cell])
+
+
+def robot_cell(spec: GridSpec, pose: Pose) -> Cell:
+    """The pose's (row, col), clipped into the grid (the reference's start may sit on the edge)."""
+    r, c = spec.cell_of(pose.x, pose.y)
+    return (min(max(r, 0), spec.rows - 1), min(max(c, 0), spec.cols - 1))
+
+
+def observe(ep: Episode, cfg: EnvConfig) -> Decision:
+    """Build the decision for the current map: mask, components, frontiers, observation."""
+    states = ep.grid.states()
+    spec = ep.grid.spec
+    rc = robot_cell(spec, ep.pose)
+    trav = traversable_mask(states, spec, cfg.planner, rc)
+    structure = _EIGHT if cfg.planner.allow_corner_cutting else _FOUR
+    labels, _ = ndimage.label(trav, structure=structure)
+    robot_label = labels[rc]
+    robot_xy = spec.center_of(*rc) if cfg.mask_unreachable else None
+    found = detect_frontiers(states, spec, cfg.frontier, robot_xy=robot_xy, traversable=trav)
+    goals = np.array([f.goal_cell for f in found], dtype=np.int64).reshape(-1, 2)
+    reach = (labels[goals[:, 0], goals[:, 1]] == robot_label) & (robot_label > 0)
+    if cfg.mask_unreachable:
+        found = [f for f, ok in zip(found, reach, strict=True) if ok]
+        reach = np.ones(len(found), dtype=np.bool_)
+    obs = encode(states, spec, found, ep.pose, cfg.observation)
+    mask = np.asarray(obs.mask, dtype=np.bool_).copy()
+    return Decision(states, trav, labels, rc, found, reach, obs, mask)
+
+
+def plan_move(dec: Decision, ep: Episode, goal: Frontier, cfg: EnvConfig) -> tuple[FloatArray, float]:
+    """Plan from the robot to ``goal``: the path's points (n, 2) and its length, m.
+
+    Raises:
+        NoPathFound: The goal is the robot's own cell or not in its component.
+    """
+    cell = (int(goal.goal_cell[0]), int(goal.goal_cell[1]))
+    if cell == dec.robot_cell or not dec.is_reachable(cell):
+        raise NoPathFound(f"frontier goal {cell} cannot be reached from {dec.robot_cell}")
+    cells = astar(
+        dec.traversable,
+        dec.robot_cell,
+        cell,
+        uniform_cost=cfg.planner.uniform_cost,
+        allow_corner_cutting=cfg.planner.allow_corner_cutting,
+    )
+    return path_points(cells, ep.grid.spec, cfg)
+
+
+def path_points(
+    cells: npt.NDArray[np.int64], spec: GridSpec, cfg: EnvConfig
+) -> tuple[FloatArray, float]:
+    """World points (n, 2) of a cell path and its length as the profile counts it, m."""
+    x, y = spec.cell_to_world(cells[:, 0], cells[:, 1])
+    length_cells = path_length_cells(cells)
+    if not cfg.count_first_segment and cells.shape[0] > 1:
+        # The reference drops the start cell from the path (reference_spec.md 5.3).
+        length_cells -= math.hypot(*(cells[1] - cells[0]))
+    return np.stack([x, y], axis=1), length_cells * spec.resolution_m
+
+
+def true_occupancy(world: World, spec: GridSpec) -> npt.NDArray[np.bool_]:
+    """The poles rasterised on ``spec``: cells whose centre lies inside a pole (bool)."""
+    out = np.zeros(spec.shape, dtype=np.bool_)
+    res, rad = spec.resolution_m, world.pole_radius_m
+    reach = math.ceil(rad / res) + 1
+    for px, py in world.poles_xy:
+        r0, c0 = spec.cell_of(float(px), float(py))
+        rs = np.arange(max(r0 - reach, 0), min(r0 + reach + 1, spec.rows))
+        cs = np.arange(max(c0 - reach, 0), min(c0 + reach + 1, spec.cols))
+        if rs.size == 0 or cs.size == 0:
+            continue
+        xs, ys = spec.cell_to_world(rs[:, None], cs[None, :])
+        inside = (xs - px) ** 2 + (ys - py) ** 2 <= rad * rad
+        out[np.ix_(rs, cs)] |= inside
+    return out

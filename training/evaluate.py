@@ -1,0 +1,308 @@
+"""Paired evaluation of frontier selectors: the paper's Table 3 and Fig. 10-11.
+
+Usage::
+
+    python -m training.evaluate --methods all --profile paper --densities low,medium,high \\
+        --episodes 100 --seed 0 --workers 2 --out runs/eval_paper [--model model.onnx]
+
+Paired design: episode ``k`` of density ``d`` runs on the world and start of seed
+``episode_seed(S, d, k)``, a function of the base seed, the density and ``k`` only, so every
+method sees exactly the same worlds (inside ``training.seeds.EVALUATION``). Each episode is
+one process-pool task (``--workers``) or one Ray task (``--ray ADDRESS``, optional extra).
+
+Outputs in ``--out``: ``episodes.csv`` (one row per method x episode), ``summary.json``
+(``{density: {method: {mean, std, n, ci95, ratio_to_nearest, p_vs_nearest}}}``, metres),
+``summary.md`` (Table 3 layout, the paper's numbers beside ours for ``--profile paper``),
+``curves.json`` (explored fraction against distance per episode), ``trajectories.json``
+(episode 0 of each density, every method) and the PNG figures of ``training.eval_plots``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from tqdm import tqdm
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.profiles import DENSITIES, check_density, check_profile
+from flightstack.exploration.selectors import SELECTOR_NAMES, make_selector
+from training import eval_plots
+from training.env import FrontierSelectionEnv
+from training.eval_stats import (
+    EpisodeRow,
+    method_order,
+    paired_vs_nearest,
+    summarise,
+    summary_markdown,
+    write_episodes_csv,
+)
+
+HEURISTICS: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
+_EVAL_START, _EVAL_SIZE = 0, 100_000
+_STRIDE: Final[int] = 7_919  # a prime coprime to _EVAL_SIZE: episodes of a density never collide
+
+
+def episode_seed(base_seed: int, density: str, episode: int) -> int:
+    """The world seed of episode ``episode`` of ``density``: same for every method."""
+    offset = int(np.random.SeedSequence([base_seed, DENSITIES.index(density)]).generate_state(1)[0])
+    return _EVAL_START + (offset + episode * _STRIDE) % _EVAL_SIZE
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """One method on one seeded episode."""
+
+    method: str
+    density: str
+    episode: int
+    seed: int
+    profile: str
+    max_steps: int | None = None
+    model_path: str | None = None
+    record_trajectory: bool = False
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """The result of one task: its CSV row, coverage curve and (maybe) its trajectory."""
+
+    row: EpisodeRow
+    curve: tuple[list[float], list[float]]
+    trajectory: list[tuple[float, float]] | None = None
+    world: dict[str, Any] | None = None
+
+
+@functools.lru_cache(maxsize=4)
+def _env(profile: str, max_steps: int | None) -> FrontierSelectionEnv:
+    return FrontierSelectionEnv(profile=profile, max_steps=max_steps)
+
+
+def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
+    """Run ``task.method`` for one episode on ``env`` (reset with ``task.seed``)."""
+    kwargs = {"model_path": task.model_path} if task.method == "policy" else {}
+    selector = make_selector(task.method, **kwargs)
+    rng = np.random.default_rng([task.seed, 2])
+    start = time.perf_counter()
+    env.reset(seed=task.seed, options={"density": task.density})
+    terminated, truncated = not env.has_reachable_frontier, False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.run_selector(selector, rng)
+    ep = env.episode
+    row = EpisodeRow(
+        method=task.method,
+        density=task.density,
+        episode=task.episode,
+        seed=task.seed,
+        n_poles=ep.world.n_poles,
+        path_length_m=ep.path_m,
+        steps=ep.steps,
+        failed_steps=ep.failed_steps,
+        known_fraction=ep.coverage[-1][1],
+        terminated=terminated,
+        truncated=truncated,
+        wall_s=time.perf_counter() - start,
+    )
+    curve = ([c[0] for c in ep.coverage], [c[1] for c in ep.coverage])
+    if not task.record_trajectory:
+        return EpisodeOutcome(row, curve)
+    world = {
+        "poles": ep.world.poles_xy.tolist(),
+        "pole_radius_m": ep.world.pole_radius_m,
+        "arena_side_m": ep.world.arena_side_m,
+        "start": [ep.world.start.x, ep.world.start.y],
+    }
+    return EpisodeOutcome(row, curve, list(ep.trajectory), world)
+
+
+def run_task(task: EvalTask) -> EpisodeOutcome:
+    """Worker entry point: one task on this process's cached env."""
+    return run_episode(_env(task.profile, task.max_steps), task)
+
+
+def make_tasks(
+    methods: Sequence[str],
+    densities: Sequence[str],
+    episodes: int,
+    base_seed: int,
+    profile: str,
+    **extra: Any,
+) -> list[EvalTask]:
+    """Every (density, episode, method) task, episode-major so partial runs stay paired."""
+    return [
+        EvalTask(m, d, k, episode_seed(base_seed, d, k), profile, record_trajectory=k == 0, **extra)
+        for d in densities
+        for k in range(episodes)
+        for m in methods
+    ]
+
+
+def run_local(
+    tasks: Sequence[EvalTask], workers: int, timeout_s: float, progress: bool = True
+) -> list[EpisodeOutcome]:
+    """Run the tasks in this process (``workers <= 1``) or a spawn-based process pool."""
+    bar = tqdm(total=len(tasks), desc="episodes", disable=not progress, file=sys.stderr)
+    out: list[EpisodeOutcome] = []
+    if workers <= 1:
+        for t in tasks:
+            out.append(run_task(t))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(run_task, t) for t in tasks]
+            for fut in as_completed(futures, timeout=timeout_s):
+                out.append(fut.result())
+                bar.update()
+    bar.close()
+    return out
+
+
+def run_ray(
+    tasks: Sequence[EvalTask], address: str, timeout_s: float, progress: bool = True
+) -> list[EpisodeOutcome]:
+    """Fan the tasks out over a Ray cluster (``address`` ``local`` starts a local one)."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ConfigError(
+            "--ray needs the optional 'ray' extra: pip install 'forest-explorer[ray]'"
+        ) from e
+    ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
+    remote = ray.remote(run_task)
+    pending = [remote.remote(t) for t in tasks]
+    out: list[EpisodeOutcome] = []
+    deadline = time.monotonic() + timeout_s
+    with tqdm(total=len(tasks), desc="episodes", disable=not progress, file=sys.stderr) as bar:
+        while pending:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{len(pending)} Ray tasks still running after {timeout_s} s")
+            done, pending = ray.wait(pending, num_returns=1, timeout=min(left, 60.0))
+            out.extend(ray.get(done, timeout=60.0))
+            bar.update(len(done))
+    return out
+
+
+def _best_method(summary: dict[str, dict[str, dict[str, Any]]]) -> str | None:
+    """The method (not Nearest, not the omniscient reference) with the lowest mean."""
+    means: dict[str, list[float]] = {}
+    for methods in summary.values():
+        for m, e in methods.items():
+            means.setdefault(m, []).append(e["mean"])
+    ranked = sorted(
+        (float(np.mean(v)), m) for m, v in means.items() if m not in ("nearest", "omniscient")
+    )
+    return ranked[0][1] if ranked else None
+
+
+def _trajectories(outcomes: Iterable[EpisodeOutcome]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for o in outcomes:
+        if o.trajectory is None or o.world is None:
+            continue
+        rec = out.setdefault(o.row.density, {**o.world, "paths": {}, "lengths": {}})
+        rec["paths"][o.row.method] = o.trajectory
+        rec["lengths"][o.row.method] = o.row.path_length_m
+    return out
+
+
+def _curves(outcomes: Iterable[EpisodeOutcome]) -> dict[str, dict[str, list[Any]]]:
+    out: dict[str, dict[str, list[Any]]] = {}
+    for o in sorted(outcomes, key=lambda o: o.row.episode):
+        out.setdefault(o.row.density, {}).setdefault(o.row.method, []).append(list(o.curve))
+    return out
+
+
+def write_outputs(
+    outcomes: Sequence[EpisodeOutcome], out_dir: Path, profile: str, plots: bool = True
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """Write every output file; returns the summary."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = [o.row for o in outcomes]
+    write_episodes_csv(out_dir / "episodes.csv", rows)
+    summary = summarise(rows)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    md = summary_markdown(summary, paired_vs_nearest(rows), profile=profile)
+    (out_dir / "summary.md").write_text(md, encoding="utf-8")
+    curves = _curves(outcomes)
+    trajectories = _trajectories(outcomes)
+    (out_dir / "curves.json").write_text(json.dumps(curves), encoding="utf-8")
+    (out_dir / "trajectories.json").write_text(json.dumps(trajectories), encoding="utf-8")
+    if plots:
+        eval_plots.plot_path_length_bars(summary, out_dir / "path_length_bars.png")
+        eval_plots.plot_coverage(curves, out_dir / "coverage_vs_distance.png")
+        best = _best_method(summary)
+        shown = [m for m in (best, "nearest") if m is not None]
+        eval_plots.plot_trajectories(trajectories, shown, out_dir / "trajectories.png")
+    return summary
+
+
+def _methods(text: str, model: str | None) -> list[str]:
+    if text == "all":
+        names = list(HEURISTICS) + (["policy"] if model else [])
+    else:
+        names = [m.strip() for m in text.split(",") if m.strip()]
+    for m in names:
+        if m not in SELECTOR_NAMES:
+            raise ConfigError(f"unknown method {m!r}; expected 'all' or some of {SELECTOR_NAMES}")
+    if "policy" in names and not model:
+        raise ConfigError("method 'policy' needs --model PATH")
+    return method_order(dict.fromkeys(names))
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("--methods", default="all", help="comma list of methods, or 'all'")
+    p.add_argument("--profile", default="default", help="paper | default | arena")
+    p.add_argument("--densities", default="low,medium,high")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per density")
+    p.add_argument("--seed", type=int, default=0, help="base seed of the paired worlds")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in-process)")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--model", default=None, help="ONNX model for the 'policy' method")
+    p.add_argument("--max-steps", type=int, default=None, help="step cap (profile's if omitted)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="Ray cluster address or 'local'")
+    p.add_argument("--timeout-s", type=float, default=6 * 3600.0, help="wall-clock cap, s")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = print) -> int:
+    """Run the evaluation described by ``argv``; returns the exit status."""
+    args = parse_args(argv)
+    profile = check_profile(args.profile)
+    densities = [check_density(d.strip()) for d in args.densities.split(",") if d.strip()]
+    methods = _methods(args.methods, args.model)
+    if args.episodes < 1:
+        raise ConfigError("--episodes must be >= 1")
+    tasks = make_tasks(
+        methods, densities, args.episodes, args.seed, profile,
+        max_steps=args.max_steps, model_path=args.model,
+    )
+    start = time.perf_counter()
+    if args.ray:
+        outcomes = run_ray(tasks, args.ray, args.timeout_s, not args.no_progress)
+    else:
+        outcomes = run_local(tasks, args.workers, args.timeout_s, not args.no_progress)
+    wall = time.perf_counter() - start
+    write_outputs(outcomes, args.out, profile, plots=not args.no_plots)
+    printer((args.out / "summary.md").read_text(encoding="utf-8"))
+    printer(f"{len(tasks)} episodes ({len(methods)} methods x {len(densities)} densities x "
+            f"{args.episodes}) in {wall:.1f} s wall on {args.workers} workers; wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

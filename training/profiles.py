@@ -1,0 +1,134 @@
+"""Environment configuration per profile: one frozen ``EnvConfig`` gathers every component's.
+
+A profile is data, not a fork of code (DESIGN.md): ``EnvConfig.for_profile(name)`` takes each
+component's own ``for_profile`` and adds the environment's rules.
+
+* ``paper`` reproduces the reference's training and evaluation loop (reference_spec.md 5):
+  unreachable frontiers are shown to the agent, choosing one costs -1 and leaves the drone
+  where it is; the path length omits the first segment (5.3); the mapper fuses each stop's
+  scan three times (its ``fusions_per_scan``, the "3 identical-pose scans" of 2.7, which
+  makes obstacles permanent as in the reference).
+* ``default`` is our corrected loop: frontiers the planner cannot reach are masked out
+  before the agent sees them, the whole path is counted.
+* ``arena`` is the 5x5 m real-flight arena (1 m range), otherwise as ``default``.
+
+Every profile: one lidar scan per stop, the reward ``-L / (sqrt(2) S)`` with ``L`` the planned
+path length and ``S`` the arena side, both in metres (the paper's Eq. 2), a step cap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from flightstack.core.errors import ConfigError
+from flightstack.core.profiles import check_profile
+from flightstack.exploration.frontiers import FrontierConfig
+from flightstack.exploration.observation import ObservationSpec
+from flightstack.mapping import MapperConfig
+from flightstack.planning import PlannerConfig
+from sim_hil.sensors import LidarConfig
+from sim_hil.world import WorldProfile
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines the frontier-selection environment.
+
+    Attributes:
+        profile: ``paper``, ``default`` or ``arena``.
+        world: How worlds are drawn (arena side, poles, start rules).
+        lidar: The simulated 360° lidar.
+        mapper: The occupancy-grid update.
+        frontier: Frontier detection.
+        planner: Inflation and cost model of the path planner.
+        observation: The encoder's spec (map size S, max frontiers K).
+        resolution_m: Map cell side, m.
+        max_steps: Step cap (truncation); every decision counts, failed ones too.
+        mask_unreachable: Hide frontiers the planner cannot reach (``default``); if False
+            (``paper``) they are offered and cost ``unreachable_penalty``.
+        unreachable_penalty: Reward for choosing an unreachable frontier (no move).
+        invalid_action_penalty: Reward for choosing a padded or masked slot (no move).
+        count_first_segment: Count the path segment leaving the start cell; the reference
+            drops it (reference_spec.md 5.3).
+        scans_per_stop: Lidar scans taken (each with fresh noise) at every stop.
+        max_reset_attempts: Worlds tried at reset until one offers a reachable frontier.
+    """
+
+    profile: str
+    world: WorldProfile
+    lidar: LidarConfig
+    mapper: MapperConfig
+    frontier: FrontierConfig
+    planner: PlannerConfig
+    observation: ObservationSpec
+    resolution_m: float = 0.1
+    max_steps: int = 300
+    mask_unreachable: bool = True
+    unreachable_penalty: float = -1.0
+    invalid_action_penalty: float = -1.0
+    count_first_segment: bool = True
+    scans_per_stop: int = 1
+    max_reset_attempts: int = 20
+
+    def __post_init__(self) -> None:
+        """Validate the environment's own fields."""
+        check_profile(self.profile)
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
+            raise ConfigError(f"EnvConfig.resolution_m must be > 0, got {self.resolution_m}")
+        if self.max_steps < 1:
+            raise ConfigError(f"EnvConfig.max_steps must be >= 1, got {self.max_steps}")
+        if self.scans_per_stop < 1 or self.max_reset_attempts < 1:
+            raise ConfigError("EnvConfig.scans_per_stop and max_reset_attempts must be >= 1")
+        for name in ("unreachable_penalty", "invalid_action_penalty"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"EnvConfig.{name} must be finite")
+
+    @property
+    def max_frontiers(self) -> int:
+        """K, the number of action slots."""
+        return int(self.observation.max_frontiers)
+
+    @property
+    def reward_scale_m(self) -> float:
+        """The normaliser sqrt(2) * S of Eq. 2, m (S = arena side)."""
+        return math.sqrt(2.0) * self.world.arena_side_m
+
+    @property
+    def sensor_range_m(self) -> float:
+        """The effective mapping range, m (the mapper's clip if any, else the lidar's)."""
+        clip = self.mapper.max_range_m
+        return min(clip, self.lidar.max_range_m) if clip is not None else self.lidar.max_range_m
+
+    @classmethod
+    def for_profile(cls, name: str = "default", **overrides: Any) -> EnvConfig:
+        """The configuration of a profile, with optional field overrides.
+
+        Args:
+            name: ``paper``, ``default`` or ``arena``.
+            **overrides: ``EnvConfig`` fields to replace (e.g. ``max_steps=50``).
+
+        Returns:
+            The validated configuration.
+
+        Raises:
+            ConfigError: Unknown profile or bad field.
+        """
+        profile = check_profile(name)
+        base = cls(
+            profile=profile,
+            world=WorldProfile.for_profile(profile),
+            lidar=LidarConfig.for_profile(profile),
+            mapper=MapperConfig.for_profile(profile),
+            frontier=FrontierConfig.for_profile(profile),
+            planner=PlannerConfig.for_profile(profile),
+            observation=ObservationSpec(),
+            mask_unreachable=profile != "paper",
+            count_first_segment=profile != "paper",
+        )
+        try:
+            return dataclasses.replace(base, **overrides)
+        except TypeError as e:
+            raise ConfigError(f"bad EnvConfig override: {e}") from e

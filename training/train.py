@@ -1,0 +1,339 @@
+"""Train the frontier policy with sb3-contrib MaskablePPO.
+
+Usage::
+
+    python -m training.train --profile default --steps 200000 --envs 2 --seed 0 \\
+        --out runs/NAME [--resume] [--policy attention|concat] [--device cpu|cuda] \\
+        [--density low|medium|high|mixed] [--threads T] [--env real|toy]
+
+Writes into ``--out``: ``run_config.json`` (provenance), TensorBoard and CSV logs under
+``logs/``, the rolling checkpoint and fp16 weights, ``best.zip`` + ``best_eval.json`` (see
+``training.callbacks``) and ``summary.json`` with the measured throughput (env steps per
+second, PPO updates included) and the extrapolated wall time of 200k steps.
+
+Envs: ``SubprocVecEnv`` for ``--envs`` > 1 (``DummyVecEnv`` for one: a worker process
+would only add IPC), wrapped in ``VecMonitor``. Every training episode is reset with a seed
+from ``training.seeds.TRAINING``; validation uses the fixed ``VALIDATION`` seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import os
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import torch
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
+
+from flightstack.core.errors import ConfigError
+from flightstack.exploration.observation import ObservationSpec
+from training import callbacks as cb
+from training.config import DENSITY_CHOICES, PpoConfig, TrainConfig
+from training.policies.policy import FrontierPolicy, parameter_table
+from training.policies.toy_env import NearestFrontierToyEnv
+from training.seeds import TrainingSeedWrapper, validation_seeds
+
+#: The paper's training budget, for the extrapolated wall time.
+REFERENCE_STEPS = 200_000
+
+
+def say(message: str) -> None:
+    """CLI output (this module's ``main`` is a command-line entry point)."""
+    print(message, flush=True)  # noqa: T201
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu`` or ``cuda``, refusing ``cuda`` where torch cannot see a GPU.
+
+    Raises:
+        ConfigError: ``cuda`` requested but unavailable.
+    """
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(
+            "--device cuda requested but torch.cuda.is_available() is False "
+            f"(torch {torch.__version__}, CUDA build {torch.version.cuda}); use --device cpu"
+        )
+    return torch.device(name)
+
+
+def make_env(kind: str, profile: str, density: str, toy_size: int = 200) -> gym.Env[Any, Any]:
+    """One frontier-selection env: ``FrontierSelection-v0`` (``real``) or the stand-in (``toy``).
+
+    Args:
+        kind: ``real`` or ``toy``.
+        profile: Env profile (``real`` only).
+        density: ``low``, ``medium``, ``high`` or ``mixed`` (per episode; ``real`` only).
+        toy_size: Map side of the toy env, cells.
+
+    Returns:
+        The env (not seeded; seed it through ``reset``).
+    """
+    if kind == "toy":
+        return NearestFrontierToyEnv(size=toy_size)
+    from training.env import FrontierSelectionEnv  # heavy; only when asked for
+
+    return FrontierSelectionEnv(profile=profile, density=density)
+
+
+def obs_spec_of(env: gym.Env[Any, Any]) -> ObservationSpec:
+    """The ``ObservationSpec`` an env encodes with (``config.observation`` or ``obs_spec``).
+
+    Raises:
+        ConfigError: The env exposes no spec.
+    """
+    inner = env.unwrapped
+    config = getattr(inner, "config", None)
+    for candidate in (getattr(config, "observation", None), getattr(inner, "obs_spec", None)):
+        if isinstance(candidate, ObservationSpec):
+            return candidate
+    raise ConfigError(f"{type(inner).__name__} exposes no ObservationSpec")
+
+
+def git_revision(timeout_s: float = 5.0) -> str:
+    """``git rev-parse HEAD`` of the source tree (+ ``-dirty``), or ``unknown``."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=timeout_s, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root, capture_output=True, text=True, timeout=timeout_s, check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("-dirty" if status else "")
+
+
+def _training_env(cfg: TrainConfig, index: int, epoch: int) -> gym.Env[Any, Any]:
+    env = make_env(cfg.env_kind, cfg.profile, cfg.density, cfg.toy_size)
+    return TrainingSeedWrapper(env, cfg.seed, index, epoch)
+
+
+def build_vec_env(cfg: TrainConfig, epoch: int) -> VecEnv:
+    """The vectorised, monitored training envs."""
+    fns: list[Callable[[], gym.Env[Any, Any]]] = [
+        functools.partial(_training_env, cfg, i, epoch) for i in range(cfg.n_envs)
+    ]
+    venv: VecEnv = SubprocVecEnv(fns) if cfg.n_envs > 1 else DummyVecEnv(fns)
+    return VecMonitor(venv, filename=str(cfg.out_dir / "monitor.csv"))
+
+
+class ValidationEnv:
+    """The in-process validation env, built on first use (with ``mixed``, the env draws
+    each validation seed's density from the seed itself, so every run sees the same worlds)."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        self._cfg = cfg
+        self.seeds = validation_seeds(cfg.eval_episodes)
+        self._env: gym.Env[Any, Any] | None = None
+
+    def for_seed(self, _seed: int) -> gym.Env[Any, Any]:
+        """The env to run a validation seed in."""
+        if self._env is None:
+            cfg = self._cfg
+            self._env = make_env(cfg.env_kind, cfg.profile, cfg.density, cfg.toy_size)
+        return self._env
+
+    def close(self) -> None:
+        """Close the env if it was built."""
+        if self._env is not None:
+            self._env.close()
+
+
+def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskablePPO:
+    """A fresh MaskablePPO with the frontier policy and the run's PPO settings."""
+    return MaskablePPO(
+        FrontierPolicy,
+        venv,
+        policy_kwargs={"variant": cfg.variant},
+        seed=cfg.seed,
+        device=device,
+        verbose=0,
+        **cfg.ppo.to_kwargs(),
+    )
+
+
+def resume_step(run_dir: Path) -> int:
+    """Step count of the run's last checkpoint (0 when there is none)."""
+    meta = run_dir / cb.LAST_META
+    return int(json.loads(meta.read_text())["num_timesteps"]) if meta.exists() else 0
+
+
+def load_for_resume(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskablePPO:
+    """Continue from ``last.zip``, or from the fp16 weights (fresh optimizer) without it.
+
+    Raises:
+        ConfigError: Nothing to resume from in the run directory.
+    """
+    last = cfg.out_dir / cb.LAST_ZIP
+    if last.exists():
+        model = MaskablePPO.load(last, env=venv, device=device)
+        say(f"resuming from {last} at {model.num_timesteps} steps")
+        return model
+    weights = cfg.out_dir / cb.LAST_FP16
+    if not weights.exists():
+        raise ConfigError(f"--resume: neither {last} nor {weights} exists")
+    model = new_model(cfg, venv, device)
+    cb.load_fp16_weights(model, weights)
+    model.num_timesteps = resume_step(cfg.out_dir)
+    say(f"resuming from {weights} (fresh optimizer state) at {model.num_timesteps} steps")
+    return model
+
+
+def write_run_config(cfg: TrainConfig, model: MaskablePPO) -> None:
+    """``run_config.json``: everything ``training.export`` writes into the ONNX metadata."""
+    probe = make_env(cfg.env_kind, cfg.profile, cfg.density, cfg.toy_size)
+    spec = obs_spec_of(probe)
+    record = {
+        "train": cfg.to_json_dict(),
+        "ppo": cfg.ppo.to_kwargs(),
+        "env": {"kind": cfg.env_kind, "profile": cfg.profile, "density": cfg.density,
+                "class": type(probe.unwrapped).__name__},
+        "obs_spec": json.loads(spec.to_json()),
+        "obs_spec_fingerprint": spec.fingerprint(),
+        "policy": {
+            "class": f"{FrontierPolicy.__module__}.{FrontierPolicy.__qualname__}",
+            "variant": cfg.variant,
+            "parameters": parameter_table(model.policy)[-1][1],
+        },
+        "git_revision": git_revision(),
+        "versions": {"torch": torch.__version__},
+    }
+    probe.close()
+    cb.write_json_atomic(cfg.out_dir / "run_config.json", record)
+
+
+def _summary(cfg: TrainConfig, meter: cb.ThroughputCallback, validation: cb.ValidationCallback | None) -> dict[str, Any]:
+    eval_s = validation.eval_wall_s if validation is not None else 0.0
+    figures = meter.figures(exclude_s=eval_s)
+    rate = figures["steps_per_s"]
+    return {
+        **figures,
+        "validation_wall_s": eval_s,
+        "extrapolated_200k_h": REFERENCE_STEPS / rate / 3600.0 if rate > 0 else math.inf,
+        "n_envs": cfg.n_envs,
+        "threads": cfg.threads,
+        "device": cfg.device,
+        "env_kind": cfg.env_kind,
+        "variant": cfg.variant,
+        "best_validation_return": validation.best_return if validation is not None else None,
+        "last_validation": validation.last.to_json_dict() if validation and validation.last else None,
+    }
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    """Run (or resume) one training run and return its summary (also in ``summary.json``).
+
+    Args:
+        cfg: The run settings.
+
+    Returns:
+        The summary: steps, wall time, steps per second (updates included), validation.
+    """
+    device = resolve_device(cfg.device)
+    torch.set_num_threads(cfg.threads)
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    epoch = resume_step(cfg.out_dir) if cfg.resume else 0
+    venv = build_vec_env(cfg, epoch)
+    model = load_for_resume(cfg, venv, device) if cfg.resume else new_model(cfg, venv, device)
+    model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
+    write_run_config(cfg, model)
+    for name, count in parameter_table(model.policy):
+        say(f"  {name:<40s} {count:>10,d}")
+    meter = cb.ThroughputCallback()
+    callbacks: list[Any] = [meter, cb.CheckpointCallback(cfg.out_dir, cfg.checkpoint_every)]
+    validation_envs = ValidationEnv(cfg)
+    validation = None
+    if cfg.eval_every > 0:
+        validation = cb.ValidationCallback(
+            cfg.out_dir, validation_envs.for_seed, validation_envs.seeds, cfg.eval_every
+        )
+        callbacks.append(validation)
+    remaining = max(cfg.total_steps - model.num_timesteps, 0)
+    try:
+        model.learn(
+            remaining,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=not cfg.resume,
+            progress_bar=cfg.progress_bar,
+        )
+        if validation is not None and (validation.last is None or validation.last.num_timesteps != model.num_timesteps):
+            validation.run_validation()
+    finally:
+        venv.close()
+        validation_envs.close()
+    summary = _summary(cfg, meter, validation)
+    cb.write_json_atomic(cfg.out_dir / "summary.json", summary)
+    return summary
+
+
+def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
+    """Parse the command line into a ``TrainConfig``."""
+    parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n")[0])
+    parser.add_argument("--profile", default="default", choices=("paper", "default", "arena"))
+    parser.add_argument("--steps", type=int, default=200_000, help="total env steps")
+    parser.add_argument("--envs", type=int, default=1, help="vectorised envs")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="run directory, e.g. runs/NAME")
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--policy", default="attention", choices=("attention", "concat"))
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--density", default="mixed", choices=DENSITY_CHOICES)
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
+    parser.add_argument("--env", default="real", choices=("real", "toy"), help="toy: stand-in env")
+    parser.add_argument("--toy-size", type=int, default=200, help="map side of the toy env")
+    parser.add_argument("--checkpoint-every", type=int, default=4096)
+    parser.add_argument("--eval-every", type=int, default=10_240, help="0 disables validation")
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = parser.parse_args(argv)
+    return TrainConfig(
+        out_dir=args.out,
+        profile=args.profile,
+        total_steps=args.steps,
+        n_envs=args.envs,
+        seed=args.seed,
+        variant=args.policy,
+        device=args.device,
+        density=args.density,
+        threads=args.threads,
+        env_kind=args.env,
+        toy_size=args.toy_size,
+        checkpoint_every=args.checkpoint_every,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        resume=args.resume,
+        progress_bar=not args.no_progress,
+        ppo=PpoConfig.for_profile(args.profile),
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    cfg = parse_args(argv)
+    start = time.perf_counter()
+    summary = train(cfg)
+    say(
+        f"{int(summary['steps'])} steps in {summary['wall_s']:.1f} s: "
+        f"{summary['steps_per_s']:.2f} env steps/s including PPO updates "
+        f"({summary['steps_per_s_excluding_validation']:.2f} without validation); "
+        f"200k steps would take {summary['extrapolated_200k_h']:.2f} h"
+    )
+    say(f"summary: {cfg.out_dir / 'summary.json'} (total {time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
