@@ -44,7 +44,7 @@ def _pin_one_core() -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     try:
-        import numba  # noqa: PLC0415
+        import numba
 
         numba.set_num_threads(1)
     except (ImportError, ValueError):
@@ -84,8 +84,10 @@ def _timeit(fn: Callable[[], object], repeats: int) -> dict[str, float]:
         t0 = time.perf_counter()
         fn()
         samples[i] = (time.perf_counter() - t0) * 1e3
-    return {"p50": round(float(np.percentile(samples, 50)), 4),
-            "p99": round(float(np.percentile(samples, 99)), 4)}
+    return {
+        "p50": round(float(np.percentile(samples, 50)), 4),
+        "p99": round(float(np.percentile(samples, 99)), 4),
+    }
 
 
 def _corner_cells(trav: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
@@ -110,7 +112,7 @@ def bench_size(cells: int, repeats: int, seed: int = 3) -> dict[str, Any]:
     frontiers = detect_frontiers(states, spec, fcfg, robot_xy=pose.xy, traversable=trav)
     obs_spec = ObservationSpec()
     # Corner to corner within the robot's connected free space.
-    from scipy import ndimage  # noqa: PLC0415
+    from scipy import ndimage
 
     labels, _ = ndimage.label(trav, structure=np.ones((3, 3)))
     component = labels == labels[start]
@@ -119,10 +121,12 @@ def bench_size(cells: int, repeats: int, seed: int = 3) -> dict[str, Any]:
     out: dict[str, Any] = {
         "integrate_ms": _timeit(lambda: scratch.integrate(scan, pose), repeats),
         "traversable_ms": _timeit(
-            lambda: traversable_mask(states, spec, pcfg, start_cell=start), repeats),
+            lambda: traversable_mask(states, spec, pcfg, start_cell=start), repeats
+        ),
         "frontiers_ms": _timeit(
             lambda: detect_frontiers(states, spec, fcfg, robot_xy=pose.xy, traversable=trav),
-            repeats),
+            repeats,
+        ),
         "encode_ms": _timeit(lambda: encode(states, spec, frontiers, pose, obs_spec), repeats),
         "plan_ms": _timeit(lambda: astar(trav, a, b), max(10, repeats // 4)),
         "known_fraction": round(grid.known_fraction(), 3),
@@ -144,17 +148,23 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
         return 0
     small, large = result["200"], result["1000"]
-    print(f"{'stage':<16}{'200 p50':>10}{'200 p99':>10}{'1000 p50':>11}{'1000 p99':>11}"
-          f"{'ratio':>8}{'target200':>11}")
+    print(
+        f"{'stage':<16}{'200 p50':>10}{'200 p99':>10}{'1000 p50':>11}{'1000 p99':>11}"
+        f"{'ratio':>8}{'target200':>11}"
+    )
     for key in ("integrate_ms", "traversable_ms", "frontiers_ms", "encode_ms", "plan_ms"):
         ratio = large[key]["p50"] / max(small[key]["p50"], 1e-9)
         target = TARGETS_200_MS.get(key)
-        print(f"{key:<16}{small[key]['p50']:>10.3f}{small[key]['p99']:>10.3f}"
-              f"{large[key]['p50']:>11.3f}{large[key]['p99']:>11.3f}{ratio:>8.1f}"
-              f"{'' if target is None else f'<= {target}':>11}")
-    print(f"map: known {small['known_fraction']:.2f} / {large['known_fraction']:.2f}, "
-          f"frontiers {small['frontiers']} / {large['frontiers']}, "
-          f"plan cells {small['plan_cells']} / {large['plan_cells']}")
+        print(
+            f"{key:<16}{small[key]['p50']:>10.3f}{small[key]['p99']:>10.3f}"
+            f"{large[key]['p50']:>11.3f}{large[key]['p99']:>11.3f}{ratio:>8.1f}"
+            f"{'' if target is None else f'<= {target}':>11}"
+        )
+    print(
+        f"map: known {small['known_fraction']:.2f} / {large['known_fraction']:.2f}, "
+        f"frontiers {small['frontiers']} / {large['frontiers']}, "
+        f"plan cells {small['plan_cells']} / {large['plan_cells']}"
+    )
     return 0
 
 

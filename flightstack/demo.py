@@ -74,9 +74,9 @@ def _path_length_m(cells: np.ndarray, spec: GridSpec) -> float:
     return float(np.hypot(steps[:, 0], steps[:, 1]).sum() * spec.resolution_m)
 
 
-def run_demo(profile: str, density: str, seed: int, max_steps: int = 400) -> tuple[
-    DemoResult, OccupancyGrid, list[Frontier], Any
-]:
+def run_demo(
+    profile: str, density: str, seed: int, max_steps: int = 400
+) -> tuple[DemoResult, OccupancyGrid, list[Frontier], Any]:
     """Explore one seeded world greedily until no reachable frontier is left.
 
     Args:
@@ -109,8 +109,13 @@ def run_demo(profile: str, density: str, seed: int, max_steps: int = 400) -> tup
         if not frontiers:
             break
         goal = frontiers[_nearest(frontiers, pose)]
-        cells = astar(trav, start, goal.goal_cell, uniform_cost=pcfg.uniform_cost,
-                      allow_corner_cutting=pcfg.allow_corner_cutting)
+        cells = astar(
+            trav,
+            start,
+            goal.goal_cell,
+            uniform_cost=pcfg.uniform_cost,
+            allow_corner_cutting=pcfg.allow_corner_cutting,
+        )
         if len(cells) < 2:
             blocked_goals.add(goal.goal_cell)
             continue
@@ -123,26 +128,37 @@ def run_demo(profile: str, density: str, seed: int, max_steps: int = 400) -> tup
     return result, grid, frontiers, world
 
 
-def save_png(path: Path, grid: OccupancyGrid, result: DemoResult, frontiers: list[Frontier],
-             world: Any, title: str) -> None:
+def save_png(
+    path: Path,
+    grid: OccupancyGrid,
+    result: DemoResult,
+    frontiers: list[Frontier],
+    world: Any,
+    title: str,
+) -> None:
     """Write the final map with the trajectory, the remaining frontiers and the true poles."""
-    import matplotlib  # noqa: PLC0415  (plotting is optional at flight time)
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     spec = grid.spec
     states = grid.states()
-    image = np.full(states.shape + (3,), 0.55)
+    image = np.full((*states.shape, 3), 0.55)
     image[states == 0] = (1.0, 1.0, 1.0)
     image[states == 1] = (0.1, 0.1, 0.1)
-    extent = (spec.origin_x, spec.origin_x + spec.width_m, spec.origin_y,
-              spec.origin_y + spec.height_m)
+    extent = (
+        spec.origin_x,
+        spec.origin_x + spec.width_m,
+        spec.origin_y,
+        spec.origin_y + spec.height_m,
+    )
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.imshow(image, origin="lower", extent=extent, interpolation="nearest")
     for px, py in world.poles_xy:
-        ax.add_patch(plt.Circle((px, py), world.pole_radius_m, fill=False, color="tab:green",
-                                lw=0.8))
+        ax.add_patch(
+            plt.Circle((px, py), world.pole_radius_m, fill=False, color="tab:green", lw=0.8)
+        )
     traj = np.asarray(result.trajectory)
     ax.plot(traj[:, 0], traj[:, 1], "-o", color="tab:red", ms=3, lw=1.2, label="trajectory")
     if frontiers:
@@ -167,23 +183,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=int, default=400)
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     args = parser.parse_args(argv)
-    result, grid, frontiers, world = run_demo(args.profile, args.density, args.seed,
-                                              args.max_steps)
+    result, grid, frontiers, world = run_demo(args.profile, args.density, args.seed, args.max_steps)
     args.out.mkdir(parents=True, exist_ok=True)
-    title = (f"{args.profile}/{args.density} seed {args.seed}: {result.steps} steps, "
-             f"{result.path_length_m:.1f} m, known {100 * result.known_fraction:.1f}%")
+    title = (
+        f"{args.profile}/{args.density} seed {args.seed}: {result.steps} steps, "
+        f"{result.path_length_m:.1f} m, known {100 * result.known_fraction:.1f}%"
+    )
     save_png(args.out / "demo.png", grid, result, frontiers, world, title)
     summary = {
-        "profile": args.profile, "density": args.density, "seed": args.seed,
-        "steps": result.steps, "path_length_m": round(result.path_length_m, 3),
+        "profile": args.profile,
+        "density": args.density,
+        "seed": args.seed,
+        "steps": result.steps,
+        "path_length_m": round(result.path_length_m, 3),
         "known_fraction": round(result.known_fraction, 4),
-        "frontiers_left": len(frontiers), "wall_s": round(result.wall_s, 3),
+        "frontiers_left": len(frontiers),
+        "wall_s": round(result.wall_s, 3),
         "trajectory": [[round(x, 3), round(y, 3)] for x, y in result.trajectory],
     }
     (args.out / "demo.json").write_text(json.dumps(summary, indent=1))
-    print(f"steps {result.steps}  path length {result.path_length_m:.2f} m  "
-          f"known {100 * result.known_fraction:.2f}%  frontiers left {len(frontiers)}  "
-          f"wall {result.wall_s:.2f} s  -> {args.out / 'demo.png'}")
+    print(
+        f"steps {result.steps}  path length {result.path_length_m:.2f} m  "
+        f"known {100 * result.known_fraction:.2f}%  frontiers left {len(frontiers)}  "
+        f"wall {result.wall_s:.2f} s  -> {args.out / 'demo.png'}"
+    )
     return 0
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Final, TypeVar
+from typing import Any, Final, TypeVar, cast
 
 from flightstack.core.types import FloatArray
 
@@ -36,7 +36,7 @@ try:  # numba is a core dependency; fall back to plain Python if it is missing o
     from numba import njit as _njit
 
     def _compile(func: F) -> F:
-        return _njit(cache=True, nogil=True)(func)  # type: ignore[no-any-return]
+        return cast(F, _njit(cache=True, nogil=True)(func))
 
 except ImportError:  # pragma: no cover - exercised only without numba
 
@@ -52,6 +52,8 @@ EVENT_NONE: Final[int] = 0
 EVENT_POLE: Final[int] = 1
 EVENT_GROUND: Final[int] = 2
 _COS_60: Final[float] = 0.5
+_I_ZONE: Final[float] = 1.0  # rad/s: rate errors beyond this are not integrated
+_I_LIMIT: Final[float] = 0.2  # rad: clamp of each rate-error integral
 _GROUND_FRICTION_RATE: Final[float] = 25.0  # 1/s, horizontal speed decay while on the ground
 
 
@@ -91,9 +93,7 @@ def _mix(
 
 
 @_compile
-def _attitude_rates(
-    s: FloatArray, p: FloatArray, c: FloatArray
-) -> tuple[float, float, float]:
+def _attitude_rates(s: FloatArray, p: FloatArray, c: FloatArray) -> tuple[float, float, float]:
     """Desired body rates from the attitude error (P on Z-Y-X Euler angles)."""
     qx, qy, qz, qw = s[6], s[7], s[8], s[9]
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -125,10 +125,13 @@ def _motor_commands(
         ctl[1] = 0.0
         ctl[2] = 0.0
     else:
-        lim = 0.5
-        ctl[0] = _clamp_c(ctl[0] + ep * dt, -lim, lim)
-        ctl[1] = _clamp_c(ctl[1] + eq * dt, -lim, lim)
-        ctl[2] = _clamp_c(ctl[2] + er * dt, -lim, lim)
+        # Conditional integration (anti-windup): only near the setpoint, clamped.
+        if abs(ep) < _I_ZONE:
+            ctl[0] = _clamp_c(ctl[0] + ep * dt, -_I_LIMIT, _I_LIMIT)
+        if abs(eq) < _I_ZONE:
+            ctl[1] = _clamp_c(ctl[1] + eq * dt, -_I_LIMIT, _I_LIMIT)
+        if abs(er) < _I_ZONE:
+            ctl[2] = _clamp_c(ctl[2] + er * dt, -_I_LIMIT, _I_LIMIT)
     ixx, iyy, izz = p[2], p[3], p[4]
     wp, wq, wr = s[10], s[11], s[12]
     # Torques: inertia * (P + I on rate error) plus the gyroscopic term w x Iw.
@@ -211,7 +214,7 @@ def _ground_contact(s: FloatArray, p: FloatArray) -> float:
     if was_on_ground:
         return 0.0
     if tilt_cos < _COS_60 and speed > 0.5:
-        return max(speed, p[13] + 1e-6)  # landing on its side counts as a crash
+        return max(speed, float(p[13]) + 1e-6)  # landing on its side counts as a crash
     return impact
 
 

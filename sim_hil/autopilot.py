@@ -26,14 +26,39 @@ Frames: ENU world, metres, radians, seconds. Internals live in ``autopilot_core.
 
 from __future__ import annotations
 
+import math
+
+from sim_hil import autopilot_phases as _phases
 from sim_hil.autopilot_core import (
+    SEV_CRITICAL,
+    SEV_ERROR,
+    SEV_INFO,
     AutopilotConfig,
     AutopilotCore,
     AutopilotKind,
     LandedState,
     Mode,
+    Target,
+    TargetKind,
     VehicleSnapshot,
 )
+from sim_hil.autopilot_rules import ARMABLE as _ARMABLE
+from sim_hil.autopilot_rules import CF_SHUTDOWN_S as _CF_SHUTDOWN_S
+from sim_hil.autopilot_rules import HL_BLOCKED as _HL_BLOCKED
+from sim_hil.autopilot_rules import MODES as _MODES
+from sim_hil.autopilot_rules import NEEDS_POSITION as _NEEDS_POSITION
+from sim_hil.autopilot_rules import PREFIX as _PREFIX
+from sim_hil.autopilot_rules import SUPERVISORS as _SUPERVISORS
+from sim_hil.autopilot_rules import Priority as _Priority
+from sim_hil.battery import Battery
+from sim_hil.dynamics import (
+    MOTORS_OFF,
+    AttitudeCommand,
+    CollisionEvent,
+    RigidBodyState,
+    VehicleParams,
+)
+from sim_hil.flight_control import MinJerkSegment
 from sim_hil.params import CommandResult, ParamStore
 
 __all__ = [
@@ -107,10 +132,14 @@ class Autopilot(AutopilotCore):
         return CommandResult.ok()
 
     def disarm(self, force: bool = False) -> CommandResult:
-        """Disarm; in the air only with ``force`` (the vehicle then falls)."""
+        """Disarm; MAVLink vehicles in the air only with ``force`` (the vehicle then falls).
+
+        The Crazyflie's supervisor disarms whenever asked, flying or not.
+        """
         if not self._armed:
             return CommandResult.ok()
-        if not force and self._landed is not LandedState.ON_GROUND:
+        flying = self._landed is not LandedState.ON_GROUND
+        if not force and flying and self.kind is not AutopilotKind.CRAZYFLIE:
             return self._refuse("Disarm refused: vehicle is flying (use force)")
         self._disarm("Disarming motors" + (" (forced)" if force else ""))
         return CommandResult.ok()
@@ -121,7 +150,7 @@ class Autopilot(AutopilotCore):
             return self._refuse(f"Mode {mode.value} not available on {self.kind.value}")
         if mode is self._mode:
             return CommandResult.ok()
-        if mode in _NEEDS_POSITION and not self._est.position_valid:
+        if mode in _NEEDS_POSITION and not self.estimator.position_valid(self._now_s):
             return self._refuse(f"Mode change to {mode.value} failed: requires position")
         if mode is Mode.OFFBOARD and not self._stream_ok():
             return self._refuse("Switching to OFFBOARD rejected: no offboard signal")
@@ -201,6 +230,7 @@ class Autopilot(AutopilotCore):
         if self.kind is AutopilotKind.PX4:
             self._mode = Mode.HOLD
         self._fly_segment(goal, yaw, dur)
+        self._takeoff_height = None  # a take-off in progress ends once airborne
         return CommandResult.ok()
 
     def hl_stop(self) -> CommandResult:
@@ -248,8 +278,18 @@ class Autopilot(AutopilotCore):
         if hold_z_m is not None and not math.isfinite(hold_z_m):
             return
         e = self._est
-        t = Target(TargetKind.VELOCITY, e.x, e.y, e.z, self._target_yaw(), vx, vy, vz,
-                   yaw_rate_rad_s, hold_z_m)
+        t = Target(
+            TargetKind.VELOCITY,
+            e.x,
+            e.y,
+            e.z,
+            self._target_yaw(),
+            vx,
+            vy,
+            vz,
+            yaw_rate_rad_s,
+            hold_z_m,
+        )
         self._velocity_last_s = self._now_s
         self._on_stream(t)
 
@@ -288,6 +328,7 @@ class Autopilot(AutopilotCore):
         t = now if timestamp_s is None or not now - 1.0 <= timestamp_s <= now else timestamp_s
         yaw = yaw_rad if yaw_rad is not None and math.isfinite(yaw_rad) else None
         self.estimator.correct(x, y, z, t, yaw)
+        self._est = self.estimator.estimate(now)
         self._version += 1
 
     def set_home(self, x: float, y: float, z: float) -> None:
@@ -329,22 +370,27 @@ class Autopilot(AutopilotCore):
         self.estimator.predict(self._now_s, v_odom, state.yaw)
         self._est = self.estimator.estimate(self._now_s)
         self._version += 1
-        self._battery_checks(dt_s)
+        _phases.battery_checks(self, dt_s)
         touchdown = self._update_landed(state, dt_s)
-        if self._crashed or not self._armed:
+        if self._motors_must_stop():
             return MOTORS_OFF
         if touchdown:
-            self._on_touchdown()
+            _phases.on_touchdown(self)
         _SUPERVISORS[self.kind](self)
-        self._auto_disarm()
-        if not self._armed:
+        _phases.auto_disarm(self)
+        if self._motors_must_stop():
             return MOTORS_OFF
-        self._update_takeoff()
+        _phases.update_takeoff(self)
         if self._landed is LandedState.ON_GROUND and self._hold_on_ground():
             return self._run_target_idle()
         return self._run_target(self._est, dt_s)
 
+    def _motors_must_stop(self) -> bool:
+        return self._crashed or not self._armed
+
     def _run_target_idle(self) -> AttitudeCommand:
+        if self._target.kind is TargetKind.OFF:
+            return MOTORS_OFF
         saved = self._target
         self._target = Target(TargetKind.IDLE)
         cmd = self._run_target(self._est, 0.0)
@@ -364,74 +410,98 @@ class Autopilot(AutopilotCore):
             wants_up = t.vz > 0.05 or (t.hold_z is not None and t.hold_z > self._est.z + 0.05)
         return not wants_up
 
-    def _battery_checks(self, dt_s: float) -> None:
-        old, new = self._update_battery_level(dt_s)
-        if new == old:
-            return
-        b = self.battery
-        text = f"Battery {new}: {b.voltage_v:.2f} V, used {b.consumed_mah:.0f} mAh"
-        self._say(SEV_CRITICAL if new == LEVEL_CRITICAL else SEV_WARNING, text)
-        if not self._armed or self._landed is LandedState.ON_GROUND:
-            return
-        action = 0
-        if self.kind is AutopilotKind.ARDUCOPTER:
-            key = "BATT_FS_CRT_ACT" if new == LEVEL_CRITICAL else "BATT_FS_LOW_ACT"
-            action = {1: 1, 2: 2}.get(int(self.params.get(key)), 0)
-        elif self.kind is AutopilotKind.PX4 and new == LEVEL_CRITICAL:
-            action = {2: 1, 3: 2}.get(int(self.params.get("COM_LOW_BAT_ACT")), 0)
-        if action == 1 and self._mode is not Mode.LAND:
-            self._say(SEV_CRITICAL, "Battery failsafe: landing")
-            self._enter_mode(Mode.LAND)
-        elif action == 2 and self._mode not in (Mode.RTL, Mode.LAND):
-            self._say(SEV_CRITICAL, "Battery failsafe: returning home")
-            self._enter_mode(Mode.RTL)
+    # ------------------------------------------------------------------------ helpers
+    def _refuse(self, reason: str) -> CommandResult:
+        # Say each distinct refusal at most every 2 s: clients retry at stream rates.
+        if self._now_s - self._refusal_said_s >= 2.0 or not self._statustext:
+            self._refusal_said_s = self._now_s
+            self._say(SEV_ERROR, reason)
+        return CommandResult.refused(reason)
 
-    def _on_touchdown(self) -> None:
-        self._landed_at_s = self._now_s
-        self._say(SEV_INFO, "Landed")
+    def _disarm(self, text: str) -> None:
+        self._armed = False
+        self._target = Target(TargetKind.OFF)
+        self._priority = _Priority.NONE
+        self._hl_landing = False
+        self._takeoff_height = None
+        self._failsafe_since_s = None
+        self._rtl_returning = False
+        if self._landed is not LandedState.ON_GROUND and self._ground_s > 0.0:
+            self._landed = LandedState.ON_GROUND
+        self._say(SEV_INFO, text)
+
+    def _stream_ok(self) -> bool:
+        last = self._stream_last_s
+        if self.kind is not AutopilotKind.PX4:
+            return last is not None
+        return last is not None and self._now_s - last <= self.params.get_float("COM_OF_LOSS_T")
+
+    def _ground_target(self) -> Target:
+        """Armed on the ground: idle motors (a Crazyflie's motors stay off until commanded)."""
         if self.kind is AutopilotKind.CRAZYFLIE:
-            if self._hl_landing or self._priority is _Priority.HIGH_LEVEL:
-                self._target = Target(TargetKind.OFF)
-                self._priority = _Priority.NONE
-                self._hl_landing = False
-            return
-        if self._mode in (Mode.LAND, Mode.RTL):
-            self._rtl_returning = False
-            if self.kind is AutopilotKind.ARDUCOPTER:
-                self._disarm("Disarming: landed")
-            else:
-                self._target = Target(TargetKind.IDLE)
+            return Target(TargetKind.OFF)
+        return Target(TargetKind.IDLE, yaw=self._est.yaw)
 
-    def _auto_disarm(self) -> None:
-        if self._landed is not LandedState.ON_GROUND or self.kind is AutopilotKind.CRAZYFLIE:
-            return
+    def _fly_segment(self, goal: tuple[float, float, float], yaw: float, dur: float) -> None:
+        e = self._est
+        seg = MinJerkSegment((e.x, e.y, e.z), goal, self._target_yaw(), yaw, self._now_s, dur)
+        self._target = Target(TargetKind.TRAJECTORY, *goal, yaw=yaw, segment=seg)
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            self._priority = _Priority.HIGH_LEVEL
+            self._hl_landing = False
+            self._stream_target = None
+
+    def _takeoff_allowed(self) -> CommandResult:
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            if self._priority is _Priority.STREAM:
+                return self._refuse(_HL_BLOCKED)
+            return self._auto_arm()
+        if not self._armed:
+            return self._refuse("Takeoff refused: vehicle not armed")
+        if self._landed is not LandedState.ON_GROUND:
+            return self._refuse("Takeoff refused: already flying")
+        if self.kind is AutopilotKind.ARDUCOPTER and self._mode is not Mode.GUIDED:
+            return self._refuse(f"Takeoff refused: mode {self._mode.value}, needs GUIDED")
+        if not self.estimator.position_valid(self._now_s):
+            return self._refuse("Takeoff refused: requires position")
+        return CommandResult.ok()
+
+    def _auto_arm(self) -> CommandResult:
+        """The brushed Crazyflie 2.1 arms itself on the first flight command."""
+        return self.arm() if not self._armed else CommandResult.ok()
+
+    def _on_stream(self, target: Target) -> None:
         now = self._now_s
-        if self.kind is AutopilotKind.ARDUCOPTER:
-            delay = self.params.get_float("DISARM_DELAY")
-            since = max(self._armed_at_s, self._landed_at_s or 0.0)
-            if delay > 0.0 and now - since >= delay:
-                self._disarm("Disarming motors: auto disarm")
-            return
-        if self._landed_at_s is not None:
-            delay = self.params.get_float("COM_DISARM_LAND")
-            if delay >= 0.0 and now - self._landed_at_s >= delay:
-                self._disarm("Disarmed by landing")
-        else:
-            delay = self.params.get_float("COM_DISARM_PRFLT")
-            if delay > 0.0 and now - self._armed_at_s >= delay:
-                self._disarm("Disarmed: no takeoff")
-
-    def _update_takeoff(self) -> None:
-        h = self._takeoff_height
-        if h is None or self._landed is not LandedState.TAKING_OFF:
-            if self._landed is LandedState.TAKING_OFF and h is None and self._air_s > 0.1:
-                self._landed = LandedState.IN_AIR
-            self._takeoff_height = None if self._landed is not LandedState.TAKING_OFF else h
-            return
-        t = self._target
-        overridden = t.kind is not TargetKind.TRAJECTORY
-        done = t.segment is not None and t.segment.sample(self._now_s).done
-        if (overridden and self._air_s > 0.1) or (done and self._est.z >= 0.9 * h):
-            self._landed = LandedState.IN_AIR
+        self._stream_last_s = now
+        self._stream_target = target
+        if self.kind is AutopilotKind.CRAZYFLIE:
+            if not self._auto_arm().accepted:
+                return
+            self._priority = _Priority.STREAM
+            self._watchdog_ref_s = now
+            self._hl_landing = False
             self._takeoff_height = None
-            self._say(SEV_INFO, "Takeoff complete")
+            self._target = target
+        elif self.kind is AutopilotKind.ARDUCOPTER:
+            if self._mode is Mode.GUIDED and self._armed:
+                self._target = target
+        elif self._mode is Mode.OFFBOARD and self._armed:
+            self._target = target
+
+    def _enter_mode(self, mode: Mode) -> None:
+        _phases.enter_mode(self, mode)
+
+    def _start_descent(self, x: float, y: float) -> None:
+        _phases.start_descent(self, x, y)
+
+    def _start_rtl(self) -> None:
+        _phases.start_rtl(self)
+
+    def _on_reset_estimation(self, _name: str, value: float | int) -> None:
+        if value:
+            e = self._est
+            self.estimator.reset(e.x, e.y, e.z)
+
+    def _on_emergency_stop_param(self, _name: str, value: float | int) -> None:
+        if value:
+            self.stop_motors()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.frames import wrap_angle
@@ -124,7 +124,7 @@ class AutopilotConfig:
 
     control_rate_hz: float = 100.0
     initial_mode: Mode | None = None
-    estimator: EstimatorConfig = EstimatorConfig()
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     max_level_tilt_rad: float = math.radians(25.0)
     landed_debounce_s: float = 0.3
     idle_thrust_fraction: float = 0.05
@@ -171,6 +171,7 @@ class Target:
     hold_z: float | None = None
     segment: MinJerkSegment | None = None
     speed_m_s: float = 0.5
+    brake: bool = False  # a zero-velocity target that becomes a position hold once stopped
 
 
 def default_params(kind: AutopilotKind, vehicle: VehicleParams) -> ParamStore:
@@ -319,7 +320,7 @@ class AutopilotCore:
 
     def snapshot(self) -> VehicleSnapshot:
         """Everything a server needs for telemetry (cached until something changes)."""
-        key = (self._now_s, self._version)
+        key = (self._now_s, self._version + self.params.version)
         if self._snapshot is not None and key == self._snap_key:
             return self._snapshot
         est, st, b = self._est, self._state, self.battery
@@ -402,15 +403,31 @@ class AutopilotCore:
         lim = self._limits()
         if t.kind is TargetKind.POSITION:
             return ctl.position(est, (t.x, t.y, t.z), t.yaw, lim, dt_s, (t.vx, t.vy, t.vz))
+        if t.kind is TargetKind.VELOCITY and t.brake and math.hypot(est.vx, est.vy) < 0.05:
+            t.kind, t.x, t.y = TargetKind.POSITION, est.x, est.y
+            t.z = est.z if t.hold_z is None else t.hold_z
         if t.kind is TargetKind.VELOCITY:
             vz = t.vz if t.hold_z is None else ctl.gains.pos_kp_z * (t.hold_z - est.z) + t.vz
             return ctl.velocity(est, (t.vx, t.vy, vz), t.yaw, lim, dt_s)
         if t.kind is TargetKind.TRAJECTORY and t.segment is not None:
             smp = t.segment.sample(self._now_s)
-            free = Limits(lim.speed_xy_m_s * 2.0, lim.speed_up_m_s * 2.0, lim.speed_down_m_s * 2.0,
-                          100.0, lim.tilt_rad)
-            return ctl.position(est, smp.position, smp.yaw_rad, free, dt_s, smp.velocity,
-                                smp.acceleration, smp.yaw_rate_rad_s)
+            free = Limits(
+                lim.speed_xy_m_s * 2.0,
+                lim.speed_up_m_s * 2.0,
+                lim.speed_down_m_s * 2.0,
+                100.0,
+                lim.tilt_rad,
+            )
+            return ctl.position(
+                est,
+                smp.position,
+                smp.yaw_rad,
+                free,
+                dt_s,
+                smp.velocity,
+                smp.acceleration,
+                smp.yaw_rate_rad_s,
+            )
         if t.kind is TargetKind.LEVEL:
             return ctl.level(est, t.z, t.yaw_rate or 0.0, dt_s, lim)
         return self._descend(est, t, lim, dt_s)
@@ -449,11 +466,10 @@ class AutopilotCore:
         return Limits(v_xy, v_z, v_z, 4.0, tilt)
 
     def _hold_here(self) -> Target:
-        """A position target at the estimate's stopping point."""
+        """Brake to a stop (shaped deceleration), then hold that position and height."""
         e = self._est
-        lead = 0.25  # s: roughly where the vehicle comes to rest when braking
-        return Target(TargetKind.POSITION, e.x + e.vx * lead, e.y + e.vy * lead,
-                      max(e.z + e.vz * lead, 0.0), self._target_yaw())
+        yaw = self._target_yaw()
+        return Target(TargetKind.VELOCITY, e.x, e.y, e.z, yaw, hold_z=e.z, brake=True)
 
     def _target_yaw(self) -> float:
         t = self._target

@@ -136,6 +136,8 @@ class Battery:
         self._extra_sag_v = 0.0
         self._extra_r_ohm = 0.0
         self._voltage_v = self.open_circuit_v
+        self._thrust_scale = 1.0
+        self._update_thrust_scale()
 
     @property
     def open_circuit_v(self) -> float:
@@ -175,8 +177,11 @@ class Battery:
     @property
     def thrust_scale(self) -> float:
         """Factor on the motors' rated maximum thrust at the present voltage (0..1.2)."""
+        return self._thrust_scale
+
+    def _update_thrust_scale(self) -> None:
         ref = self.config.cells * self.config.thrust_reference_cell_v
-        return min(max(self._voltage_v / ref, 0.0) ** 2, 1.2)
+        self._thrust_scale = min(max(self._voltage_v / ref, 0.0) ** 2, 1.2)
 
     def set_faults(self, extra_sag_v: float = 0.0, extra_resistance_ohm: float = 0.0) -> None:
         """Injected sag: a voltage drop and extra series resistance (fault injection)."""
@@ -196,6 +201,7 @@ class Battery:
         current = _current_for_power(max(power_w, 0.0), v_src, r)
         self._current_a = current
         self._voltage_v = max(v_src - current * r, 0.0)
+        self._update_thrust_scale()
         alpha = 1.0 - math.exp(-dt_s / cfg.polarization_time_constant_s)
         self._v_pol += (current * cfg.polarization_resistance_ohm - self._v_pol) * alpha
         drawn_ah = current * dt_s / 3600.0

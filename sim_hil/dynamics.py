@@ -47,6 +47,9 @@ from sim_hil._kernel import (
 from sim_hil.battery import BatteryConfig
 
 GRAVITY_M_S2: Final[float] = 9.80665
+_MAY_BE_ZERO: Final[frozenset[str]] = frozenset(
+    {"rot_drag_n_m_s", "rate_ki", "drag_xy_n_s_m", "drag_z_n_s_m"}
+)
 
 
 @dataclass(frozen=True)
@@ -107,11 +110,11 @@ class VehicleParams:
     def __post_init__(self) -> None:
         """Validate: every physical quantity finite and positive, thrust above weight."""
         for key, value in self.__dict__.items():
-            if isinstance(value, float) and not (math.isfinite(value) and value > 0.0):
-                if key in ("rot_drag_n_m_s", "rate_ki", "drag_xy_n_s_m", "drag_z_n_s_m"):
-                    if math.isfinite(value) and value >= 0.0:
-                        continue
-                raise ConfigError(f"vehicle {self.name}: {key} must be finite and > 0")
+            if not isinstance(value, float) or (math.isfinite(value) and value > 0.0):
+                continue
+            if key in _MAY_BE_ZERO and math.isfinite(value) and value == 0.0:
+                continue
+            raise ConfigError(f"vehicle {self.name}: {key} must be finite and > 0")
         if len(self.inertia_kg_m2) != 3 or min(self.inertia_kg_m2) <= 0.0:
             raise ConfigError(f"vehicle {self.name}: inertia_kg_m2 needs 3 positive moments")
         if 4.0 * self.max_thrust_per_motor_n <= self.mass_kg * GRAVITY_M_S2:
@@ -133,9 +136,9 @@ class VehicleParams:
 
     @property
     def power_coefficient(self) -> float:
-        """k in P_motors = k * sum(f_i^1.5), calibrated so hover draws ``hover_power_w``."""
+        """K in P_motors = k * sum(f_i^1.5), calibrated so hover draws ``hover_power_w``."""
         f_hover = self.weight_n / 4.0
-        return (self.hover_power_w - self.avionics_power_w) / (4.0 * f_hover**1.5)
+        return (self.hover_power_w - self.avionics_power_w) / (4.0 * math.pow(f_hover, 1.5))
 
     @classmethod
     def crazyflie(cls) -> VehicleParams:
@@ -186,9 +189,9 @@ class VehicleParams:
             max_rate_rp_rad_s=math.radians(360.0),
             max_rate_yaw_rad_s=math.radians(120.0),
             att_kp_rp=6.0,
-            att_kp_yaw=3.0,
+            att_kp_yaw=2.5,
             rate_kp_rp=14.0,
-            rate_kp_yaw=6.0,
+            rate_kp_yaw=10.0,
             rate_ki=10.0,
             hover_power_w=190.0,
             avionics_power_w=4.0,
@@ -339,6 +342,8 @@ class Multirotor:
         self._ctl = np.zeros(3)
         self._cmd = np.zeros(CMD_SIZE)
         self._out = np.zeros(OUT_SIZE)
+        self._last_command: AttitudeCommand | None = None
+        self._last_wind: tuple[float, float, float] | None = None
         self._steps = 0
         self.reset(start if start is not None else Pose(0.0, 0.0), start_in_air)
 
@@ -381,6 +386,10 @@ class Multirotor:
             s[13:17] = self.params.weight_n / 4.0
         self._ctl[:] = 0.0
 
+    def warm_up(self) -> None:
+        """Load (or compile) the machine code now rather than on the first step."""
+        advance_kernel(self._s, self._ctl, self._p, self._cmd, self._poles, 0, self._out)
+
     def advance(
         self,
         command: AttitudeCommand,
@@ -399,15 +408,19 @@ class Multirotor:
         Returns:
             The crash that happened during the interval, or None.
         """
-        n = int(math.floor(until_s / self.dt_s + 1e-6)) - self._steps
+        n = math.floor(until_s / self.dt_s + 1e-6) - self._steps
         if n <= 0:
             return None
         c = self._cmd
-        c[0], c[1], c[2] = command.roll_rad, command.pitch_rad, command.yaw_rad
-        c[3], c[4] = command.yaw_rate_rad_s, command.thrust_n
-        c[5] = 1.0 if command.yaw_rate_only else 0.0
-        c[6] = 1.0 if command.motors_on else 0.0
-        c[7], c[8], c[9] = wind_m_s
+        if command is not self._last_command:  # the command changes at the control rate only
+            self._last_command = command
+            c[0], c[1], c[2] = command.roll_rad, command.pitch_rad, command.yaw_rad
+            c[3], c[4] = command.yaw_rate_rad_s, command.thrust_n
+            c[5] = 1.0 if command.yaw_rate_only else 0.0
+            c[6] = 1.0 if command.motors_on else 0.0
+        if wind_m_s is not self._last_wind:
+            self._last_wind = wind_m_s
+            c[7], c[8], c[9] = wind_m_s
         c[10] = thrust_scale
         start_steps = self._steps
         code = advance_kernel(self._s, self._ctl, self._p, c, self._poles, n, self._out)

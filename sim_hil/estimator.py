@@ -7,7 +7,10 @@ ArduPilot's EKF do with an external position source:
   position integrates ``v_odom - b`` where ``b`` is the estimated velocity bias;
 * correct on every external position sample (mocap, extpos, ATT_POS_MOCAP) against the
   estimate *at the sample's time of validity* (a short history compensates the latency):
-  ``p += k_pos * innovation``, ``b -= k_bias * innovation * dt_since_previous_sample``.
+  ``p += (1 - exp(-L1 dt)) * innovation`` and ``b -= L2 * dt * innovation`` with ``dt`` the
+  time since the previous sample. The error dynamics are ``s^2 + L1 s + L2``: critically
+  damped at the defaults (L1 = 10 1/s, L2 = 25 1/s^2, both poles at -5 1/s), so a constant
+  odometry bias is learnt in about a second and leaves no steady position error.
 
 Attitude comes from the vehicle's own attitude estimate (taken as exact: the emulator's
 attitude loop needs it and real attitude estimates are good); yaw follows the external yaw
@@ -28,25 +31,24 @@ class EstimatorConfig:
     """Observer gains and validity.
 
     Attributes:
-        k_pos: Fraction of the innovation applied to the position per sample (0..1].
-        k_bias: Bias gain, 1/s (how fast the velocity bias converges).
+        pos_gain_1_s: Position correction bandwidth L1, 1/s.
+        bias_gain_1_s2: Velocity-bias gain L2, 1/s^2.
         timeout_s: The position stays valid this long after the last sample, s.
         history_s: Length of the latency-compensation history, s.
         max_innovation_m: Innovations larger than this reset the estimate to the sample
             (a re-initialisation, as after a long dropout), m.
     """
 
-    k_pos: float = 0.25
-    k_bias: float = 0.6
+    pos_gain_1_s: float = 10.0
+    bias_gain_1_s2: float = 25.0
     timeout_s: float = 1.0
     history_s: float = 0.5
     max_innovation_m: float = 1.0
 
     def __post_init__(self) -> None:
         """Validate the gains."""
-        if not 0.0 < self.k_pos <= 1.0:
-            raise ConfigError(f"estimator k_pos must be in (0, 1], got {self.k_pos}")
-        for key in ("k_bias", "timeout_s", "history_s", "max_innovation_m"):
+        keys = ("pos_gain_1_s", "bias_gain_1_s2", "timeout_s", "history_s", "max_innovation_m")
+        for key in keys:
             if not getattr(self, key) > 0.0:
                 raise ConfigError(f"estimator {key} must be > 0, got {getattr(self, key)}")
 
@@ -146,15 +148,17 @@ class Estimator:
             self.reset(x, y, z)
             self._initialised = True
         else:
-            gap = cfg.timeout_s if self._last_sample_s is None else time_s - self._last_sample_s
+            gap = 0.1 if self._last_sample_s is None else time_s - self._last_sample_s
             gap = min(max(gap, 0.0), 0.1)
+            k_pos = 1.0 - math.exp(-cfg.pos_gain_1_s * gap)
+            k_bias = cfg.bias_gain_1_s2 * gap
             for i in range(3):
-                self._p[i] += cfg.k_pos * innov[i]
-                self._b[i] -= cfg.k_bias * innov[i] * gap
+                self._p[i] += k_pos * innov[i]
+                self._b[i] -= k_bias * innov[i]
         if yaw_rad is not None:
             self._yaw_offset += 0.2 * _wrap(yaw_rad - self._yaw)
-        self._last_sample_s = time_s if self._last_sample_s is None else max(
-            self._last_sample_s, time_s
+        self._last_sample_s = (
+            time_s if self._last_sample_s is None else max(self._last_sample_s, time_s)
         )
 
     def estimate(self, now_s: float) -> Estimate:

@@ -242,7 +242,8 @@ class MinJerkSegment:
         vel = (d[0] * ds, d[1] * ds, d[2] * ds)
         acc = (d[0] * dds, d[1] * dds, d[2] * dds)
         yaw = self.start_yaw_rad + dyaw * s
-        return TrajectorySample(pos, vel, acc, yaw, dyaw * ds, tau >= 1.0)
+        done = t_s >= self.t0_s + T - 1e-9
+        return TrajectorySample(pos, vel, acc, yaw, dyaw * ds, done)
 
 
 def _limit_norm(x: float, y: float, limit: float) -> tuple[float, float]:

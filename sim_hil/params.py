@@ -139,6 +139,7 @@ class ParamStore:
         self._index: dict[str, int] = {}
         self._order: list[str] = []
         self._hooks: dict[str, list[ParamHook]] = {}
+        self.version = 0  # bumps on every change (lets readers cache what depends on values)
         for spec in specs:
             self.add(spec)
 
@@ -154,6 +155,7 @@ class ParamStore:
         self._values[spec.name] = _coerce(spec.type, float(spec.default))
         self._index[spec.name] = len(self._order)
         self._order.append(spec.name)
+        self.version += 1
 
     def names(self) -> tuple[str, ...]:
         """All names, in index order."""
@@ -209,6 +211,7 @@ class ParamStore:
             return CommandResult.refused(f"parameter {name}: {problem}")
         stored = _coerce(spec.type, float(value))
         self._values[name] = stored
+        self.version += 1
         for hook in self._hooks.get(name, ()):
             hook(name, stored)
         return CommandResult.ok()
@@ -216,6 +219,7 @@ class ParamStore:
     def force(self, name: str, value: float) -> None:
         """Write a value bypassing the read-only flag (the vehicle's own updates), no hooks."""
         self._values[name] = _coerce(self._specs[name].type, float(value))
+        self.version += 1
 
     def on_change(self, name: str, hook: ParamHook) -> None:
         """Call ``hook(name, value)`` after every accepted ``set`` of ``name``."""
@@ -235,10 +239,12 @@ class ParamStore:
 
 
 def _coerce(kind: ParamType, value: float) -> ParamValue:
-    return int(round(value)) if kind.is_integer else float(value)
+    return round(value) if kind.is_integer else float(value)
 
 
-def _f(name: str, default: float, doc: str, lo: float | None = None, hi: float | None = None) -> ParamSpec:
+def _f(
+    name: str, default: float, doc: str, lo: float | None = None, hi: float | None = None
+) -> ParamSpec:
     return ParamSpec(name, ParamType.FLOAT, default, False, lo, hi, doc)
 
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -53,7 +53,7 @@ from training.env_state import (
 )
 from training.profiles import EnvConfig
 
-ObsDict = dict[str, npt.NDArray[Any]]
+ObsDict = dict[str, Any]  # "map", "frontiers", "mask" arrays
 StepResult = tuple[ObsDict, float, bool, bool, dict[str, Any]]
 DENSITY_MIXED = "mixed"
 
@@ -78,7 +78,8 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         render_mode: None or ``"rgb_array"``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    # gymnasium declares ``metadata`` an instance attribute and reads it from the class.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(
         self,
@@ -141,13 +142,15 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
             density = DENSITIES[int(np.random.default_rng([ep_seed, 7]).integers(3))]
         given = opts.get("world")
         for attempt in range(self.config.max_reset_attempts):
-            world = given if isinstance(given, World) else self._draw_world(density, ep_seed, attempt)
+            world = (
+                given if isinstance(given, World) else self._draw_world(density, ep_seed, attempt)
+            )
             self._start(world, ep_seed)
             if self._decision.any_reachable or isinstance(given, World):
                 break
         return self._obs(), self._info()
 
-    def step(self, action: int | np.integer) -> StepResult:  # type: ignore[override]
+    def step(self, action: int | np.integer) -> StepResult:
         """Go to the frontier in slot ``action`` (see the module docstring for the rules)."""
         dec = self._decision
         a = int(action)
@@ -159,7 +162,7 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         """(K,) bool, True where the slot holds a choosable frontier (sb3-contrib)."""
         return self._decision.action_mask.copy()
 
-    def render(self) -> npt.NDArray[np.uint8] | None:  # type: ignore[override]
+    def render(self) -> npt.NDArray[np.uint8] | None:
         """A top view (rows = +y up): free white, occupied black, unknown grey, path red."""
         if self.render_mode != "rgb_array":
             return None
@@ -168,8 +171,8 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         img[states == 0] = 255
         img[states == 1] = 0
         pts = np.asarray(self.episode.trajectory, dtype=np.float64).reshape(-1, 2)
-        rows, cols = self.spec.world_to_cell(pts[:, 0], pts[:, 1])
-        inside = self.spec.contains_cell(rows, cols)
+        rows, cols = self.grid_spec.world_to_cell(pts[:, 0], pts[:, 1])
+        inside = self.grid_spec.contains_cell(rows, cols)
         img[rows[inside], cols[inside]] = (220, 30, 30)
         return np.ascontiguousarray(img[::-1])
 
@@ -194,8 +197,8 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         return self.episode.world
 
     @property
-    def spec(self) -> GridSpec:
-        """Geometry of the map."""
+    def grid_spec(self) -> GridSpec:
+        """Geometry of the map (``spec`` is gymnasium's ``EnvSpec``)."""
         return self.episode.grid.spec
 
     @property
@@ -235,7 +238,7 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         self._ctx_index = [i for i, f in enumerate(dec.candidates) if f.goal_cell not in ep.failed]
         return SelectionContext(
             states=dec.states,
-            spec=self.spec,
+            spec=self.grid_spec,
             frontiers=[dec.candidates[i] for i in self._ctx_index],
             pose=ep.pose,
             rng=rng,
@@ -294,8 +297,8 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
             )
         except NoPathFound:
             return self._no_move(self.config.unreachable_penalty, unreachable=True)
-        points, length_m = path_points(cells, self.spec, self.config)
-        ep.move_to(self.spec.center_of(*target), points, length_m)
+        points, length_m = path_points(cells, self.grid_spec, self.config)
+        ep.move_to(self.grid_spec.center_of(*target), points, length_m)
         self._scan_and_observe()
         reward = -length_m / self.config.reward_scale_m
         return self._obs(), reward, self._terminated(), self._truncated(), self._info(length_m)
@@ -303,8 +306,10 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
     # ------------------------------------------------------------------ internals
 
     def _draw_world(self, density: str, ep_seed: int, attempt: int) -> World:
-        seed = ep_seed if attempt == 0 else int(
-            np.random.default_rng([ep_seed, attempt]).integers(2**31 - 1)
+        seed = (
+            ep_seed
+            if attempt == 0
+            else int(np.random.default_rng([ep_seed, attempt]).integers(2**31 - 1))
         )
         return world_for_seed(self.config.world, density, seed)
 
@@ -322,7 +327,9 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         self._dec = observe(ep, self.config)
         ep.record_coverage(ep.grid.known_fraction())
 
-    def _no_move(self, penalty: float, *, invalid: bool = False, unreachable: bool = False) -> StepResult:
+    def _no_move(
+        self, penalty: float, *, invalid: bool = False, unreachable: bool = False
+    ) -> StepResult:
         ep = self.episode
         ep.steps += 1
         ep.failed_steps += 1
@@ -339,9 +346,10 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
 
     def _obs(self) -> ObsDict:
         dec = self._decision
+        # Fresh arrays every call: a no-move step must not alias the previous observation.
         return {
-            "map": dec.observation.map_u8,
-            "frontiers": dec.observation.features,
+            "map": dec.observation.map_u8.copy(),
+            "frontiers": dec.observation.features.copy(),
             "mask": dec.action_mask.astype(np.uint8),
         }
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage
 
 from flightstack.core.errors import NoPathFound
 from flightstack.core.types import Frontier, GridSpec, Pose
@@ -25,8 +25,47 @@ from training.profiles import EnvConfig
 FloatArray = npt.NDArray[np.float64]
 Cell = tuple[int, int]
 
-_FOUR = ndimage.generate_binary_structure(2, 1)
-_EIGHT = ndimage.generate_binary_structure(2, 2)
+_MOVES = np.array(
+    [[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [-1, 1], [1, -1], [1, 1]], dtype=np.int64
+)
+
+
+@numba.njit(cache=True, nogil=True)
+def _component(
+    trav: npt.NDArray[np.bool_], r0: int, c0: int, n_moves: int
+) -> npt.NDArray[np.bool_]:
+    """Cells of ``trav`` connected to (r0, c0) by the first ``n_moves`` moves (4 or 8)."""
+    rows, cols = trav.shape
+    seen = np.zeros((rows, cols), dtype=np.bool_)
+    if not trav[r0, c0]:
+        return seen
+    queue = np.empty(rows * cols, dtype=np.int64)
+    seen[r0, c0] = True
+    queue[0] = r0 * cols + c0
+    head, tail = 0, 1
+    while head < tail:
+        r, c = divmod(queue[head], cols)
+        head += 1
+        for k in range(n_moves):
+            nr, nc = r + _MOVES[k, 0], c + _MOVES[k, 1]
+            if 0 <= nr < rows and 0 <= nc < cols and trav[nr, nc] and not seen[nr, nc]:
+                seen[nr, nc] = True
+                queue[tail] = nr * cols + nc
+                tail += 1
+    return seen
+
+
+def reachable_component(
+    traversable: npt.NDArray[np.bool_], cell: Cell, corner_cutting: bool
+) -> npt.NDArray[np.bool_]:
+    """The traversable cells the planner can reach from ``cell`` (bool mask).
+
+    8-connected with corner cutting, else 4-connected: a diagonal move that cuts no blocked
+    corner always has a 4-connected detour, so the reachable sets are the same.
+    """
+    trav = np.ascontiguousarray(traversable, dtype=np.bool_)
+    result: npt.NDArray[np.bool_] = _component(trav, cell[0], cell[1], 8 if corner_cutting else 4)
+    return result
 
 
 @dataclass
@@ -86,7 +125,8 @@ class Decision:
     Attributes:
         states: (rows, cols) int8 map.
         traversable: (rows, cols) bool planner mask from the robot's cell.
-        labels: (rows, cols) int32 connected components of ``traversable``.
+        component: (rows, cols) bool, the traversable cells the robot can reach (its own
+            cell excluded).
         robot_cell: The robot's (row, col), clipped into the grid.
         candidates: The frontiers offered (all detected ones in ``paper``).
         reachable: (len(candidates),) bool, the planner can reach the goal.
@@ -96,7 +136,7 @@ class Decision:
 
     states: npt.NDArray[np.int8]
     traversable: npt.NDArray[np.bool_]
-    labels: npt.NDArray[np.int32]
+    component: npt.NDArray[np.bool_]
     robot_cell: Cell
     candidates: list[Frontier]
     reachable: npt.NDArray[np.bool_]
@@ -114,9 +154,8 @@ class Decision:
         return bool(self.reachable.any())
 
     def is_reachable(self, cell: Cell) -> bool:
-        """True when ``cell`` is in the robot's traversable component."""
-        lab = self.labels[cell]
-        return bool(lab > 0 and lab == self.labels[self.robot_cell])
+        """True when ``cell`` is in the robot's traversable component (not its own cell)."""
+        return bool(self.component[cell])
 
 
 def robot_cell(spec: GridSpec, pose: Pose) -> Cell:
@@ -131,29 +170,31 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     spec = ep.grid.spec
     rc = robot_cell(spec, ep.pose)
     trav = traversable_mask(states, spec, cfg.planner, rc)
-    structure = _EIGHT if cfg.planner.allow_corner_cutting else _FOUR
-    labels, _ = ndimage.label(trav, structure=structure)
-    robot_label = labels[rc]
-    robot_xy = spec.center_of(*rc) if cfg.mask_unreachable else None
-    found = detect_frontiers(states, spec, cfg.frontier, robot_xy=robot_xy, traversable=trav)
-    goals = np.array([f.goal_cell for f in found], dtype=np.int64).reshape(-1, 2)
-    reach = (labels[goals[:, 0], goals[:, 1]] == robot_label) & (robot_label > 0)
+    comp = reachable_component(trav, rc, cfg.planner.allow_corner_cutting)
+    comp[rc] = False  # a goal on the robot's own cell is no move at all
     if cfg.mask_unreachable:
-        found = [f for f, ok in zip(found, reach, strict=True) if ok]
+        # Goals restricted to the robot's component: every frontier offered is reachable, and
+        # a chunk straddling two components still gets its goal on the reachable side.
+        found = detect_frontiers(states, spec, cfg.frontier, traversable=comp)
         reach = np.ones(len(found), dtype=np.bool_)
+    else:
+        found = detect_frontiers(states, spec, cfg.frontier, traversable=trav)
+        reach = np.array([bool(comp[f.goal_cell]) for f in found], dtype=np.bool_)
     obs = encode(states, spec, found, ep.pose, cfg.observation)
     mask = np.asarray(obs.mask, dtype=np.bool_).copy()
-    return Decision(states, trav, labels, rc, found, reach, obs, mask)
+    return Decision(states, trav, comp, rc, found, reach, obs, mask)
 
 
-def plan_move(dec: Decision, ep: Episode, goal: Frontier, cfg: EnvConfig) -> tuple[FloatArray, float]:
+def plan_move(
+    dec: Decision, ep: Episode, goal: Frontier, cfg: EnvConfig
+) -> tuple[FloatArray, float]:
     """Plan from the robot to ``goal``: the path's points (n, 2) and its length, m.
 
     Raises:
         NoPathFound: The goal is the robot's own cell or not in its component.
     """
     cell = (int(goal.goal_cell[0]), int(goal.goal_cell[1]))
-    if cell == dec.robot_cell or not dec.is_reachable(cell):
+    if not dec.is_reachable(cell):
         raise NoPathFound(f"frontier goal {cell} cannot be reached from {dec.robot_cell}")
     cells = astar(
         dec.traversable,

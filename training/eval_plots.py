@@ -20,17 +20,19 @@ import matplotlib as mpl
 
 mpl.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import numpy.typing as npt  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import numpy.typing as npt
+from matplotlib.patches import Circle
 
-from training.eval_stats import PAPER_LABELS, density_order, method_order  # noqa: E402
+from training.eval_stats import PAPER_LABELS, density_order, method_order
 
 Curve = tuple[Sequence[float], Sequence[float]]
 
 
-def plot_path_length_bars(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], out: Path) -> None:
+def plot_path_length_bars(
+    summary: Mapping[str, Mapping[str, Mapping[str, Any]]], out: Path
+) -> None:
     """Fig. 10b: grouped bars of mean path length ± std (m)."""
     densities = density_order(summary)
     methods = method_order({m for d in densities for m in summary[d]})
@@ -40,8 +42,14 @@ def plot_path_length_bars(summary: Mapping[str, Mapping[str, Mapping[str, Any]]]
     for i, m in enumerate(methods):
         means = [summary[d].get(m, {}).get("mean", np.nan) for d in densities]
         stds = [summary[d].get(m, {}).get("std", 0.0) for d in densities]
-        ax.bar(x + (i - (len(methods) - 1) / 2) * width, means, width, yerr=stds, capsize=2,
-               label=PAPER_LABELS.get(m, m))
+        ax.bar(
+            x + (i - (len(methods) - 1) / 2) * width,
+            means,
+            width,
+            yerr=stds,
+            capsize=2,
+            label=PAPER_LABELS.get(m, m),
+        )
     ax.set_xticks(x, densities)
     ax.set_xlabel("obstacle density")
     ax.set_ylabel("total path length (m)")
@@ -114,8 +122,14 @@ def plot_trajectories(
             path = np.asarray(rec["paths"].get(m, []), dtype=np.float64).reshape(-1, 2)
             if path.size:
                 length = rec["lengths"].get(m, float("nan"))
-                ax.plot(path[:, 0], path[:, 1], color=colour, lw=1.0, alpha=0.85,
-                        label=f"{PAPER_LABELS.get(m, m)} ({length:.1f} m)")
+                ax.plot(
+                    path[:, 0],
+                    path[:, 1],
+                    color=colour,
+                    lw=1.0,
+                    alpha=0.85,
+                    label=f"{PAPER_LABELS.get(m, m)} ({length:.1f} m)",
+                )
         ax.plot(*rec["start"], marker="*", color="k", ms=10, ls="none", label="start")
         ax.set_xlim(-half, half)
         ax.set_ylim(-half, half)

@@ -184,8 +184,10 @@ def summarise(rows: Iterable[EpisodeRow]) -> dict[str, dict[str, dict[str, Any]]
     return out
 
 
-def paired_vs_nearest(rows: Iterable[EpisodeRow]) -> dict[str, dict[str, tuple[float, float | None]]]:
-    """density -> method -> (mean paired difference to Nearest, m; paired t-test p)."""
+def paired_vs_nearest(
+    rows: Iterable[EpisodeRow],
+) -> dict[str, dict[str, tuple[float, float | None]]]:
+    """Density -> method -> (mean paired difference to Nearest, m; paired t-test p)."""
     out: dict[str, dict[str, tuple[float, float | None]]] = {}
     for density, methods in _by_cell(rows).items():
         if BASELINE not in methods:
@@ -206,11 +208,13 @@ def _fmt_p(p: float | None) -> str:
 
 
 def density_order(densities: Iterable[str]) -> list[str]:
+    """Densities sorted low, medium, high (unknown names last)."""
     order = list(DENSITY_POLES)
     return sorted(densities, key=lambda d: order.index(d) if d in order else len(order))
 
 
 def method_order(methods: Iterable[str]) -> list[str]:
+    """Methods in the order of the paper's Table 3 (then ours, unknown names last)."""
     order = list(PAPER_LABELS)
     return sorted(methods, key=lambda m: order.index(m) if m in order else len(order))
 

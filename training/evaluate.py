@@ -1,4 +1,4 @@
-"""Paired evaluation of frontier selectors: the paper's Table 3 and Fig. 10-11.
+r"""Paired evaluation of frontier selectors: the paper's Table 3 and Fig. 10-11.
 
 Usage::
 
@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.profiles import DENSITIES, check_density, check_profile
-from flightstack.exploration.selectors import SELECTOR_NAMES, make_selector
+from flightstack.exploration.selectors import REFERENCE_NAMES, SELECTOR_NAMES, make_selector
 from training import eval_plots
 from training.env import FrontierSelectionEnv
 from training.eval_stats import (
@@ -47,6 +47,7 @@ from training.eval_stats import (
     summary_markdown,
     write_episodes_csv,
 )
+from training.omniscient_runner import run_omniscient
 
 HEURISTICS: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
 _EVAL_START, _EVAL_SIZE = 0, 100_000
@@ -91,13 +92,16 @@ def _env(profile: str, max_steps: int | None) -> FrontierSelectionEnv:
 def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
     """Run ``task.method`` for one episode on ``env`` (reset with ``task.seed``)."""
     kwargs = {"model_path": task.model_path} if task.method == "policy" else {}
-    selector = make_selector(task.method, **kwargs)
     rng = np.random.default_rng([task.seed, 2])
     start = time.perf_counter()
     env.reset(seed=task.seed, options={"density": task.density})
-    terminated, truncated = not env.has_reachable_frontier, False
-    while not (terminated or truncated):
-        _, _, terminated, truncated, _ = env.run_selector(selector, rng)
+    if task.method == "omniscient":
+        terminated, truncated = run_omniscient(env, rng)
+    else:
+        selector = make_selector(task.method, **kwargs)
+        terminated, truncated = not env.has_reachable_frontier, False
+        while not (terminated or truncated):
+            _, _, terminated, truncated, _ = env.run_selector(selector, rng)
     ep = env.episode
     row = EpisodeRow(
         method=task.method,
@@ -252,9 +256,10 @@ def _methods(text: str, model: str | None) -> list[str]:
         names = list(HEURISTICS) + (["policy"] if model else [])
     else:
         names = [m.strip() for m in text.split(",") if m.strip()]
+    known = SELECTOR_NAMES + REFERENCE_NAMES
     for m in names:
-        if m not in SELECTOR_NAMES:
-            raise ConfigError(f"unknown method {m!r}; expected 'all' or some of {SELECTOR_NAMES}")
+        if m not in known:
+            raise ConfigError(f"unknown method {m!r}; expected 'all' or some of {known}")
     if "policy" in names and not model:
         raise ConfigError("method 'policy' needs --model PATH")
     return method_order(dict.fromkeys(names))
@@ -262,7 +267,9 @@ def _methods(text: str, model: str | None) -> list[str]:
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The command line (see the module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m training.evaluate", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m training.evaluate", description=__doc__.split("\n")[0]
+    )
     p.add_argument("--methods", default="all", help="comma list of methods, or 'all'")
     p.add_argument("--profile", default="default", help="paper | default | arena")
     p.add_argument("--densities", default="low,medium,high")
@@ -288,8 +295,13 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
     if args.episodes < 1:
         raise ConfigError("--episodes must be >= 1")
     tasks = make_tasks(
-        methods, densities, args.episodes, args.seed, profile,
-        max_steps=args.max_steps, model_path=args.model,
+        methods,
+        densities,
+        args.episodes,
+        args.seed,
+        profile,
+        max_steps=args.max_steps,
+        model_path=args.model,
     )
     start = time.perf_counter()
     if args.ray:
@@ -299,8 +311,10 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
     wall = time.perf_counter() - start
     write_outputs(outcomes, args.out, profile, plots=not args.no_plots)
     printer((args.out / "summary.md").read_text(encoding="utf-8"))
-    printer(f"{len(tasks)} episodes ({len(methods)} methods x {len(densities)} densities x "
-            f"{args.episodes}) in {wall:.1f} s wall on {args.workers} workers; wrote {args.out}")
+    printer(
+        f"{len(tasks)} episodes ({len(methods)} methods x {len(densities)} densities x "
+        f"{args.episodes}) in {wall:.1f} s wall on {args.workers} workers; wrote {args.out}"
+    )
     return 0
 
 

@@ -124,7 +124,7 @@ class SequenceOutcome:
         return all(c.status in (CheckStatus.PASS, CheckStatus.SKIP) for c in self.checks)
 
 
-class StepFailed(FlightstackError):  # noqa: N818 (house names, as core.errors)
+class StepFailed(FlightstackError):
     """A linktest step did not meet its criterion (the message says how)."""
 
 

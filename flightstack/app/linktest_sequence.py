@@ -18,6 +18,7 @@ passing the same distance, so it includes transport, estimator and control lag.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -72,12 +73,14 @@ def run_sequence(
         if failed and (name not in _LAND_STEPS or not steps.armed_once):
             outcome.checks.append(CheckResult(name, CheckStatus.NOT_RUN, "earlier step failed"))
             continue
-        t0 = vehicle.clock.now_s()
+        # The vehicle clock starts with the link, so the connect step is timed on the host.
+        now = time.monotonic if name == "connect" else vehicle.clock.now_s
+        t0 = now()
         try:
             status, detail = step()
         except FlightstackError as e:
             status, detail = CheckStatus.FAIL, f"{type(e).__name__}: {e}"
-        outcome.checks.append(CheckResult(name, status, detail, vehicle.clock.now_s() - t0))
+        outcome.checks.append(CheckResult(name, status, detail, now() - t0))
         failed = failed or status is CheckStatus.FAIL
     outcome.setpoint_rate_hz, outcome.setpoint_max_gap_s = steps.stream_rate()
     outcome.latency_s = steps.latency_s

@@ -21,6 +21,7 @@ from typing import Any, Protocol, cast
 
 from flightstack.transport.errors import DependencyMissing, UnsupportedLink
 from flightstack.transport.mocap import MocapSource
+from flightstack.transport.ranges import RangeSource
 from flightstack.transport.vehicle import Vehicle
 
 VEHICLE_BRIDGES: Mapping[str, str] = {
@@ -35,6 +36,11 @@ MOCAP_SOURCES: Mapping[str, str] = {
     "simmocap": "firmware_bridge.mocap.sim_source:SimMocapSource",
 }
 """Mocap scheme -> ``"module:callable"`` taking ``(target: str, **opts)``, giving a MocapSource."""
+
+RANGE_SOURCES: Mapping[str, str] = {
+    "can": "firmware_bridge.can.range_source:CanRangeSource",
+}
+"""Range scheme -> ``"module:callable"`` taking ``(target: str, **opts)``, giving a RangeSource."""
 
 _HINTS = {
     "radio": "crazyflie:",
@@ -148,6 +154,20 @@ def open_mocap(uri: str, **opts: object) -> MocapSource:
     source = load_entry_point(MOCAP_SOURCES[scheme])(target, **opts)
     if not isinstance(source, MocapSource):
         raise UnsupportedLink(f"{MOCAP_SOURCES[scheme]!r} did not return a MocapSource")
+    return source
+
+
+def open_range_source(uri: str, **opts: object) -> RangeSource:
+    """Build and start the range source a URI names (``can:virtual:ch0``, ``can:serial:...``).
+
+    Raises:
+        UnsupportedLink: Malformed URI or unknown scheme.
+        ConnectFailed: The bus cannot be opened.
+    """
+    scheme, target = split_uri(uri, RANGE_SOURCES)
+    source = load_entry_point(RANGE_SOURCES[scheme])(target, **opts)
+    if not isinstance(source, RangeSource):
+        raise UnsupportedLink(f"{RANGE_SOURCES[scheme]!r} did not return a RangeSource")
     return source
 
 

@@ -323,7 +323,9 @@ class GridSpec:
         row, col = self.world_to_cell(x, y)
         return int(row), int(col)
 
-    def cell_to_world(self, row: npt.ArrayLike, col: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    def cell_to_world(
+        self, row: npt.ArrayLike, col: npt.ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
         """World (x, y) of cell centres, m.
 
         Args:

@@ -109,16 +109,21 @@ def frontier_cells(
         Bool (rows, cols), True on frontier cells.
     """
     states = np.ascontiguousarray(grid_states, dtype=np.int8)
-    return np.asarray(_frontier_mask(states, _halo_offsets(spec, obstacle_clearance_m)))
+    return np.asarray(_frontier_mask(states, _halo_half_widths(spec, obstacle_clearance_m)))
 
 
-def _halo_offsets(spec: GridSpec, clearance_m: float) -> IntArray:
-    """(k, 2) offsets: the disk of radius clearance (cells, centre to centre) and the 3x3."""
+def _halo_half_widths(spec: GridSpec, clearance_m: float) -> IntArray:
+    """Half width in cells of the obstacle halo for each row offset -R..R.
+
+    The halo is the disk of radius ``clearance_m`` (cell centre to centre) united with the
+    3x3 block, so that frontier cells are never 8-adjacent to an obstacle.
+    """
     radius = clearance_m / spec.resolution_m
-    half = max(1, math.floor(radius + 1e-9))
-    dr, dc = np.mgrid[-half : half + 1, -half : half + 1]
-    keep = (dr * dr + dc * dc <= radius * radius + 1e-9) | ((np.abs(dr) <= 1) & (np.abs(dc) <= 1))
-    return np.stack([dr[keep], dc[keep]], axis=1).astype(np.int64)
+    reach = max(1, math.floor(radius + 1e-9))
+    dr = np.arange(-reach, reach + 1)
+    widths = np.floor(np.sqrt(np.maximum(radius * radius + 1e-9 - dr * dr, 0.0)))
+    widths[np.abs(dr) <= 1] = np.maximum(widths[np.abs(dr) <= 1], 1)
+    return np.asarray(widths, dtype=np.int64)
 
 
 def detect_frontiers(
@@ -140,15 +145,20 @@ def detect_frontiers(
 
     Returns:
         The frontiers, in deterministic order (clusters in raster order, then chunks along
-        the boundary). ``cluster_id`` numbers the kept clusters from 0.
+        the boundary). ``cluster_id`` numbers the kept clusters from 0. With reachability
+        required, a robot on a non-traversable cell reaches the components within
+        clearance + 2 cells of it; with none there, the list is empty.
 
     Raises:
-        InvalidInput: If the arrays do not match ``spec`` or ``robot_xy`` is off the grid
-            while reachability is required.
+        InvalidInput: If the arrays do not match ``spec``, ``grid_states`` holds other
+            values than ``CellState`` codes, or ``robot_xy`` is off the grid while
+            reachability is required.
     """
     states = np.asarray(grid_states)
     if states.shape != spec.shape:
         raise InvalidInput(f"grid_states shape {states.shape} != spec shape {spec.shape}")
+    if states.min() < _UNKNOWN or states.max() > _OCCUPIED:
+        raise InvalidInput("grid_states must hold CellState codes (-1, 0, 1), not raw values")
     if traversable is None:
         traversable = np.asarray(states == _FREE)
     elif traversable.shape != spec.shape:
@@ -197,28 +207,42 @@ def _to_frontiers(
     goal_rc: IntArray,
 ) -> list[Frontier]:
     """Build ``Frontier`` values from the kernel's per-chunk arrays (goal -1 = dropped)."""
-    res = spec.resolution_m
-    out: list[Frontier] = []
-    for i in range(cluster.shape[0]):
-        if goal_rc[i, 0] < 0:
-            continue
-        goal = (int(goal_rc[i, 0]), int(goal_rc[i, 1]))
-        centroid_xy = (
-            spec.origin_x + (float(centroid_rc[i, 1]) + 0.5) * res,
-            spec.origin_y + (float(centroid_rc[i, 0]) + 0.5) * res,
+    keep = goal_rc[:, 0] >= 0
+    goal_rc, centroid_rc = goal_rc[keep], centroid_rc[keep]
+    goal_x, goal_y = spec.cell_to_world(goal_rc[:, 0], goal_rc[:, 1])
+    # Fractional cell coordinates map to world points the same way as cell indices.
+    cen_x, cen_y = spec.cell_to_world(centroid_rc[:, 0], centroid_rc[:, 1])
+    return [
+        Frontier((int(g[0]), int(g[1])), (gx, gy), (cx, cy), int(n), int(k))
+        for g, gx, gy, cx, cy, n, k in zip(
+            goal_rc.tolist(),
+            goal_x.tolist(),
+            goal_y.tolist(),
+            cen_x.tolist(),
+            cen_y.tolist(),
+            size[keep].tolist(),
+            cluster[keep].tolist(),
+            strict=True,
         )
-        out.append(
-            Frontier(goal, spec.center_of(*goal), centroid_xy, int(size[i]), int(cluster[i]))
-        )
-    return out
+    ]
 
 
 @_jit
 def _frontier_mask(
-    states: npt.NDArray[np.int8], halo: npt.NDArray[np.int64]
+    states: npt.NDArray[np.int8], half_widths: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.bool_]:
-    """FREE cells with a 4-neighbour UNKNOWN and no OCCUPIED cell at any ``halo`` offset."""
+    """FREE cells with a 4-neighbour UNKNOWN and no OCCUPIED cell in the halo.
+
+    The halo holds, for each row offset ``dr = k - R`` (``R = len(half_widths) // 2``), the
+    cells ``|dc| <= half_widths[k]``; per-row prefix counts of occupied cells make each
+    check O(R) instead of O(R^2).
+    """
     rows, cols = states.shape
+    reach = half_widths.shape[0] // 2
+    occupied_before = np.zeros((rows, cols + 1), dtype=np.int32)
+    for r in range(rows):
+        for c in range(cols):
+            occupied_before[r, c + 1] = occupied_before[r, c] + (states[r, c] == _OCCUPIED)
     mask = np.zeros((rows, cols), dtype=np.bool_)
     for r in range(rows):
         for c in range(cols):
@@ -230,10 +254,11 @@ def _frontier_mask(
             ):
                 continue
             clear = True
-            for k in range(halo.shape[0]):
-                rr = r + halo[k, 0]
-                cc = c + halo[k, 1]
-                if 0 <= rr < rows and 0 <= cc < cols and states[rr, cc] == _OCCUPIED:
+            for k in range(max(0, reach - r), min(2 * reach + 1, rows - r + reach)):
+                row = r + k - reach
+                lo = max(c - half_widths[k], 0)
+                hi = min(c + half_widths[k] + 1, cols)
+                if occupied_before[row, hi] > occupied_before[row, lo]:
                     clear = False
                     break
             mask[r, c] = clear

@@ -97,6 +97,8 @@ class ObservationSpec:
             ok = isinstance(value, int | float) and not isinstance(value, bool)
             if not ok or not math.isfinite(value) or value <= 0.0:
                 raise ConfigError(f"ObservationSpec.{name} must be finite and > 0, got {value!r}")
+            # 3 and 3.0 are equal specs: store a float so their JSON and fingerprint agree.
+            object.__setattr__(self, name, float(value))
 
     def to_json(self) -> str:
         """Canonical JSON of every field (sorted keys, no spaces): for model metadata."""
@@ -220,6 +222,13 @@ def _pixels(rel_xy: npt.NDArray[np.float64], side_m: float, size: int) -> IntArr
     return np.clip(pix, 0, size - 1)
 
 
+def _clamped_agent(pose: Pose, spec: GridSpec) -> npt.NDArray[np.float64]:
+    """Agent position relative to the origin, (1, 2) m, clamped into [0, width) x [0, height)."""
+    x = min(max(pose.x - spec.origin_x, 0.0), math.nextafter(spec.width_m, 0.0))
+    y = min(max(pose.y - spec.origin_y, 0.0), math.nextafter(spec.height_m, 0.0))
+    return np.array([[x, y]])
+
+
 def _keep_nearest(dist: npt.NDArray[np.float64], k: int) -> IntArray:
     """Indices of the ``k`` smallest distances (ties to the lower index), in input order."""
     if dist.shape[0] <= k:
@@ -254,14 +263,7 @@ def encode(
     side_m = max(spec.rows, spec.cols) * spec.resolution_m
     map_u8 = np.zeros((CHANNELS, size, size), dtype=np.uint8)
     _map_channels(grid, size, map_u8)
-    agent = np.array(
-        [
-            [
-                min(max(pose.x - spec.origin_x, 0.0), spec.width_m),
-                min(max(pose.y - spec.origin_y, 0.0), spec.height_m),
-            ]
-        ]
-    )
+    agent = _clamped_agent(pose, spec)
     ar, ac = _pixels(agent, side_m, size)[0]
     _stamp(map_u8[CH_AGENT], _gaussian_patch(float(obs_spec.agent_sigma_cells)), int(ar), int(ac))
     rel = _frontier_xy(frontiers, spec)

@@ -97,7 +97,7 @@ class CoverageTour:
     covered_fraction: float
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _greedy_cover(
     indptr: IntArray,
     indices: IntArray,
@@ -176,19 +176,22 @@ def plan_coverage_tour(
     planner: PlannerConfig,
     sensor_range_m: float,
     cfg: OmniscientConfig,
+    seen: BoolArray | None = None,
 ) -> CoverageTour:
     """Plan the reference tour of the true world (steps 1-4 of the module docstring).
 
     Args:
         true_occupied: (rows, cols) bool real obstacles on ``spec``.
         spec: Grid geometry.
-        start_cell: The robot's (row, col) at the first decision.
+        start_cell: The robot's (row, col) where the tour starts.
         planner: Planner set-up (inflation, corner cutting).
         sensor_range_m: Sensor range, m.
         cfg: Tour parameters.
+        seen: (rows, cols) bool cells already known (e.g. the robot's map); when None, what
+            the start cell sees counts as known.
 
     Returns:
-        The tour (the start cell's own view counts as already seen).
+        The tour of the cells still to be seen.
     """
     states = np.where(true_occupied, 1, 0).astype(np.int8)
     trav = traversable_mask(states, spec, planner, start_cell)
@@ -199,27 +202,36 @@ def plan_coverage_tour(
     cands = _lattice(np.isfinite(start_field), pitch, start_cell)
     kernel = make_kernel(sensor_range_m, spec.resolution_m)
     indptr, flat = visible_sets(true_occupied, targets, cands, kernel)
-    uniq, ids = np.unique(flat, return_inverse=True)
-    covered0 = np.zeros(uniq.size, dtype=np.bool_)
-    covered0[ids[indptr[0] : indptr[1]]] = True  # the first scan, from the start
-    need = math.ceil(cfg.coverage_target * uniq.size) - int(covered0.sum())
-    chosen, step = _greedy_cover(indptr, ids.astype(np.int64), uniq.size, covered0, need, cfg.min_gain_cells)
+    covered0 = np.zeros(spec.rows * spec.cols, dtype=np.bool_)
+    if seen is None:
+        covered0[flat[indptr[0] : indptr[1]]] = True  # the first scan, from the start
+    else:
+        covered0[np.flatnonzero(seen)] = True
+    coverable = np.zeros_like(covered0)
+    coverable[flat] = True
+    covered0 &= coverable
+    n_coverable = int(coverable.sum())
+    need = math.ceil(cfg.coverage_target * n_coverable) - int(covered0.sum())
+    chosen, step = _greedy_cover(indptr, flat, covered0.size, covered0, need, cfg.min_gain_cells)
     cells = cands[chosen]
     fields = [distance_field(trav, (int(r), int(c)), allow_corner_cutting=cut) for r, c in cells]
     nodes = np.vstack([np.array([start_cell], dtype=np.int64), cells])
     order, length = _ordered(fields, start_field, nodes, spec.resolution_m)
     visit = order[1:] - 1
-    assigned = [uniq[step == k] for k in visit]
-    stack = np.stack([fields[k] for k in visit]).astype(np.float32) if len(visit) else np.zeros(
-        (0, *spec.shape), dtype=np.float32
+    assigned = [np.flatnonzero(step == k) for k in visit]
+    shape = (len(visit), *spec.shape)
+    stack = (
+        np.stack([fields[k] for k in visit]).astype(np.float32)
+        if len(visit)
+        else np.zeros(shape, dtype=np.float32)
     )
-    seen = (covered0 | (step >= 0)).sum()
+    seen_now = int((covered0 | (step >= 0)).sum())
     return CoverageTour(
         viewpoints=cells[visit],
         assigned=assigned,
         fields=stack,
         length_m=length,
-        covered_fraction=float(seen / uniq.size) if uniq.size else 1.0,
+        covered_fraction=seen_now / n_coverable if n_coverable else 1.0,
     )
 
 
@@ -245,6 +257,7 @@ class OmniscientSelector:
                 ctx.planner_config,
                 ctx.sensor_range_m,
                 self.config,
+                seen=ctx.states != UNKNOWN,
             )
             self._key = key
         return self._tour

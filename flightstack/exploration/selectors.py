@@ -54,6 +54,15 @@ SELECTOR_NAMES: Final[tuple[str, ...]] = (
     "omniscient",
     "policy",
 )
+# The reference code's versions of ig / hybrid / tare (``reference_selectors``), for the
+# reproduction of Table 3 only.
+REFERENCE_NAMES: Final[tuple[str, ...]] = (
+    "ig_ref",
+    "hybrid25_ref",
+    "hybrid50_ref",
+    "hybrid75_ref",
+    "tare_ref",
+)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -287,7 +296,7 @@ def _policy(**kwargs: Any) -> FrontierSelector:
     # flightstack.policy sits above exploration; it is resolved by name (like the app's
     # bridge registry) so exploration never imports it statically.
     try:
-        module = importlib.import_module("flightstack.policy")
+        module = importlib.import_module("flightstack.policy.onnx_selector")
         cls = module.OnnxPolicySelector
     except (ImportError, AttributeError) as e:
         raise ConfigError(
@@ -316,7 +325,7 @@ def make_selector(name: str, **kwargs: Any) -> FrontierSelector:
     """Build a selector by method name.
 
     Args:
-        name: One of ``SELECTOR_NAMES``.
+        name: One of ``SELECTOR_NAMES`` (or ``REFERENCE_NAMES``, which take no arguments).
         **kwargs: Passed to the selector's constructor or config (e.g. ``model_path`` for
             ``policy``, ``TareConfig`` fields for ``tare``).
 
@@ -326,9 +335,14 @@ def make_selector(name: str, **kwargs: Any) -> FrontierSelector:
     Raises:
         ConfigError: Unknown name, bad arguments, or ``policy`` not installed.
     """
+    if name in REFERENCE_NAMES and not kwargs:
+        from flightstack.exploration.reference_selectors import make_reference_selector
+
+        return make_reference_selector(name)
     factory = _FACTORIES.get(name)
     if factory is None:
-        raise ConfigError(f"unknown selector {name!r}; expected one of {', '.join(SELECTOR_NAMES)}")
+        known = ", ".join(SELECTOR_NAMES + REFERENCE_NAMES)
+        raise ConfigError(f"unknown selector {name!r}; expected one of {known}")
     try:
         return factory(**kwargs)
     except TypeError as e:

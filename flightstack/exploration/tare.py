@@ -126,7 +126,8 @@ def _candidates(ctx: SelectionContext, win: tuple[slice, slice], n: int) -> IntA
     goals = [
         cell
         for cell in map(tuple, ctx.goal_cells)
-        if ctx.spec.contains_cell(*cell) and np.isfinite(ctx.robot_distance_field[cell])
+        if ctx.spec.contains_cell(*cell)
+        and np.isfinite(ctx.robot_distance_field[cell])
         and ok[cell]
     ]
     for cell in goals:

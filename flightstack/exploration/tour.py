@@ -22,7 +22,7 @@ IntArray = npt.NDArray[np.int64]
 _BIG = 1e12  # stands in for inf so that 2-opt arithmetic stays finite
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _nearest_neighbour(cost: FloatArray) -> IntArray:
     n = cost.shape[0]
     order = np.empty(n, dtype=np.int64)
@@ -42,7 +42,7 @@ def _nearest_neighbour(cost: FloatArray) -> IntArray:
     return order
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _two_opt(cost: FloatArray, order: IntArray, max_rounds: int) -> IntArray:
     n = order.shape[0]
     tour = order.copy()

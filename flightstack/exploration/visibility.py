@@ -92,7 +92,7 @@ def make_kernel(radius_m: float, resolution_m: float) -> VisibilityKernel:
     return VisibilityKernel(radius_cells=r, offsets=offsets, parent=parent)
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _visible_flags(
     blocked: BoolArray, r0: int, c0: int, offsets: IntArray, parent: IntArray, vis: BoolArray
 ) -> None:
@@ -113,7 +113,7 @@ def _visible_flags(
         vis[i] = p == 0 or not blocked[r0 + offsets[p, 0], c0 + offsets[p, 1]]
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _count_many(
     blocked: BoolArray, target: BoolArray, cells: IntArray, offsets: IntArray, parent: IntArray
 ) -> IntArray:
@@ -130,7 +130,7 @@ def _count_many(
     return out
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True)
 def _sets_many(
     blocked: BoolArray, target: BoolArray, cells: IntArray, offsets: IntArray, parent: IntArray
 ) -> tuple[IntArray, IntArray]:
@@ -203,9 +203,7 @@ def visible_sets(
     return indptr, indices
 
 
-def visible_mask(
-    blocked: BoolArray, cell: tuple[int, int], kernel: VisibilityKernel
-) -> BoolArray:
+def visible_mask(blocked: BoolArray, cell: tuple[int, int], kernel: VisibilityKernel) -> BoolArray:
     """All cells visible from one viewpoint, as a (rows, cols) mask (tests, plots).
 
     Args:

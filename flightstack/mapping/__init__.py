@@ -1,9 +1,19 @@
 """Occupancy mapping: fuse range scans taken at poses into a 2D grid (log-odds + states).
 
-Public API: ``CellState``, ``MapperConfig``, ``OccupancyGrid`` (see docs/api_contracts.md).
+Public API (see docs/api_contracts.md): ``CellState``, ``MapperConfig``, ``OccupancyGrid``;
+plus grid-region helpers in ``regions`` (``label_regions``, ``flood_fill``, ``order_along``).
 """
 
 from flightstack.mapping.config import MapperConfig
 from flightstack.mapping.grid import CellState, OccupancyGrid, StatesArray
+from flightstack.mapping.regions import flood_fill, label_regions, order_along
 
-__all__ = ["CellState", "MapperConfig", "OccupancyGrid", "StatesArray"]
+__all__ = [
+    "CellState",
+    "MapperConfig",
+    "OccupancyGrid",
+    "StatesArray",
+    "flood_fill",
+    "label_regions",
+    "order_along",
+]

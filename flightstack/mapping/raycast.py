@@ -68,6 +68,20 @@ def _clip_to_box(
 
 
 @_jit
+def _axis_start(p0: float, dp: float, cell: int, step: int) -> tuple[float, float]:
+    """Segment parameter of the first cell boundary along one axis, and per cell.
+
+    Both are inf when the step and the segment direction disagree, which only happens
+    through rounding at a boundary (the walk then takes its remaining steps on that axis
+    without consulting them).
+    """
+    if dp * step <= 0.0:
+        return math.inf, math.inf
+    t_delta = abs(1.0 / dp)
+    return ((cell + 1 - p0) if step > 0 else (p0 - cell)) * t_delta, t_delta
+
+
+@_jit
 def _walk(
     u0: float,
     v0: float,
@@ -87,24 +101,12 @@ def _walk(
     r = min(max(math.floor(v0), 0), rows - 1)
     ce = min(max(math.floor(u1), 0), cols - 1)
     re = min(max(math.floor(v1), 0), rows - 1)
-    du = u1 - u0
-    dv = v1 - v0
     step_c = 1 if ce > c else -1
     step_r = 1 if re > r else -1
     left_c = abs(ce - c)
     left_r = abs(re - r)
-    # Parametric distance to the next column / row boundary; inf when the direction of the
-    # step and of the segment disagree (only possible through rounding at a boundary).
-    t_max_u = math.inf
-    t_delta_u = math.inf
-    if du * step_c > 0.0:
-        t_delta_u = abs(1.0 / du)
-        t_max_u = ((c + 1 - u0) if step_c > 0 else (u0 - c)) * t_delta_u
-    t_max_v = math.inf
-    t_delta_v = math.inf
-    if dv * step_r > 0.0:
-        t_delta_v = abs(1.0 / dv)
-        t_max_v = ((r + 1 - v0) if step_r > 0 else (v0 - r)) * t_delta_v
+    t_max_u, t_delta_u = _axis_start(u0, u1 - u0, c, step_c)
+    t_max_v, t_delta_v = _axis_start(v0, v1 - v0, r, step_r)
     n = 0
     out_r[n] = r
     out_c[n] = c
@@ -176,34 +178,81 @@ def integrate_beams(
     Returns:
         The number of cells that were unknown before and are observed now.
     """
+    newly = _apply_hits(log_odds, states, stamp, mark, eu, ev, is_hit, increments[0], params)
+    newly += _apply_free(
+        log_odds, states, stamp, mark, (su, sv), eu, ev, is_hit, increments[1], params
+    )
+    return newly
+
+
+@_jit
+def _end_inside(u: float, v: float, rows: int, cols: int) -> bool:
+    """True when the end point (cell units) lies in a grid cell."""
+    return 0.0 <= u < cols and 0.0 <= v < rows
+
+
+@_jit
+def _apply_hits(
+    log_odds: npt.NDArray[np.float32],
+    states: npt.NDArray[np.int8],
+    stamp: npt.NDArray[np.int32],
+    mark: int,
+    eu: npt.NDArray[np.float64],
+    ev: npt.NDArray[np.float64],
+    is_hit: npt.NDArray[np.bool_],
+    delta: float,
+    params: npt.NDArray[np.float64],
+) -> int:
+    """First pass: each hit end cell inside the grid gets one hit update (stamped ``mark``)."""
     rows, cols = log_odds.shape
-    hit_mark = mark
-    free_mark = mark + 1
     newly = 0
     for i in range(eu.shape[0]):
-        if is_hit[i] and 0.0 <= eu[i] < cols and 0.0 <= ev[i] < rows:
+        if is_hit[i] and _end_inside(eu[i], ev[i], rows, cols):
             r = math.floor(ev[i])
             c = math.floor(eu[i])
-            if stamp[r, c] != hit_mark:
-                stamp[r, c] = hit_mark
-                newly += _update_cell(log_odds, states, r, c, increments[0], params)
+            if stamp[r, c] != mark:
+                stamp[r, c] = mark
+                newly += _update_cell(log_odds, states, r, c, delta, params)
+    return newly
+
+
+@_jit
+def _apply_free(
+    log_odds: npt.NDArray[np.float32],
+    states: npt.NDArray[np.int8],
+    stamp: npt.NDArray[np.int32],
+    mark: int,
+    sensor_uv: tuple[float, float],
+    eu: npt.NDArray[np.float64],
+    ev: npt.NDArray[np.float64],
+    is_hit: npt.NDArray[np.bool_],
+    delta: float,
+    params: npt.NDArray[np.float64],
+) -> int:
+    """Second pass: free cells along each beam, skipping cells this fusion already touched."""
+    rows, cols = log_odds.shape
+    su, sv = sensor_uv
     buf_r = np.empty(rows + cols + 2, dtype=np.int64)
     buf_c = np.empty(rows + cols + 2, dtype=np.int64)
+    newly = 0
     for i in range(eu.shape[0]):
         t0, t1 = _clip_to_box(su, sv, eu[i], ev[i], float(cols), float(rows))
         if t0 > t1:
             continue
         du = eu[i] - su
         dv = ev[i] - sv
-        n = _walk(su + t0 * du, sv + t0 * dv, su + t1 * du, sv + t1 * dv, rows, cols, buf_r, buf_c)
-        if is_hit[i] and t1 >= 1.0:
+        # Keep the exact end points when unclipped so the walk ends in the hit cell.
+        u0, v0 = (su, sv) if t0 <= 0.0 else (su + t0 * du, sv + t0 * dv)
+        u1, v1 = (eu[i], ev[i]) if t1 >= 1.0 else (su + t1 * du, sv + t1 * dv)
+        n = _walk(u0, v0, u1, v1, rows, cols, buf_r, buf_c)
+        if is_hit[i] and _end_inside(eu[i], ev[i], rows, cols):
             n -= 1  # the end cell holds the hit, written in the first pass
         for k in range(n):
             r = buf_r[k]
             c = buf_c[k]
-            if stamp[r, c] != hit_mark and stamp[r, c] != free_mark:
-                stamp[r, c] = free_mark
-                newly += _update_cell(log_odds, states, r, c, increments[1], params)
+            if stamp[r, c] != mark and stamp[r, c] != mark + 1:
+                stamp[r, c] = mark + 1
+                newly += _update_cell(log_odds, states, r, c, delta, params)
     return newly
 
 

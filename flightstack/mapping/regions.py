@@ -71,7 +71,7 @@ def flood_fill(passable: BoolArray, seeds_rc: IntArray) -> BoolArray:
     rows, cols = passable.shape
     if np.any((seeds < 0) | (seeds >= np.array([rows, cols]))):
         raise InvalidInput(f"flood_fill seeds outside the {rows}x{cols} grid")
-    return np.asarray(_flood(np.ascontiguousarray(passable, dtype=np.bool_), seeds, OFFSETS_8))
+    return np.asarray(_flood(np.ascontiguousarray(passable, dtype=np.bool_), seeds))
 
 
 def order_along(
@@ -89,7 +89,10 @@ def order_along(
         (rows, cols) with every large region's cells in walk order (a permutation inside
         each region).
     """
-    return _order_regions(cell_r, cell_c, starts, int(min_cells), OFFSETS_8)
+    rows = np.ascontiguousarray(cell_r, dtype=np.int64)
+    cols = np.ascontiguousarray(cell_c, dtype=np.int64)
+    offsets = np.ascontiguousarray(starts, dtype=np.int64)
+    return _order_regions(rows, cols, offsets, int(min_cells), OFFSETS_8)
 
 
 @_jit
@@ -113,31 +116,53 @@ def _order_regions(
 
 
 @_jit
-def _flood(
-    passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64]
-) -> npt.NDArray[np.bool_]:
-    """Cells of ``passable`` 8-connected to any seed cell (seeds must be passable)."""
+def _claim_run(
+    passable: npt.NDArray[np.bool_],
+    reached: npt.NDArray[np.bool_],
+    r: int,
+    c: int,
+    runs: npt.NDArray[np.int32],
+    top: int,
+) -> int:
+    """Mark the open run of row ``r`` through column ``c`` reached and push it on ``runs``."""
+    cols = passable.shape[1]
+    lo = c
+    while lo > 0 and passable[r, lo - 1] and not reached[r, lo - 1]:
+        lo -= 1
+    hi = c
+    while hi + 1 < cols and passable[r, hi + 1] and not reached[r, hi + 1]:
+        hi += 1
+    for j in range(lo, hi + 1):
+        reached[r, j] = True
+    runs[top, 0] = r
+    runs[top, 1] = lo
+    runs[top, 2] = hi
+    return top + 1
+
+
+@_jit
+def _flood(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+    """Kernel of ``flood_fill``: a scanline fill, whole row runs at a time, 8-connected.
+
+    A run is marked when it is found, so each run is pushed once and the stack never holds
+    more runs than a grid can have (one per two cells of a row, plus one per row).
+    """
     rows, cols = passable.shape
     reached = np.zeros((rows, cols), dtype=np.bool_)
-    queue = np.empty(rows * cols, dtype=np.int32)
-    tail = 0
+    runs = np.empty((rows * (cols // 2 + 1) + 1, 3), dtype=np.int32)
+    top = 0
     for k in range(seeds.shape[0]):
         r, c = seeds[k, 0], seeds[k, 1]
         if passable[r, c] and not reached[r, c]:
-            reached[r, c] = True
-            queue[tail] = r * cols + c
-            tail += 1
-    head = 0
-    while head < tail:
-        r, c = divmod(int(queue[head]), cols)
-        head += 1
-        for k in range(8):
-            nr = r + offsets[k, 0]
-            nc = c + offsets[k, 1]
-            if 0 <= nr < rows and 0 <= nc < cols and passable[nr, nc] and not reached[nr, nc]:
-                reached[nr, nc] = True
-                queue[tail] = nr * cols + nc
-                tail += 1
+            top = _claim_run(passable, reached, r, c, runs, top)
+        while top > 0:
+            top -= 1
+            r, lo, hi = runs[top, 0], runs[top, 1], runs[top, 2]
+            for nr in (r - 1, r + 1):  # runs touching [lo - 1, hi + 1]: 8-connectivity
+                if 0 <= nr < rows:
+                    for j in range(max(lo - 1, 0), min(hi + 2, cols)):
+                        if passable[nr, j] and not reached[nr, j]:
+                            top = _claim_run(passable, reached, nr, j, runs, top)
     return reached
 
 

@@ -1,7 +1,11 @@
-"""Compiled building blocks shared by the grid searches: a typed ``njit``, a binary heap, moves.
+"""Compiled grid searches (A*, Dijkstra) and their building blocks: heap, moves, heuristic.
 
 Everything here is compiled with numba (``cache=True``, so the machine code is reused between
-processes). The open list is an indexed binary heap: ``pos[node]`` holds the node's slot in
+processes). Every compiled function that calls another lives in this one file on purpose:
+numba invalidates a cached function when *its own* source file changes, not when a callee's
+does, so a kernel split across files would keep running a stale copy of an edited helper.
+
+The open list is an indexed binary heap: ``pos[node]`` holds the node's slot in
 the heap, ``UNSEEN`` (-1) before it is first reached and ``CLOSED`` (-2) once expanded. A
 node whose cost improves has its key lowered in place (decrease-key) instead of being pushed
 again: on a 1000x1000 forest map, lazy deletion popped almost one stale entry per useful one
@@ -24,7 +28,10 @@ import numpy.typing as npt
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
+BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+MoveArray = npt.NDArray[np.int8]
 PosArray = npt.NDArray[np.int32]
 
 SQRT2: Final[float] = float(np.sqrt(2.0))
@@ -189,3 +196,82 @@ def heap_pop(heap: FloatArray, pos: PosArray, size: int) -> tuple[float, int, in
         heap[i, 2] = v
         pos[int(v)] = i
     return top_g, top_v, size
+
+
+@njit_cached
+def _reconstruct(move: MoveArray, start: int, goal: int, width: int) -> IntArray:
+    """Cell path (n, 2) from padded index ``start`` to ``goal``, following the arrival moves."""
+    n = 1
+    v = goal
+    while v != start:
+        v -= MOVE_DR[move[v]] * width + MOVE_DC[move[v]]
+        n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    v = goal
+    for i in range(n - 1, -1, -1):
+        out[i, 0] = v // width - 1
+        out[i, 1] = v % width - 1
+        if i > 0:
+            v -= MOVE_DR[move[v]] * width + MOVE_DC[move[v]]
+    return out
+
+
+@njit_cached
+def astar_kernel(
+    trav: BoolArray, sr: int, sc: int, gr: int, gc: int, uniform: bool, allow_cut: bool
+) -> IntArray:
+    """A* search; returns the (n, 2) cell path, or an empty (0, 2) array when unreachable."""
+    width = trav.shape[1] + 2
+    flat = padded(trav)
+    pos = np.full(flat.shape[0], UNSEEN, dtype=np.int32)
+    g = np.empty(flat.shape[0], dtype=np.float64)  # valid where pos != UNSEEN
+    move = np.empty(flat.shape[0], dtype=np.int8)  # arrival move, valid where reached
+    start = (sr + 1) * width + sc + 1
+    goal = (gr + 1) * width + gc + 1
+    heap = new_heap(1024)
+    g[start] = 0.0
+    size = heap_update(heap, pos, 0, heuristic(sr, sc, gr, gc, uniform), 0.0, start)
+    while size > 0:
+        gu, u, size = heap_pop(heap, pos, size)
+        if u == goal:
+            return _reconstruct(move, start, goal, width)
+        r = u // width - 1
+        c = u % width - 1
+        heap = heap_reserve(heap, size, 8)
+        for k in range(8):
+            if not move_allowed(flat, u, width, k, allow_cut):
+                continue
+            v = u + MOVE_DR[k] * width + MOVE_DC[k]
+            gv = gu + (1.0 if (uniform or k < 4) else SQRT2)
+            if pos[v] == UNSEEN or gv < g[v]:
+                g[v] = gv
+                move[v] = k
+                f = gv + heuristic(r + MOVE_DR[k], c + MOVE_DC[k], gr, gc, uniform)
+                size = heap_update(heap, pos, size, f, gv, v)
+    return np.empty((0, 2), dtype=np.int64)
+
+
+@njit_cached
+def dijkstra_kernel(trav: BoolArray, sr: int, sc: int, allow_cut: bool) -> FloatArray:
+    """Metric (sqrt(2) diagonal) distance from (sr, sc) to every cell, in cells."""
+    rows, cols = trav.shape
+    width = cols + 2
+    flat = padded(trav)
+    pos = np.full(flat.shape[0], UNSEEN, dtype=np.int32)
+    g = np.full(flat.shape[0], np.inf)
+    start = (sr + 1) * width + sc + 1
+    heap = new_heap(4096)
+    g[start] = 0.0
+    size = heap_update(heap, pos, 0, 0.0, 0.0, start)
+    while size > 0:
+        gu, u, size = heap_pop(heap, pos, size)
+        heap = heap_reserve(heap, size, 8)
+        for k in range(8):
+            if not move_allowed(flat, u, width, k, allow_cut):
+                continue
+            v = u + MOVE_DR[k] * width + MOVE_DC[k]
+            gv = gu + (1.0 if k < 4 else SQRT2)
+            if gv < g[v]:
+                g[v] = gv
+                size = heap_update(heap, pos, size, gv, gv, v)
+    return g.reshape(rows + 2, width)[1:-1, 1:-1].copy()

@@ -25,104 +25,11 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import InvalidInput, NoPathFound
-from flightstack.planning._kernels import (
-    MOVE_DC,
-    MOVE_DR,
-    SQRT2,
-    UNSEEN,
-    heap_pop,
-    heap_reserve,
-    heap_update,
-    heuristic,
-    move_allowed,
-    new_heap,
-    njit_cached,
-    padded,
-)
+from flightstack.planning._kernels import astar_kernel, dijkstra_kernel
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
-MoveArray = npt.NDArray[np.int8]
-
-
-@njit_cached
-def _reconstruct(move: MoveArray, start: int, goal: int, width: int) -> IntArray:
-    """Cell path (n, 2) from padded index ``start`` to ``goal``, following the arrival moves."""
-    n = 1
-    v = goal
-    while v != start:
-        v -= MOVE_DR[move[v]] * width + MOVE_DC[move[v]]
-        n += 1
-    out = np.empty((n, 2), dtype=np.int64)
-    v = goal
-    for i in range(n - 1, -1, -1):
-        out[i, 0] = v // width - 1
-        out[i, 1] = v % width - 1
-        if i > 0:
-            v -= MOVE_DR[move[v]] * width + MOVE_DC[move[v]]
-    return out
-
-
-@njit_cached
-def _astar_kernel(
-    trav: BoolArray, sr: int, sc: int, gr: int, gc: int, uniform: bool, allow_cut: bool
-) -> IntArray:
-    """A* search; returns the (n, 2) cell path, or an empty (0, 2) array when unreachable."""
-    width = trav.shape[1] + 2
-    flat = padded(trav)
-    pos = np.full(flat.shape[0], UNSEEN, dtype=np.int32)
-    g = np.empty(flat.shape[0], dtype=np.float64)  # valid where pos != UNSEEN
-    move = np.empty(flat.shape[0], dtype=np.int8)  # arrival move, valid where reached
-    start = (sr + 1) * width + sc + 1
-    goal = (gr + 1) * width + gc + 1
-    heap = new_heap(1024)
-    g[start] = 0.0
-    size = heap_update(heap, pos, 0, heuristic(sr, sc, gr, gc, uniform), 0.0, start)
-    while size > 0:
-        gu, u, size = heap_pop(heap, pos, size)
-        if u == goal:
-            return _reconstruct(move, start, goal, width)
-        r = u // width - 1
-        c = u % width - 1
-        heap = heap_reserve(heap, size, 8)
-        for k in range(8):
-            if not move_allowed(flat, u, width, k, allow_cut):
-                continue
-            v = u + MOVE_DR[k] * width + MOVE_DC[k]
-            gv = gu + (1.0 if (uniform or k < 4) else SQRT2)
-            if pos[v] == UNSEEN or gv < g[v]:
-                g[v] = gv
-                move[v] = k
-                f = gv + heuristic(r + MOVE_DR[k], c + MOVE_DC[k], gr, gc, uniform)
-                size = heap_update(heap, pos, size, f, gv, v)
-    return np.empty((0, 2), dtype=np.int64)
-
-
-@njit_cached
-def _dijkstra_kernel(trav: BoolArray, sr: int, sc: int, allow_cut: bool) -> FloatArray:
-    """Metric (sqrt(2) diagonal) distance from (sr, sc) to every cell, in cells."""
-    rows, cols = trav.shape
-    width = cols + 2
-    flat = padded(trav)
-    pos = np.full(flat.shape[0], UNSEEN, dtype=np.int32)
-    g = np.full(flat.shape[0], np.inf)
-    start = (sr + 1) * width + sc + 1
-    heap = new_heap(4096)
-    g[start] = 0.0
-    size = heap_update(heap, pos, 0, 0.0, 0.0, start)
-    while size > 0:
-        gu, u, size = heap_pop(heap, pos, size)
-        heap = heap_reserve(heap, size, 8)
-        for k in range(8):
-            if not move_allowed(flat, u, width, k, allow_cut):
-                continue
-            v = u + MOVE_DR[k] * width + MOVE_DC[k]
-            gv = gu + (1.0 if k < 4 else SQRT2)
-            if gv < g[v]:
-                g[v] = gv
-                size = heap_update(heap, pos, size, gv, gv, v)
-    return g.reshape(rows + 2, width)[1:-1, 1:-1].copy()
 
 
 def as_traversable(traversable: npt.ArrayLike) -> BoolArray:
@@ -177,7 +84,7 @@ def astar(
     gr, gc = check_cell(goal_cell, trav.shape, "goal")
     if not trav[gr, gc]:
         raise NoPathFound(f"goal cell {(gr, gc)} is not traversable")
-    path: IntArray = _astar_kernel(
+    path: IntArray = astar_kernel(
         trav, sr, sc, gr, gc, bool(uniform_cost), bool(allow_corner_cutting)
     )
     if path.shape[0] == 0:
@@ -210,5 +117,5 @@ def distance_field(
     """
     trav = as_traversable(traversable)
     sr, sc = check_cell(start_cell, trav.shape, "start")
-    field: FloatArray = _dijkstra_kernel(trav, sr, sc, bool(allow_corner_cutting))
+    field: FloatArray = dijkstra_kernel(trav, sr, sc, bool(allow_corner_cutting))
     return field

@@ -16,6 +16,8 @@ occupied cell) strictly increases at every step. Inside the ring the robot there
 gets closer to an obstacle than it already is, and leaves the ring within a few steps. If the
 start is in a gap narrower than the robot (no such escape exists), only the start cell is
 added and the planner reports no path.
+
+The compiled kernels here call only each other (see ``_kernels`` on numba's cache).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy.typing as npt
 from flightstack.core.errors import InvalidInput
 from flightstack.core.types import GridSpec
 from flightstack.mapping import CellState
-from flightstack.planning._kernels import MOVE_DC, MOVE_DR, njit_cached
+from flightstack.planning._kernels import njit_cached
 from flightstack.planning.astar import check_cell
 from flightstack.planning.config import PlannerConfig
 
@@ -49,12 +51,12 @@ def disc_offsets(radius_cells: float) -> tuple[IntArray, IntArray]:
 @njit_cached
 def _is_boundary(occupied: BoolArray, r: int, c: int) -> bool:
     rows, cols = occupied.shape
-    for k in range(4):
-        nr = r + MOVE_DR[k]
-        nc = c + MOVE_DC[k]
-        if 0 <= nr < rows and 0 <= nc < cols and not occupied[nr, nc]:
-            return True
-    return False
+    return (
+        (r > 0 and not occupied[r - 1, c])
+        or (r + 1 < rows and not occupied[r + 1, c])
+        or (c > 0 and not occupied[r, c - 1])
+        or (c + 1 < cols and not occupied[r, c + 1])
+    )
 
 
 @njit_cached
@@ -103,18 +105,17 @@ def _open_escape(
     while len(stack) > 0:
         r, c = stack.pop()
         here = _clearance_sq(occupied, r, c, reach)
-        for k in range(8):
-            nr = r + MOVE_DR[k]
-            nc = c + MOVE_DC[k]
-            if not (0 <= nr < rows and 0 <= nc < cols) or seen[nr, nc] or not passable[nr, nc]:
-                continue
-            there = _clearance_sq(occupied, nr, nc, reach)
-            if there <= here:
-                continue
-            seen[nr, nc] = True
-            if there <= limit:
-                trav[nr, nc] = True
-                stack.append((nr, nc))
+        for nr in range(max(r - 1, 0), min(r + 2, rows)):
+            for nc in range(max(c - 1, 0), min(c + 2, cols)):
+                if seen[nr, nc] or not passable[nr, nc]:
+                    continue
+                there = _clearance_sq(occupied, nr, nc, reach)
+                if there <= here:
+                    continue
+                seen[nr, nc] = True
+                if there <= limit:
+                    trav[nr, nc] = True
+                    stack.append((nr, nc))
 
 
 def check_states(states: npt.ArrayLike, spec: GridSpec) -> npt.NDArray[np.integer]:

@@ -20,7 +20,7 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class Path:
-    """A planned grid path.
+    """A planned grid path (read-only arrays).
 
     Attributes:
         cells: int64 (n, 2) (row, col) cells from the start cell to the goal cell, both
@@ -50,13 +50,15 @@ def _cell_of(spec: GridSpec, xy: tuple[float, float]) -> tuple[int, int] | None:
     return cell if bool(spec.contains_cell(*cell)) else None
 
 
-def _blocked_reason(states: npt.NDArray[np.integer], cell: tuple[int, int]) -> str:
+def _blocked_reason(states: npt.NDArray[np.integer], cell: tuple[int, int], given: bool) -> str:
     value = int(states[cell])
     if value == CellState.UNKNOWN:
         return "it is unknown"
-    if value == CellState.FREE:
-        return "it is within the robot radius of an obstacle"
-    return "it is occupied"
+    if value != CellState.FREE:
+        return "it is occupied"
+    if given:
+        return "it is free but not traversable in the given mask"
+    return "it is within the robot radius of an obstacle"
 
 
 def plan(
@@ -100,9 +102,8 @@ def plan(
         if trav.shape != spec.shape:
             raise InvalidInput(f"traversable shape {trav.shape} does not match {spec.shape}")
     if not trav[goal]:
-        raise NoPathFound(
-            f"goal point {goal_xy} m (cell {goal}) is blocked: {_blocked_reason(arr, goal)}"
-        )
+        reason = _blocked_reason(arr, goal, given=traversable is not None)
+        raise NoPathFound(f"goal point {goal_xy} m (cell {goal}) is blocked: {reason}")
     try:
         cells = astar(
             trav,
@@ -114,5 +115,9 @@ def plan(
     except NoPathFound as exc:
         raise NoPathFound(f"no path to goal point {goal_xy} m: {exc}") from exc
     x, y = spec.cell_to_world(cells[:, 0], cells[:, 1])
-    length = path_length_cells(cells) * spec.resolution_m
-    return Path(cells=cells, points_xy=np.stack([x, y], axis=1), length_m=length)
+    points = np.stack([x, y], axis=1)
+    cells.flags.writeable = False
+    points.flags.writeable = False
+    return Path(
+        cells=cells, points_xy=points, length_m=path_length_cells(cells) * spec.resolution_m
+    )

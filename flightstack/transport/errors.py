@@ -9,11 +9,11 @@ from __future__ import annotations
 from flightstack.core.errors import ConfigError, LinkTimeout, TransportError
 
 
-class UnsupportedLink(ConfigError):  # noqa: N818 (house names, as core.errors)
+class UnsupportedLink(ConfigError):
     """A link URI is malformed or names a scheme no bridge handles."""
 
 
-class ConnectFailed(TransportError):  # noqa: N818 (house names, as core.errors)
+class ConnectFailed(TransportError):
     """The link could not be opened at all (port closed, device missing, library error)."""
 
 
@@ -25,15 +25,15 @@ class NotReady(LinkTimeout):
     """The vehicle did not become ready to fly within the timeout; the message says why."""
 
 
-class NotConnected(TransportError):  # noqa: N818 (house names, as core.errors)
+class NotConnected(TransportError):
     """A capability was used before ``connect()`` or after ``close()``."""
 
 
-class CapabilityUnavailable(TransportError):  # noqa: N818 (house names, as core.errors)
+class CapabilityUnavailable(TransportError):
     """The vehicle lacks the capability (e.g. no rangefinder deck, no external-pose input)."""
 
 
-class DependencyMissing(TransportError):  # noqa: N818 (house names, as core.errors)
+class DependencyMissing(TransportError):
     """An optional library a bridge needs is not installed; the message names the package."""
 
 

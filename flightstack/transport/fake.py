@@ -16,7 +16,7 @@ from typing import cast
 
 from flightstack.core.clock import ManualClock
 from flightstack.core.errors import CommandRejected, LinkTimeout
-from flightstack.core.types import Pose, RangeScan, Setpoint, Twist
+from flightstack.core.types import Pose, RangeScan, Setpoint, SetpointKind, Twist
 from flightstack.transport.errors import LinkLost, NotConnected, NotReady, UnsupportedLink
 from flightstack.transport.fake_model import FakeConfig, FakeModel
 from flightstack.transport.fake_world import RoomWorld
@@ -349,6 +349,12 @@ class _FakeOffboard:
         m = fake.model
         if m.phase is FlightPhase.ON_GROUND and setpoint.z > m.z + 0.05:
             m.phase = FlightPhase.TAKING_OFF
+        if setpoint.kind is SetpointKind.VELOCITY:
+            # A velocity setpoint moves the target from where it is (or from the vehicle).
+            base = m.target if m.target.kind is SetpointKind.VELOCITY else None
+            x, y, yaw = (base.x, base.y, base.yaw) if base else (m.x, m.y, m.yaw)
+            setpoint = Setpoint(x, y, setpoint.z, yaw, setpoint.vx, setpoint.vy, 0.0,
+                                setpoint.yaw_rate, SetpointKind.VELOCITY, setpoint.timestamp_s)  # fmt: skip
         m.target = setpoint
         m.last_setpoint_s = fake._now()
 

@@ -137,19 +137,11 @@ class FakeModel:
         self._watchdog()
         target = self.target
         if target.kind is SetpointKind.VELOCITY and self.mode == "OFFBOARD":
-            target = Setpoint(
-                target.x + target.vx * dt, target.y + target.vy * dt, target.z, target.yaw
-            )
-            self.target = Setpoint(
-                target.x,
-                target.y,
-                target.z,
-                target.yaw,
-                target.vx,
-                target.vy,
-                kind=SetpointKind.VELOCITY,
-                timestamp_s=self.target.timestamp_s,
-            )
+            self.target = target = Setpoint(
+                target.x + target.vx * dt, target.y + target.vy * dt, target.z,
+                wrap_angle(target.yaw + target.yaw_rate * dt), target.vx, target.vy, 0.0,
+                target.yaw_rate, SetpointKind.VELOCITY, target.timestamp_s,
+            )  # fmt: skip
         if self.armed and self.phase is not FlightPhase.ON_GROUND:
             self._move_toward(target, dt)
         else:

@@ -57,19 +57,26 @@ class LinkClock:
     """
 
     def __init__(
-        self, host_clock: Callable[[], float] = time.monotonic, window_s: float = 2.0
+        self,
+        host_clock: Callable[[], float] = time.monotonic,
+        window_s: float = 4.0,
+        max_lead_s: float = 0.5,
+        hold_host_s: float = 0.25,
     ) -> None:
-        if window_s <= 0.0:
-            raise ConfigError(f"LinkClock window_s must be > 0, got {window_s}")
+        if window_s <= 0.0 or max_lead_s <= 0.0 or hold_host_s < 0.0:
+            raise ConfigError("LinkClock needs window_s > 0, max_lead_s > 0, hold_host_s >= 0")
         self._host = host_clock
         self._window_s = window_s
+        self._max_lead_s = max_lead_s
+        self._hold_host_s = hold_host_s
         self._lock = threading.Lock()
         self._samples: collections.deque[tuple[float, float]] = collections.deque()
         self._rate = 1.0
-        self._offset = -host_clock()
+        self._offset = 0.0
         self._epoch_s = 0.0
         self._last_raw: float | None = None
-        self._last_now = -float("inf")
+        self._last_host = 0.0
+        self._last_now = 0.0
 
     @property
     def rate(self) -> float:
@@ -86,6 +93,7 @@ class LinkClock:
                 self._samples.clear()
             self._last_raw = vehicle_time_s
             mapped = vehicle_time_s + self._epoch_s
+            self._last_host = host_now
             self._samples.append((host_now, mapped))
             while self._samples and host_now - self._samples[0][0] > self._window_s:
                 self._samples.popleft()
@@ -93,7 +101,7 @@ class LinkClock:
             return mapped
 
     def _last_mapped(self) -> float:
-        return self._samples[-1][1] if self._samples else -float("inf")
+        return self._samples[-1][1] if self._samples else 0.0
 
     def _refit(self) -> None:
         first_host, first_veh = self._samples[0]
@@ -104,10 +112,21 @@ class LinkClock:
         self._offset = max(veh - self._rate * host for host, veh in self._samples)
 
     def now_s(self) -> float:
-        """Current vehicle time, s (monotonic)."""
+        """Current vehicle time, s (monotonic; 0.0 until the first vehicle timestamp).
+
+        Between samples the clock extrapolates at the measured rate, but runs at most
+        ``max_lead_s`` ahead of the newest sample until the vehicle has been silent for
+        ``hold_host_s`` of host time: a simulator that stalls (its time stops) then does not
+        appear to have advanced, while a silent link still makes telemetry visibly stale.
+        """
         host_now = self._host()
         with self._lock:
-            now = max(self._last_now, self._offset + self._rate * host_now)
+            if not self._samples:
+                return self._last_now
+            newest = self._samples[-1][1]
+            silent_host = max(0.0, host_now - self._last_host - self._hold_host_s)
+            cap = newest + self._max_lead_s + silent_host * self._rate
+            now = max(self._last_now, min(self._offset + self._rate * host_now, cap))
             self._last_now = now
             return now
 

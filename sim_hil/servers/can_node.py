@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import struct
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +48,7 @@ BEAMS: tuple[tuple[int, str, tuple[int, int, int]], ...] = (
 DOWN_SENSOR_ID = 5
 DOWN_ORIENTATION = (0, -6, 0)
 _BUS_ERRORS = (can.CanError, OSError, ValueError)
+MAX_FRAMES_PER_POLL = 1024
 
 
 @dataclass(frozen=True)
@@ -119,6 +119,7 @@ class PythonCanDriver(AbstractDriver):  # type: ignore[misc]
         super().__init__()
         self._bus = bus
         self._stats = stats
+        self.budget = MAX_FRAMES_PER_POLL
 
     def send_frame(self, frame: CANFrame) -> None:
         """Send one frame now (bounded by a 10 ms timeout)."""
@@ -133,23 +134,31 @@ class PythonCanDriver(AbstractDriver):  # type: ignore[misc]
         self._tx_hook(frame)
 
     def receive(self, timeout: float | None = None) -> CANFrame | None:
-        """One received frame or None; ``timeout`` in seconds (None = do not wait)."""
-        try:
-            msg = self._bus.recv(timeout=0.0 if timeout is None else max(timeout, 0.0))
-        except _BUS_ERRORS:
-            count(self._stats, "bus_errors")
-            return None
-        if msg is None:
-            return None
-        count(self._stats, "rx_frames")
-        if msg.is_error_frame or msg.is_remote_frame or not msg.is_extended_id:
-            count(self._stats, "ignored_frames")
-            return None
-        frame = CANFrame(
-            msg.arbitration_id, bytearray(msg.data), True, time.monotonic(), time.time()
-        )
-        self._rx_hook(frame)
-        return frame
+        """The next DroneCAN-shaped frame, or None when none is waiting or the budget is spent.
+
+        Args:
+            timeout: Seconds to wait for the first frame (None = do not wait).
+        """
+        wait = 0.0 if timeout is None else max(timeout, 0.0)
+        while self.budget > 0:
+            self.budget -= 1
+            try:
+                msg = self._bus.recv(timeout=wait)
+            except _BUS_ERRORS:
+                count(self._stats, "bus_errors")
+                return None
+            if msg is None:
+                return None
+            count(self._stats, "rx_frames")
+            # dronecan stops draining at the first None, so foreign frames are skipped here.
+            if msg.is_error_frame or msg.is_remote_frame or not msg.is_extended_id:
+                count(self._stats, "ignored_frames")
+                wait = 0.0
+                continue
+            frame = CANFrame(msg.arbitration_id, bytearray(msg.data), True)
+            self._rx_hook(frame)
+            return frame
+        return None
 
     def close(self) -> None:
         """Shut the bus down."""
@@ -189,9 +198,12 @@ class CanRangeNode:
         # dronecan's own wall-clock NodeStatus timer is pushed out of the way: we publish
         # NodeStatus on the vehicle clock below.
         self._node = dronecan.node.Node(
-            self._driver, node_id=self._cfg.node_id, node_status_interval=1e9, node_info=info,
+            self._driver,
+            node_id=self._cfg.node_id,
+            node_status_interval=1e9,
+            node_info=info,
             mode=dronecan.uavcan.protocol.NodeStatus().MODE_OPERATIONAL,
-        )  # fmt: skip
+        )
         self._last_reading_s: float | None = None
         self._next_measure_s = 0.0
         self._next_status_s = 0.0
@@ -206,22 +218,39 @@ class CanRangeNode:
         """Serve requests on the bus, publish new readings and NodeStatus (vehicle clock)."""
         if self._closed:
             return
-        try:
-            self._node.spin(0)
-        except (dronecan.UAVCANException, ValueError, IndexError, KeyError, struct.error):
-            count(self.stats, "bad_frames")
+        self._serve_bus()
+        status_due = now_s >= self._next_status_s
+        if not status_due and now_s < self._next_measure_s:
+            return
         snap = self._ap.snapshot()
-        if now_s >= self._next_status_s:
+        if status_due:
             self._next_status_s = now_s + self._cfg.node_status_period_s
             self._broadcast(self._node_status(snap))
-        if now_s >= self._next_measure_s and snap.ranges_time_s != self._last_reading_s:
+        if now_s < self._next_measure_s:
+            return
+        # Look for a new reading at most max_rate_hz times a second.
+        self._next_measure_s = now_s + 1.0 / self._cfg.max_rate_hz
+        if snap.ranges_time_s != self._last_reading_s:
             self._last_reading_s = snap.ranges_time_s
-            self._next_measure_s = now_s + 1.0 / self._cfg.max_rate_hz
             if self._faults is not None and self._faults.drop(self._rng):
                 count(self.stats, "fault_drop_tx")
                 return
             for msg in self.measurements(snap):
                 self._broadcast(msg)
+
+    def _serve_bus(self) -> None:
+        """Handle what arrived (GetNodeInfo requests...), at most ``MAX_FRAMES_PER_POLL`` frames.
+
+        dronecan raises on a transfer of an unknown type and stops; count it and go on.
+        """
+        self._driver.budget = MAX_FRAMES_PER_POLL
+        while self._driver.budget > 0:
+            try:
+                self._node.spin(0)
+            except (dronecan.UAVCANException, ValueError, IndexError, KeyError, struct.error):
+                count(self.stats, "bad_frames")
+                continue
+            return
 
     def _broadcast(self, msg: Any) -> None:
         try:
@@ -238,8 +267,13 @@ class CanRangeNode:
         status.mode = status.MODE_OPERATIONAL
         return status
 
-    def _measurement(self, snap: VehicleSnapshot, sensor_id: int, rpy: tuple[int, int, int],
-                     value_m: float | None) -> Any:  # fmt: skip
+    def _measurement(
+        self,
+        snap: VehicleSnapshot,
+        sensor_id: int,
+        rpy: tuple[int, int, int],
+        value_m: float | None,
+    ) -> Any:
         msg = dronecan.uavcan.equipment.range_sensor.Measurement()
         msg.timestamp.usec = int(max(snap.ranges_time_s, 0.0) * 1e6)
         msg.sensor_id = sensor_id

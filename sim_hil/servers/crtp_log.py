@@ -177,6 +177,10 @@ class CrtpLog:
         block.started = False
         return 0
 
+    def any_due(self, now_s: float) -> bool:
+        """True when some started block's period has elapsed at vehicle time ``now_s``."""
+        return any(b.started and now_s + 1e-9 >= b.next_s for b in self._blocks.values())
+
     def due_data(self, snap: VehicleSnapshot, ctx: LogContext) -> list[bytes]:
         """Data-channel payloads of the started blocks whose period has elapsed."""
         now = snap.time_s

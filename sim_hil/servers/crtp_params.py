@@ -39,6 +39,8 @@ class CrtpParams:
         self.crc = toc_crc(self._items)
 
     def _value(self, entry: ParamEntry) -> bytes:
+        if entry.fixed_value is not None:
+            return struct.pack(entry.fmt, entry.fixed_value)
         value = self._store.get(entry.full_name)
         return struct.pack(entry.fmt, float(value) if entry.fmt == "<f" else int(value))
 
@@ -113,7 +115,8 @@ class CrtpParams:
         if cmd == MISC_EXTENDED_TYPE:
             return head + b"\0"
         if cmd in (MISC_DEFAULT, MISC_DEFAULT_V2):
-            default = self._store.spec(entry.full_name).default
+            fixed = entry.fixed_value
+            default = fixed if fixed is not None else self._store.spec(entry.full_name).default
             value = struct.pack(entry.fmt, float(default) if entry.fmt == "<f" else int(default))
             return head + (b"\0" if cmd == MISC_DEFAULT_V2 else b"") + value
         if cmd in MISC_PERSISTENT:

@@ -40,6 +40,24 @@ MAX_READS_PER_POLL = 512
 P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC = 0, 2, 3, 4, 5, 6
 P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
 NULL_HEADER = 0xFF
+# (port, channel) pairs whose first payload byte is a command (for the ``received`` tally).
+_COMMAND_CHANNELS = frozenset(
+    {
+        (5, 0),
+        (5, 1),
+        (2, 0),
+        (2, 3),
+        (8, 0),
+        (7, 0),
+        (7, 1),
+        (6, 1),
+        (9, 0),
+        (9, 1),
+        (13, 0),
+        (13, 1),
+        (4, 0),
+    }
+)
 
 
 def header(port: int, channel: int) -> int:
@@ -106,7 +124,7 @@ class CrtpServer:
         if self._closed:
             return
         self._link.set_time(now_s)
-        snap = self._ap.snapshot()
+        snap: VehicleSnapshot | None = None
         for _ in range(MAX_READS_PER_POLL):
             try:
                 data, addr = self._sock.recvfrom(2048)
@@ -117,11 +135,13 @@ class CrtpServer:
                 continue
             if self._link.drop_incoming():
                 continue
+            snap = snap or self._ap.snapshot()
             self._handle_datagram(data, (str(addr[0]), int(addr[1])), snap, now_s)
         self._commander.check_watchdog(now_s)
-        snap = self._ap.snapshot()
-        for payload in self._log.due_data(snap, self._log_context()):
-            self._reply(P_LOG, 2, payload)
+        if self._log.any_due(now_s):  # the snapshot only when log data goes out
+            snap = self._ap.snapshot()
+            for payload in self._log.due_data(snap, self._log_context()):
+                self._reply(P_LOG, 2, payload)
 
     def _log_context(self) -> LogContext:
         store = self._ap.params
@@ -141,7 +161,9 @@ class CrtpServer:
             self._link.transmit(bytes([NULL_HEADER]))
             return
         port, channel = head >> 4, head & 0x03
-        key = f"P{port}C{channel}" + (f":{payload[0]}" if payload else "")
+        key = f"P{port}C{channel}"
+        if payload and (port, channel) in _COMMAND_CHANNELS:
+            key += f":{payload[0]}"
         self.received[key] += 1
         count(self.stats, "rx_packets")
         try:

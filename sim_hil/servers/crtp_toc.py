@@ -196,6 +196,7 @@ class ParamEntry:
     name: str
     type: ParamType
     read_only: bool
+    fixed_value: int | None = None  # a synthetic read-only entry not in the store
 
     @property
     def type_byte(self) -> int:
@@ -208,9 +209,17 @@ class ParamEntry:
         return PARAM_FORMATS[self.type]
 
 
+# Deck-presence flags every Crazyflie TOC has; added (read-only, 1) when the store lacks them,
+# so the TOC is never empty (cflib's ``fully_connected`` never fires for an empty param TOC).
+SYNTHETIC_PARAMS: tuple[ParamEntry, ...] = (
+    ParamEntry("deck.bcMultiranger", "deck", "bcMultiranger", ParamType.U8, True, 1),
+    ParamEntry("deck.bcFlow2", "deck", "bcFlow2", ParamType.U8, True, 1),
+)
+
+
 def param_entries(store: ParamStore) -> list[ParamEntry]:
     """TOC entries for every ``group.name`` parameter whose names fit a TOC item."""
-    out = []
+    out = [p for p in SYNTHETIC_PARAMS if p.full_name not in store]
     for full in store.names():
         group, dot, name = full.partition(".")
         if not dot or "." in name or not group or not name:

@@ -11,6 +11,7 @@ here and in the other MAVLink server modules; every NED <-> ENU step goes throug
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from flightstack.core.errors import InvalidInput
@@ -142,7 +143,7 @@ def _body_to_ned(fwd: float, right: float, yaw_ned_rad: float) -> tuple[float, f
     return fwd * c - right * s, fwd * s + right * c
 
 
-def _check_finite(values: tuple[float, ...], limit: float, what: str) -> None:
+def _check_finite(values: Sequence[float], limit: float, what: str) -> None:
     for value in values:
         if not math.isfinite(value):
             raise TargetRejectedError(f"{what} is not finite")
@@ -182,25 +183,10 @@ def decode_position_target(
     use_pos, use_vel = _group_used(type_mask, MASK_POS), _group_used(type_mask, MASK_VEL)
     if not use_pos and not use_vel:
         raise TargetRejectedError("acceleration/force targets are not supported")
-    cx, cy, cz, cyaw = current_enu
     body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
-    heading_ned = yaw_enu_to_ned(cyaw)
-    position = velocity = None
-    if use_pos:
-        _check_finite(pos_ned, MAX_ABS_POSITION_M, "position")
-        n, e, d = pos_ned
-        if body:
-            n, e = _body_to_ned(n, e, heading_ned)
-        x, y, z = ned_to_enu(n, e, d)
-        if frame != FRAME_LOCAL_NED:
-            x, y, z = x + cx, y + cy, z + cz
-        position = (x, y, z)
-    if use_vel:
-        _check_finite(vel_ned, MAX_ABS_VELOCITY_M_S, "velocity")
-        vn, ve, vd = vel_ned
-        if body:
-            vn, ve = _body_to_ned(vn, ve, heading_ned)
-        velocity = ned_to_enu(vn, ve, vd)
+    heading_ned = yaw_enu_to_ned(current_enu[3])
+    position = _target_position(pos_ned, frame, body, heading_ned, current_enu) if use_pos else None
+    velocity = _target_velocity(vel_ned, body, heading_ned) if use_vel else None
     yaw = yaw_rate = None
     if not type_mask & MASK_YAW:
         _check_finite((yaw_ned_rad,), 4.0 * math.pi, "yaw")
@@ -209,6 +195,35 @@ def decode_position_target(
         _check_finite((yaw_rate_ned_rad_s,), 20.0, "yaw rate")
         yaw_rate = -yaw_rate_ned_rad_s
     return PositionTarget(position, velocity, yaw, yaw_rate)
+
+
+def _target_position(
+    pos_ned: tuple[float, float, float],
+    frame: int,
+    body: bool,
+    heading_ned: float,
+    current_enu: tuple[float, float, float, float],
+) -> tuple[float, float, float]:
+    """ENU position of a target: absolute (LOCAL_NED) or an offset from the vehicle."""
+    _check_finite(pos_ned, MAX_ABS_POSITION_M, "position")
+    n, e, d = pos_ned
+    if body:
+        n, e = _body_to_ned(n, e, heading_ned)
+    x, y, z = ned_to_enu(n, e, d)
+    if frame != FRAME_LOCAL_NED:
+        x, y, z = x + current_enu[0], y + current_enu[1], z + current_enu[2]
+    return x, y, z
+
+
+def _target_velocity(
+    vel_ned: tuple[float, float, float], body: bool, heading_ned: float
+) -> tuple[float, float, float]:
+    """ENU velocity of a target; the body frames give it in the heading frame."""
+    _check_finite(vel_ned, MAX_ABS_VELOCITY_M_S, "velocity")
+    vn, ve, vd = vel_ned
+    if body:
+        vn, ve = _body_to_ned(vn, ve, heading_ned)
+    return ned_to_enu(vn, ve, vd)
 
 
 def _group_used(type_mask: int, group: int) -> bool:
@@ -289,14 +304,16 @@ def external_pose_enu(
     return x, y, z, yaw_ned_to_enu(yaw_ned_rad)
 
 
-def yaw_from_quaternion_wxyz(q: tuple[float, float, float, float]) -> float:
+def yaw_from_quaternion_wxyz(q: Sequence[float]) -> float:
     """NED yaw, rad, of a MAVLink (w, x, y, z) attitude quaternion.
 
     Raises:
         TargetRejectedError: A non-finite or zero quaternion.
     """
-    _check_finite(q, 2.0, "quaternion")
-    w, x, y, z = q
+    if len(q) != 4:
+        raise TargetRejectedError("quaternion needs 4 components")
+    w, x, y, z = (float(v) for v in q)
+    _check_finite((w, x, y, z), 2.0, "quaternion")
     if w * w + x * x + y * y + z * z < 1e-6:
         raise TargetRejectedError("zero quaternion")
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

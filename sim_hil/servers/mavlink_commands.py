@@ -40,9 +40,14 @@ class CommandIn:
     """
 
     command: int
-    params: tuple[float, float, float, float, float, float, float]
+    params: tuple[float, ...]
     is_int: bool = False
     frame: int = 0
+
+    def __post_init__(self) -> None:
+        """Commands carry exactly seven parameters."""
+        if len(self.params) != 7:
+            raise ValueError(f"a command has 7 parameters, got {len(self.params)}")
 
 
 @dataclass
@@ -109,6 +114,7 @@ class MavlinkCommands:
             M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda c, s: _from_result(self._ap.set_mode(Mode.RTL)),
             M.MAV_CMD_DO_SET_MODE: self._set_mode,
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self._request_message,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
             M.MAV_CMD_GET_HOME_POSITION: self._home,
@@ -181,6 +187,16 @@ class MavlinkCommands:
             return CommandOutcome(M.MAV_RESULT_DENIED, "interval too short")
         self._sched.set_interval_us(found[0], interval_us)
         return CommandOutcome(M.MAV_RESULT_ACCEPTED)
+
+    def _get_message_interval(self, cmd: CommandIn, snap: VehicleSnapshot) -> CommandOutcome:
+        msg_id = cmd.params[0]
+        found = tm.builder_for_id(int(msg_id)) if math.isfinite(msg_id) else None
+        if found is None:
+            return CommandOutcome(M.MAV_RESULT_DENIED, "")
+        interval = self._sched.intervals_s.get(found[0])
+        interval_us = -1 if interval is None else round(interval * 1e6)
+        reply = self._mav.message_interval_encode(int(msg_id), interval_us)
+        return CommandOutcome(M.MAV_RESULT_ACCEPTED, "", [reply])
 
     def _request_message(self, cmd: CommandIn, snap: VehicleSnapshot) -> CommandOutcome:
         msg_id = cmd.params[0]

@@ -90,7 +90,7 @@ class MavlinkInbound:
             "MISSION_COUNT": self._mission_upload,
             "REQUEST_DATA_STREAM": self._data_stream,
             "FILE_TRANSFER_PROTOCOL": self._ftp,
-            "HEARTBEAT": lambda m, s: None,
+            "HEARTBEAT": self._heartbeat,
         }
 
     def handle(self, msg: Any, snap: VehicleSnapshot) -> None:
@@ -132,11 +132,11 @@ class MavlinkInbound:
 
     def _command_long(self, msg: Any, snap: VehicleSnapshot) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._run_command(msg, CommandIn(int(msg.command), tuple(float(v) for v in p)), snap)  # type: ignore[arg-type]
+        self._run_command(msg, CommandIn(int(msg.command), tuple(float(v) for v in p)), snap)
 
     def _command_int(self, msg: Any, snap: VehicleSnapshot) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
-        cmd = CommandIn(int(msg.command), tuple(float(v) for v in p), True, int(msg.frame))  # type: ignore[arg-type]
+        cmd = CommandIn(int(msg.command), tuple(float(v) for v in p), True, int(msg.frame))
         self._run_command(msg, cmd, snap)
 
     def _set_mode(self, msg: Any, snap: VehicleSnapshot) -> None:
@@ -185,7 +185,7 @@ class MavlinkInbound:
 
     def _mocap(self, msg: Any, snap: VehicleSnapshot) -> None:
         try:
-            yaw = codec.yaw_from_quaternion_wxyz(tuple(float(v) for v in msg.q))  # type: ignore[arg-type]
+            yaw = codec.yaw_from_quaternion_wxyz(list(msg.q))
         except codec.TargetRejectedError:
             count(self._stats, "bad_pose")
             return
@@ -199,7 +199,7 @@ class MavlinkInbound:
             count(self._stats, "bad_pose")
             return
         try:
-            yaw = codec.yaw_from_quaternion_wxyz(tuple(float(v) for v in msg.q))  # type: ignore[arg-type]
+            yaw = codec.yaw_from_quaternion_wxyz(list(msg.q))
         except codec.TargetRejectedError:
             count(self._stats, "bad_pose")
             return
@@ -212,6 +212,10 @@ class MavlinkInbound:
             return
         self._ctx.origin = codec.GeoOrigin(lat * 1e-7, lon * 1e-7, alt / 1000.0)
         self._send_all(tm.gps_global_origin(self._mav, snap, self._ctx))
+
+    def _heartbeat(self, msg: Any, snap: VehicleSnapshot) -> None:
+        if int(msg.type) == M.MAV_TYPE_GCS:
+            self._ap.gcs_heartbeat()
 
     def _param_list(self, msg: Any, snap: VehicleSnapshot) -> None:
         self._params.handle_request_list()

@@ -127,7 +127,7 @@ class MavlinkParams:
 
     def pending_batch(self, mav: Any, count: int) -> list[Any]:
         """Up to ``count`` queued PARAM_VALUE messages."""
-        out = []
+        out: list[Any] = []
         while self._pending and len(out) < count:
             out.append(self.value_message(mav, self._pending.popleft()))
         return out

@@ -112,9 +112,16 @@ class MavlinkServer:
         )
         commands = MavlinkCommands(autopilot, self._ctx, self._sched, self._mav)
         self._inbound = MavlinkInbound(
-            autopilot, self._ctx, self._sched, self._params, commands, self._mav,
-            self._send, self._flush_statustext, self.stats,
-        )  # fmt: skip
+            autopilot,
+            self._ctx,
+            self._sched,
+            self._params,
+            commands,
+            self._mav,
+            self._send,
+            self._flush_statustext,
+            self.stats,
+        )
         self._statustext_id = 0
         self._closed = False
 
@@ -144,19 +151,24 @@ class MavlinkServer:
         if self._closed:
             return
         self._link.set_time(now_s)
-        snap = self._ap.snapshot()
-        for data, peer, is_stream in self._transport.receive():
-            if self._link.drop_incoming():
-                continue
-            for msg in self._parse(data, peer, is_stream):
-                self._dispatch(msg, peer, snap)
-        snap = self._ap.snapshot()
+        chunks = self._transport.receive()
+        if chunks:
+            snap = self._ap.snapshot()
+            for data, peer, is_stream in chunks:
+                if self._link.drop_incoming():
+                    continue
+                for msg in self._parse(data, peer, is_stream):
+                    self._dispatch(msg, peer, snap)
         self._flush_statustext("")
         for msg in self._params.pending_batch(self._mav, self._cfg.params_per_poll):
             self._send(msg)
-        for name in self._sched.due(snap.time_s):
-            for msg in tm.BUILDERS[name](self._mav, snap, self._ctx):
-                self._send(msg)
+        due = self._sched.due(now_s)
+        if due:
+            # The snapshot is built only when something is sent: polls come every tick.
+            snap = self._ap.snapshot()
+            for name in due:
+                for msg in tm.BUILDERS[name](self._mav, snap, self._ctx):
+                    self._send(msg)
         self.stats["socket_errors"] = self._transport.errors
 
     def _parse(self, data: bytes, peer: Peer, is_stream: bool) -> list[Any]:
@@ -198,7 +210,10 @@ class MavlinkServer:
 
     def _dispatch(self, msg: Any, peer: Peer, snap: VehicleSnapshot) -> None:
         self._transport.add_peer(peer)
-        self.received[msg.get_type()] += 1
+        mtype = msg.get_type()
+        self.received[mtype] += 1
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            self.received[f"{mtype}:{msg.command}"] += 1
         count(self.stats, "rx_messages")
         try:
             self._inbound.handle(msg, snap)

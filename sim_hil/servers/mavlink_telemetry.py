@@ -80,7 +80,7 @@ def custom_mode(kind: AutopilotKind, mode: Mode) -> int:
 
 def base_mode(snap: VehicleSnapshot) -> int:
     """HEARTBEAT ``base_mode`` flags as ArduCopter sets them."""
-    flags = (
+    flags: int = (
         _S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         | _S.MAV_MODE_FLAG_STABILIZE_ENABLED
         | _S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
@@ -134,7 +134,8 @@ def sensor_bits(snap: VehicleSnapshot) -> tuple[int, int, int]:
         health |= _S.MAV_SYS_STATUS_PREARM_CHECK
     if snap.battery_level == "ok":
         health |= _S.MAV_SYS_STATUS_SENSOR_BATTERY
-    return present, enabled, health
+    # ArduPilot reports the geofence healthy (not breached) even without a fence.
+    return present, enabled, health | _S.MAV_SYS_STATUS_GEOFENCE
 
 
 def sys_status(mav: Any, snap: VehicleSnapshot, ctx: TelemetryContext) -> list[Any]:
@@ -360,6 +361,7 @@ class StreamScheduler:
     defaults_hz: dict[str, float]
     intervals_s: dict[str, float] = field(default_factory=dict)
     next_s: dict[str, float] = field(default_factory=dict)
+    earliest_s: float = 0.0
 
     def __post_init__(self) -> None:
         """Start with the default rates."""
@@ -374,6 +376,7 @@ class StreamScheduler:
             return
         self.intervals_s[name] = 1.0 / rate_hz
         self.next_s.setdefault(name, 0.0)
+        self.earliest_s = 0.0
 
     def set_interval_us(self, name: str, interval_us: float) -> None:
         """SET_MESSAGE_INTERVAL semantics: -1 disables, 0 restores the default, else the period."""
@@ -386,6 +389,8 @@ class StreamScheduler:
 
     def due(self, now_s: float) -> list[str]:
         """Names whose next send time has come; reschedules them without bursts."""
+        if now_s + 1e-9 < self.earliest_s:
+            return []
         out = []
         for name, interval in self.intervals_s.items():
             due_at = self.next_s.get(name, 0.0)
@@ -393,4 +398,5 @@ class StreamScheduler:
                 out.append(name)
                 nxt = due_at + interval
                 self.next_s[name] = nxt if nxt > now_s else now_s + interval
+        self.earliest_s = min(self.next_s.values(), default=math.inf)
         return out

@@ -116,6 +116,7 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
         variant: ``attention`` or ``concat``.
         embed_dim: Embedding width n (64).
         cnn_dim: CNN output width (256).
+        bf16_training: bfloat16 autocast for the CNN during updates (see ``MapCnn``).
     """
 
     def __init__(
@@ -124,6 +125,7 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
         variant: str = "attention",
         embed_dim: int = 64,
         cnn_dim: int = 256,
+        bf16_training: bool = False,
     ) -> None:
         channels, side, slots, feature_dim = frontier_space_dims(observation_space)
         self.variant: PolicyVariant = check_variant(variant)
@@ -136,7 +138,7 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
         self.feature_dim = feature_dim
         self.context_dim = context_dim
         self.token_dim = token_dim
-        self.cnn = MapCnn(channels, side, cnn_dim)
+        self.cnn = MapCnn(channels, side, cnn_dim, bf16_training)
         self.map_encoder: nn.Module = nn.Identity()
         self.frontier_encoder: nn.Module = nn.Identity()
         if self.variant == "attention":

@@ -65,14 +65,20 @@ class MapCnn(nn.Module):
     The input is the raw 0..255 map (uint8 or float); it is divided by 255 here, inside the
     network, so that the exported graph consumes the encoder's ``map_u8`` unchanged.
 
+    With ``bf16_training`` the convolutions and the big Linear run under bfloat16 autocast
+    while the module is in training mode with autograd on (the PPO update; about 2x faster
+    on CPUs with AMX/AVX-512-BF16), and in float32 otherwise (rollouts, evaluation, export).
+
     Args:
         in_channels: Map channels (5: free, occupied, unknown, frontiers, agent).
         size: Map side S, cells; the Flatten size is computed from it (15,488 for S = 200).
         out_dim: Output features (256 in Table 1).
+        bf16_training: Use bfloat16 autocast in the update (see above).
     """
 
-    def __init__(self, in_channels: int, size: int, out_dim: int = 256) -> None:
+    def __init__(self, in_channels: int, size: int, out_dim: int = 256, bf16_training: bool = False) -> None:
         super().__init__()
+        self.bf16_training = bf16_training
         side = conv_output_side(size)
         layers: list[nn.Module] = []
         channels = in_channels
@@ -94,6 +100,10 @@ class MapCnn(nn.Module):
             (B, out_dim) float32 features.
         """
         x = grid.to(torch.float32) * (1.0 / 255.0)
+        if self.bf16_training and self.training and torch.is_grad_enabled():
+            with torch.autocast(x.device.type, dtype=torch.bfloat16):
+                features = self.linear(self.convs(x))
+            return features.to(torch.float32)  # type: ignore[no-any-return]
         return self.linear(self.convs(x))  # type: ignore[no-any-return]
 
 

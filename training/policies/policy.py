@@ -62,7 +62,9 @@ class FrontierPolicy(MaskableActorCriticPolicy):
         num_heads: Attention heads (4).
         cnn_dim: CNN feature width (256).
         ortho_init: Orthogonal initialisation (see the module docstring).
-        **kwargs: Passed to ``MaskableActorCriticPolicy`` (optimizer settings...).
+        bf16_training: bfloat16 autocast for the CNN in PPO updates (``MapCnn``).
+        **kwargs: Passed to ``MaskableActorCriticPolicy`` (optimizer settings...); the
+            default optimizer is Adam with eps 1e-5 (SB3's PPO default), fused kernel.
     """
 
     def __init__(
@@ -75,6 +77,7 @@ class FrontierPolicy(MaskableActorCriticPolicy):
         num_heads: int = 4,
         cnn_dim: int = 256,
         ortho_init: bool = True,
+        bf16_training: bool = False,
         **kwargs: Any,
     ) -> None:
         _, _, slots, _ = frontier_space_dims(observation_space)
@@ -85,15 +88,24 @@ class FrontierPolicy(MaskableActorCriticPolicy):
         self.num_heads = num_heads
         self.cnn_dim = cnn_dim
         self.frontier_ortho_init = ortho_init
+        self.bf16_training = bf16_training
         for key in (*_FORCED, "net_arch", "share_features_extractor", "activation_fn"):
             kwargs.pop(key, None)
+        if kwargs.get("optimizer_kwargs") is None and kwargs.get("optimizer_class", torch.optim.Adam) is torch.optim.Adam:
+            # SB3's eps, plus the fused kernel: ~40x faster than the per-tensor loop on CPU.
+            kwargs["optimizer_kwargs"] = {"eps": 1e-5, "fused": True}
         super().__init__(
             observation_space,
             action_space,
             lr_schedule,
             ortho_init=False,
             features_extractor_class=FrontierFeaturesExtractor,
-            features_extractor_kwargs={"variant": variant, "embed_dim": embed_dim, "cnn_dim": cnn_dim},
+            features_extractor_kwargs={
+                "variant": variant,
+                "embed_dim": embed_dim,
+                "cnn_dim": cnn_dim,
+                "bf16_training": bf16_training,
+            },
             share_features_extractor=True,
             normalize_images=False,
             activation_fn=nn.ReLU,
@@ -160,6 +172,7 @@ class FrontierPolicy(MaskableActorCriticPolicy):
             num_heads=self.num_heads,
             cnn_dim=self.cnn_dim,
             ortho_init=self.frontier_ortho_init,
+            bf16_training=self.bf16_training,
         )
         return data
 

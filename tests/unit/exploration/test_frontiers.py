@@ -12,14 +12,7 @@ from scipy import ndimage
 
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec, Pose, RangeScan
-from flightstack.exploration.frontiers import (
-    _OFFSETS,
-    FrontierConfig,
-    _boundary_order,
-    _clusters,
-    detect_frontiers,
-    frontier_cells,
-)
+from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers, frontier_cells
 from flightstack.mapping import CellState, MapperConfig, OccupancyGrid
 
 UNK, FREE, OCC = int(CellState.UNKNOWN), int(CellState.FREE), int(CellState.OCCUPIED)
@@ -122,6 +115,23 @@ def test_map_edge_is_not_a_frontier() -> None:
     assert as_set(frontier_cells(states, spec, 0.0)) == {(r, 5) for r in range(12)}
 
 
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.1, 0.2, 0.25, 0.45]))
+@settings(max_examples=60, deadline=None)
+def test_frontier_mask_matches_a_dilation_reference(seed: int, clearance: float) -> None:
+    rng = np.random.default_rng(seed)
+    states = rng.choice(np.array([UNK, FREE, OCC], dtype=np.int8), (31, 27), p=[0.3, 0.65, 0.05])
+    spec = spec_for(31, 27)
+    radius = clearance / spec.resolution_m
+    half = max(1, math.floor(radius + 1e-9))
+    dr, dc = np.mgrid[-half : half + 1, -half : half + 1]
+    halo = (dr * dr + dc * dc <= radius * radius + 1e-9) | ((abs(dr) <= 1) & (abs(dc) <= 1))
+    near_occ = ndimage.binary_dilation(states == OCC, structure=halo)
+    unknown = np.pad(states == UNK, 1)
+    near_unknown = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    expected = (states == FREE) & near_unknown & ~near_occ
+    assert np.array_equal(frontier_cells(states, spec, clearance), expected)
+
+
 def walled_map() -> tuple[np.ndarray, GridSpec]:
     states = np.full((24, 24), UNK, dtype=np.int8)
     states[2:22, 2:22] = FREE
@@ -169,6 +179,8 @@ def test_invalid_inputs_raise() -> None:
         detect_frontiers(states, spec, cfg(), traversable=np.ones((3, 3), dtype=bool))
     with pytest.raises(InvalidInput):
         detect_frontiers(states, spec, cfg(), robot_xy=(-5.0, 1.0))
+    with pytest.raises(InvalidInput):
+        detect_frontiers(np.where(states == OCC, 100, states), spec, cfg())
 
 
 def test_profiles_and_validation() -> None:
@@ -253,38 +265,6 @@ def test_detection_is_deterministic(seed: int) -> None:
     first = detect_frontiers(states, spec, config, robot_xy=pose.xy)
     again = detect_frontiers(states.copy(), spec, config, robot_xy=pose.xy)
     assert first == again
-
-
-@given(st.integers(0, 10_000), st.floats(0.2, 0.7))
-@settings(max_examples=40, deadline=None)
-def test_clusters_match_scipy_label(seed: int, density: float) -> None:
-    mask = np.random.default_rng(seed).random((23, 31)) < density
-    cell_r, cell_c, starts = _clusters(mask, 3, _OFFSETS)
-    labels, _count = ndimage.label(mask, structure=EIGHT)
-    sizes = np.bincount(labels.ravel())[1:]
-    assert np.array_equal(np.diff(starts), sizes[sizes >= 3])
-    for k in range(len(starts) - 1):
-        got = labels[cell_r[starts[k] : starts[k + 1]], cell_c[starts[k] : starts[k + 1]]]
-        assert np.all(got == got[0])
-    first_labels = [labels[cell_r[s], cell_c[s]] for s in starts[:-1]]
-    assert first_labels == sorted(first_labels)  # raster order of the clusters
-
-
-@pytest.mark.parametrize("thickness", [1.0, 2.5, 4.0])
-def test_ring_chunks_are_contiguous_arcs(thickness: float) -> None:
-    rows, cols = np.indices((80, 80))
-    dist = np.hypot(rows - 39.5, cols - 39.5)
-    ring = (dist <= 30.0) & (dist > 30.0 - thickness)
-    lr, lc = (a.astype(np.int64) for a in np.nonzero(ring))
-    order = _boundary_order(lr, lc, _OFFSETS)
-    assert sorted(order.tolist()) == list(range(len(lr)))
-    parts = len(lr) // 35
-    step = math.ceil(len(lr) / parts)
-    for first in range(0, len(lr), step):
-        chunk = np.zeros_like(ring)
-        members = order[first : first + step]
-        chunk[lr[members], lc[members]] = True
-        assert ndimage.label(chunk, structure=EIGHT)[1] == 1
 
 
 def test_first_scan_ring_splits_into_quarter_arcs() -> None:

@@ -16,6 +16,7 @@ from flightstack.exploration.omniscient import (
     OmniscientSelector,
     plan_coverage_tour,
 )
+from flightstack.exploration.reference_selectors import reference_ig
 from flightstack.exploration.selectors import (
     SELECTOR_NAMES,
     FrontierSelector,
@@ -90,7 +91,8 @@ def test_wall_casts_a_shadow_but_is_itself_visible() -> None:
     vis = visible_mask(blocked, (10, 20), make_kernel(1.5, RES))
     assert vis[20, 20]  # the hit surface
     assert not vis[21:, 20].any()  # everything behind it
-    assert vis[19, 20] and vis[10, 5]
+    assert vis[19, 20]
+    assert vis[10, 5]
 
 
 def test_count_visible_counts_only_targets_in_range() -> None:
@@ -132,7 +134,8 @@ def test_open_tour_is_a_permutation_no_worse_than_nearest_neighbour(seed: int, n
     pts = np.random.default_rng(seed).random((n, 2))
     cost = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
     order = solve_open_tour(cost)
-    assert order[0] == 0 and sorted(order.tolist()) == list(range(n))
+    assert order[0] == 0
+    assert sorted(order.tolist()) == list(range(n))
     assert tour_cost(cost, order) <= tour_cost(cost, solve_open_tour(cost, max_rounds=0)) + 1e-9
 
 
@@ -189,7 +192,8 @@ def test_hybrid_weights_trade_as_eq7() -> None:
     for alpha in (0.25, 0.5, 0.75):
         expected = alpha * ig / ig.max() - (1 - alpha) * d / d.max()
         np.testing.assert_allclose(hybrid_scores(ctx, alpha), expected)
-    assert ig[1] > ig[0] > 0 and d[1] > d[0]
+    assert ig[1] > ig[0] > 0
+    assert d[1] > d[0]
     assert HybridSelector(alpha=0.25).select(ctx) == 0  # distance dominates
     assert HybridSelector(alpha=1.0).select(ctx) == 1  # pure IG
     assert HybridSelector(alpha=0.0).select(ctx) == 0  # pure distance
@@ -274,7 +278,8 @@ def test_omniscient_tour_covers_the_true_world() -> None:
     assert tour.covered_fraction >= 0.995
     assert tour.viewpoints.shape[0] == len(tour.assigned) == tour.fields.shape[0] >= 2
     assert (tour.viewpoints[:, 0] > 31).any()  # some viewpoint lies beyond the wall
-    assert math.isfinite(tour.length_m) and tour.length_m > 0
+    assert math.isfinite(tour.length_m)
+    assert tour.length_m > 0
 
 
 def test_omniscient_needs_the_true_world_and_heads_along_its_tour() -> None:
@@ -290,6 +295,34 @@ def test_omniscient_needs_the_true_world_and_heads_along_its_tour() -> None:
     choice = sel.select(ctx)
     assert choice in (0, 1)
     assert sel.select(ctx) == choice  # stateless given the map
+
+
+# ----------------------------------------------------------------------------- reference code
+
+
+def test_reference_ig_reads_the_swapped_location_without_line_of_sight() -> None:
+    states = np.zeros((200, 200))
+    states[5:16, 35:46] = -1  # an unknown block around (row 10, col 40)
+    states[9:12, 30:50] = 1  # an occupied bar: the reference ignores occlusion
+    ctx = _ctx(states, [(40, 10), (10, 40)], robot=(100, 100))
+    ig = reference_ig(ctx)
+    assert ig[0] > 0.2  # read at (10, 40): the block
+    assert ig[1] == 0.0  # read at (40, 10): nothing unknown there
+    assert make_selector("ig_ref").select(ctx) == 0
+
+
+def test_reference_tare_is_hybrid25_with_a_6m_bonus() -> None:
+    states = np.zeros((200, 200))
+    states[150:200, 150:200] = -1
+    cells = [(120, 120), (20, 20), (175, 175)]  # 2.8 m, 11.3 m and 10.6 m from the robot
+    ctx = _ctx(states, cells, robot=(100, 100))
+    hybrid = make_selector("hybrid25_ref")
+    tare = make_selector("tare_ref")
+    d = euclidean_distances_m(ctx) / RES / (math.sqrt(2) * 200)
+    np.testing.assert_allclose(hybrid.scores(ctx), 0.25 * reference_ig(ctx) - 0.75 * d)
+    np.testing.assert_allclose(tare.scores(ctx) - hybrid.scores(ctx), [10_000.0, 0.0, 0.0])
+    assert tare.select(ctx) == 0
+    assert make_selector("hybrid75_ref").select(ctx) == 2  # IG weighs more
 
 
 # ----------------------------------------------------------------------------- registry

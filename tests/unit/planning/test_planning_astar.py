@@ -52,7 +52,9 @@ def reference_distances(
 
 
 def check_path(path: np.ndarray, trav: np.ndarray, start, goal, *, cut: bool) -> None:
-    assert path.dtype == np.int64 and path.ndim == 2 and path.shape[1] == 2
+    assert path.dtype == np.int64
+    assert path.ndim == 2
+    assert path.shape[1] == 2
     assert tuple(path[0]) == tuple(start)
     assert tuple(path[-1]) == tuple(goal)
     steps = np.diff(path, axis=0)
@@ -61,7 +63,8 @@ def check_path(path: np.ndarray, trav: np.ndarray, start, goal, *, cut: bool) ->
     if not cut:
         for (r, c), (dr, dc) in zip(path[:-1], steps, strict=True):
             if dr != 0 and dc != 0:
-                assert trav[r + dr, c] and trav[r, c + dc], "corner cut"
+                assert trav[r + dr, c], "corner cut"
+                assert trav[r, c + dc], "corner cut"
 
 
 grids = st.integers(2, 9).flatmap(
@@ -170,7 +173,8 @@ def test_blocked_goal_and_disconnected_map_raise() -> None:
     with pytest.raises(NoPathFound, match=r"not connected to start cell \(0, 0\)"):
         astar(trav, (0, 0), (4, 4))
     field = distance_field(trav, (0, 0))
-    assert np.isinf(field[:, 2:]).all() and np.isfinite(field[:, :2]).all()
+    assert np.isinf(field[:, 2:]).all()
+    assert np.isfinite(field[:, :2]).all()
 
 
 def test_invalid_inputs() -> None:

@@ -14,7 +14,7 @@ from flightstack.core.types import GridSpec
 from flightstack.mapping import CellState
 from flightstack.planning import PlannerConfig, traversable_mask
 
-U, F, O = int(CellState.UNKNOWN), int(CellState.FREE), int(CellState.OCCUPIED)
+UNK, FREE, OCC = int(CellState.UNKNOWN), int(CellState.FREE), int(CellState.OCCUPIED)
 
 
 def spec_for(shape: tuple[int, int], res: float = 0.1) -> GridSpec:
@@ -24,7 +24,7 @@ def spec_for(shape: tuple[int, int], res: float = 0.1) -> GridSpec:
 @pytest.mark.parametrize(("radius_m", "blocked"), [(0.0, 1), (0.1, 5), (0.2, 13), (0.25, 21)])
 def test_single_obstacle_is_inflated_by_a_disc(radius_m: float, blocked: int) -> None:
     states = np.zeros((11, 11), dtype=np.int8)
-    states[5, 5] = O
+    states[5, 5] = OCC
     trav = traversable_mask(states, spec_for(states.shape), PlannerConfig(robot_radius_m=radius_m))
     assert (~trav).sum() == blocked
     rows, cols = np.indices(states.shape)
@@ -34,15 +34,16 @@ def test_single_obstacle_is_inflated_by_a_disc(radius_m: float, blocked: int) ->
 
 def test_unknown_is_blocked_by_default_and_never_inflated() -> None:
     states = np.zeros((7, 7), dtype=np.int8)
-    states[3, 3] = U
+    states[3, 3] = UNK
     spec = spec_for(states.shape)
     trav = traversable_mask(states, spec, PlannerConfig(robot_radius_m=0.2))
-    assert (~trav).sum() == 1 and not trav[3, 3]
+    assert (~trav).sum() == 1
+    assert not trav[3, 3]
     allowed = PlannerConfig(robot_radius_m=0.2, unknown_is_blocked=False)
     assert traversable_mask(states, spec, allowed).all()
 
 
-cell_values = st.sampled_from([U, F, F, F, O])
+cell_values = st.sampled_from([UNK, FREE, FREE, FREE, OCC])
 
 
 @settings(max_examples=60, deadline=None)
@@ -54,8 +55,8 @@ cell_values = st.sampled_from([U, F, F, F, O])
 def test_mask_matches_distance_transform(states, radius_m, unknown_blocked) -> None:
     config = PlannerConfig(robot_radius_m=radius_m, unknown_is_blocked=unknown_blocked)
     trav = traversable_mask(states, spec_for(states.shape), config)
-    occupied = states == O
-    passable = (states == F) | ((states == U) & (not unknown_blocked))
+    occupied = states == OCC
+    passable = (states == FREE) | ((states == UNK) & (not unknown_blocked))
     if occupied.any():
         clear_m = ndimage.distance_transform_edt(~occupied) * 0.1
         expected = passable & (clear_m > radius_m + 1e-9)
@@ -65,32 +66,37 @@ def test_mask_matches_distance_transform(states, radius_m, unknown_blocked) -> N
 
 
 def test_start_cell_is_forced_traversable() -> None:
-    states = np.full((5, 5), U, dtype=np.int8)
+    states = np.full((5, 5), UNK, dtype=np.int8)
     trav = traversable_mask(states, spec_for(states.shape), PlannerConfig(), start_cell=(2, 2))
-    assert trav.sum() == 1 and trav[2, 2]
+    assert trav.sum() == 1
+    assert trav[2, 2]
 
 
 def test_start_inside_ring_gets_an_outward_escape_only() -> None:
     states = np.zeros((15, 15), dtype=np.int8)
-    states[7, 7] = O
+    states[7, 7] = OCC
     spec = spec_for(states.shape)
     config = PlannerConfig(robot_radius_m=0.3)  # 3 cells
     base = traversable_mask(states, spec, config)
     trav = traversable_mask(states, spec, config, start_cell=(7, 8))  # right next to it
     opened = trav & ~base
-    assert opened[7, 8] and opened[7, 9] and opened[7, 10]
+    assert opened[7, 8]
+    assert opened[7, 9]
+    assert opened[7, 10]
     opened[7, 8] = False
     rows, cols = np.nonzero(opened)
     clearance = np.hypot(rows - 7, cols - 7)
     # The robot never gets closer to the obstacle than it starts (clearance 1 cell).
-    assert clearance.min() > 1.0 and (clearance <= 3.0).all()
-    assert not opened[7, :7].any() and not opened[6:9, 6].any()
+    assert clearance.min() > 1.0
+    assert (clearance <= 3.0).all()
+    assert not opened[7, :7].any()
+    assert not opened[6:9, 6].any()
 
 
 def test_start_in_gap_narrower_than_robot_has_no_escape() -> None:
     states = np.zeros((11, 20), dtype=np.int8)
-    states[3, :10] = O
-    states[7, :10] = O  # corridor rows 4-6, every cell within 2 cells of a wall
+    states[3, :10] = OCC
+    states[7, :10] = OCC  # corridor rows 4-6, every cell within 2 cells of a wall
     spec = spec_for(states.shape)
     trav = traversable_mask(states, spec, PlannerConfig(robot_radius_m=0.2), start_cell=(5, 2))
     assert trav[5, 2]
@@ -116,8 +122,10 @@ def test_profiles_and_validation() -> None:
     )
     assert paper.unknown_is_blocked
     default = PlannerConfig.for_profile("default")
-    assert default == PlannerConfig() and default.robot_radius_m == 0.2
-    assert not default.uniform_cost and not default.allow_corner_cutting
+    assert default == PlannerConfig()
+    assert default.robot_radius_m == 0.2
+    assert not default.uniform_cost
+    assert not default.allow_corner_cutting
     assert PlannerConfig.for_profile("arena").robot_radius_m == 0.25
     with pytest.raises(ConfigError):
         PlannerConfig.for_profile("nope")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -92,9 +94,11 @@ def test_shortcut_keeps_endpoints_order_and_sight(trav) -> None:
     except NoPathFound:
         return
     ways = shortcut(path, trav)
-    assert ways[0].tolist() == [0, 0] and ways[-1].tolist() == [11, 11]
+    assert ways[0].tolist() == [0, 0]
+    assert ways[-1].tolist() == [11, 11]
     index = [next(i for i, p in enumerate(path.tolist()) if p == w) for w in ways.tolist()]
-    assert index == sorted(index) and len(set(index)) == len(index)
-    for (r0, c0), (r1, c1) in zip(ways[:-1], ways[1:], strict=True):
+    assert index == sorted(index)
+    assert len(set(index)) == len(index)
+    for (r0, c0), (r1, c1) in itertools.pairwise(ways):
         assert line_of_sight(trav, r0, c0, r1, c1)
         assert all(trav[cell] for cell in touched_cells((r0, c0), (r1, c1)))

@@ -1,0 +1,275 @@
+"""Actions, offboard setpoints and external pose of the Crazyflie bridge.
+
+* Arming: deck and battery checks first (refused with the reason), then the supervisor's
+  arming request (CRTP port 9, protocol >= 12), whose reply ``[0x81, success, is_armed]`` is
+  awaited with a timeout. Older firmware has no supervisor and arms itself.
+* Take-off / land / hold: the high-level commander (take-off, land, go-to). It has no
+  acknowledgement, so each call waits until the supervisor reports HL control active.
+* Offboard: ``send_position_setpoint`` (x, y, z, yaw in degrees) for position setpoints
+  (``send_full_state_setpoint`` when they carry a velocity feed-forward) and
+  ``send_hover_setpoint`` (body-frame velocity, yaw rate in deg/s, absolute height) for
+  velocity ones, one per ``send()``; ``stop()`` sends notify-setpoint-stop so the high-level
+  commander takes over again and holds.
+* Mocap: extpose (position + quaternion, ENU / FLU) or extpos.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from firmware_bridge.crazyflie import codec
+from flightstack.core.errors import CommandRejected, LinkTimeout
+from flightstack.core.frames import quat_from_euler
+from flightstack.core.types import Pose, Setpoint, SetpointKind
+from flightstack.transport.errors import NotConnected
+from flightstack.transport.timing import SetpointMeter
+from flightstack.transport.vehicle import SetpointStats
+
+if TYPE_CHECKING:
+    from firmware_bridge.crazyflie.vehicle import CrazyflieVehicle
+
+
+class CrazyflieActions:
+    """Arm, disarm, take off, land, hold."""
+
+    def __init__(self, vehicle: CrazyflieVehicle) -> None:
+        self._v = vehicle
+
+    def blockers(self) -> list[str]:
+        """Why the Crazyflie cannot fly now, in words (empty: ready)."""
+        v = self._v
+        if v.lost_detail is not None:
+            return [f"the link ({v.lost_detail})"]
+        if not v.connected:
+            return ["connect()"]
+        missing = [self._deck_problem(name) for name in v.config.required_decks]
+        out = [m for m in missing if m]
+        battery = v.store.battery()
+        if battery is None:
+            out.append("battery telemetry (pm.vbat)")
+        elif battery.voltage_v < v.config.min_arm_voltage_v:
+            out.append(
+                f"battery above {v.config.min_arm_voltage_v:.2f} V (now {battery.voltage_v:.2f} V)"
+            )
+        bits = v.supervisor_bits
+        if bits is None:
+            out.append("supervisor state")
+        elif codec.has_bit(bits, codec.BIT_LOCKED) or codec.has_bit(bits, codec.BIT_CRASHED):
+            out.append(f"supervisor unlocked (state: {codec.describe_bits(bits)}; reboot)")
+        elif not codec.has_bit(bits, codec.BIT_CAN_ARM) and not codec.has_bit(
+            bits, codec.BIT_ARMED
+        ):
+            out.append("supervisor 'can be armed' (position estimate / sensors not ready)")
+        return out
+
+    def _deck_problem(self, name: str) -> str:
+        value = self._v.decks.get(name)
+        if value is None:
+            return f"deck.{name} (param missing: firmware without this deck driver)"
+        if value != 1:
+            return f"deck.{name} = {value}: deck not detected"
+        return ""
+
+    def _wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            self._v.require_link(what)
+            if time.monotonic() > deadline:
+                raise LinkTimeout(
+                    f"{what}: not confirmed by the supervisor within {timeout_s:.1f} s"
+                )
+            time.sleep(0.01)
+
+    def _bit(self, bit: int) -> bool:
+        bits = self._v.supervisor_bits
+        return bits is not None and codec.has_bit(bits, bit)
+
+    def arm(self, timeout_s: float = 5.0) -> None:
+        """Check decks and battery, then arm through the supervisor."""
+        v = self._v
+        cf = v.require_link("arm()")
+        problems = [p for p in (self._deck_problem(n) for n in v.config.required_decks) if p]
+        battery = v.store.battery()
+        if battery is not None and battery.voltage_v < v.config.min_arm_voltage_v:
+            problems.append(
+                f"battery {battery.voltage_v:.2f} V < {v.config.min_arm_voltage_v:.2f} V"
+            )
+        if problems:
+            raise CommandRejected("arm()", "; ".join(problems))
+        if v.protocol_version < 12:
+            return  # no supervisor port: legacy firmware arms on the first setpoint
+        v.arm_reply.clear()
+        cf.supervisor.send_arming_request(True)
+        if not v.arm_reply.wait(timeout_s):
+            raise LinkTimeout(f"arm(): no supervisor reply within {timeout_s:.1f} s")
+        success, armed = v.arm_result
+        if not (success and armed):
+            bits = codec.describe_bits(v.supervisor_bits or 0)
+            console = "; ".join(v.console_tail()[-3:])
+            reason = f"supervisor refused arming (state: {bits})"
+            raise CommandRejected("arm()", reason + (f"; console: {console}" if console else ""))
+
+    def disarm(self, timeout_s: float = 5.0, force: bool = False) -> None:
+        """Disarm through the supervisor (refused while flying unless ``force``)."""
+        v = self._v
+        cf = v.require_link("disarm()")
+        if self._bit(codec.BIT_FLYING) and not force:
+            raise CommandRejected("disarm()", "vehicle is flying (use force=True to drop it)")
+        v.offboard.deactivate()
+        if v.protocol_version < 12:
+            cf.commander.send_stop_setpoint()
+            return
+        v.arm_reply.clear()
+        cf.supervisor.send_arming_request(False)
+        if not v.arm_reply.wait(timeout_s):
+            raise LinkTimeout(f"disarm(): no supervisor reply within {timeout_s:.1f} s")
+        if v.arm_result[1]:
+            raise CommandRejected("disarm()", "supervisor still reports armed")
+
+    def takeoff(self, height_m: float, timeout_s: float = 5.0) -> None:
+        """High-level take-off to ``height_m`` at ``takeoff_speed_m_s``."""
+        v = self._v
+        label = f"takeoff({height_m:.2f})"
+        cf = v.require_link(label)
+        if v.protocol_version >= 12 and not self._bit(codec.BIT_ARMED):
+            raise CommandRejected(label, "not armed")
+        pose = v.store.pose()
+        climb = height_m - (pose.z if pose is not None else 0.0)
+        duration = max(1.0, climb / v.config.takeoff_speed_m_s)
+        v.offboard.deactivate()
+        cf.high_level_commander.takeoff(height_m, duration, yaw=None)
+        self._wait(
+            lambda: self._bit(codec.BIT_HL_ACTIVE) or self._bit(codec.BIT_FLYING), timeout_s, label
+        )
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        """Hand control to the high-level commander and land at ``land_speed_m_s``."""
+        v = self._v
+        cf = v.require_link("land()")
+        v.offboard.release(cf)
+        pose = v.store.pose()
+        duration = max(1.0, (pose.z if pose is not None else 1.0) / v.config.land_speed_m_s)
+        cf.high_level_commander.land(0.0, duration, yaw=None)
+        self._wait(
+            lambda: self._bit(codec.BIT_HL_ACTIVE) or not self._bit(codec.BIT_FLYING),
+            timeout_s,
+            "land()",
+        )
+
+    def hold(self, timeout_s: float = 5.0) -> None:
+        """Hold the current pose with a short high-level go-to."""
+        v = self._v
+        cf = v.require_link("hold()")
+        pose = v.store.pose()
+        if pose is None:
+            raise CommandRejected("hold()", "no pose telemetry")
+        v.offboard.release(cf)
+        cf.high_level_commander.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s)
+        self._wait(lambda: self._bit(codec.BIT_HL_ACTIVE), timeout_s, "hold()")
+
+
+class CrazyflieOffboard:
+    """Streamed low-level setpoints (one per ``send``)."""
+
+    def __init__(self, vehicle: CrazyflieVehicle) -> None:
+        self._v = vehicle
+        self._meter = SetpointMeter()
+        self._active = False
+
+    @property
+    def is_active(self) -> bool:
+        """True between ``start()`` and ``stop()``."""
+        return self._active
+
+    def stats(self) -> SetpointStats:
+        """What the stream has sent."""
+        return self._meter.stats()
+
+    def deactivate(self) -> None:
+        """Forget the stream (the caller hands control elsewhere)."""
+        self._active = False
+
+    def release(self, cf: object) -> None:
+        """Stop streaming and tell the firmware so, so the high-level commander may take over."""
+        if self._active:
+            self._active = False
+            cf.commander.send_notify_setpoint_stop()  # type: ignore[attr-defined]
+
+    def start(self, setpoint: Setpoint, timeout_s: float = 5.0) -> None:
+        """Start streaming with ``setpoint`` (the first low-level setpoint preempts HL)."""
+        v = self._v
+        v.require_link("offboard.start()")
+        if v.protocol_version >= 12 and not codec.has_bit(v.supervisor_bits or 0, codec.BIT_ARMED):
+            raise CommandRejected("offboard.start()", "not armed")
+        self._meter.reset()
+        self._active = True
+        self.send(setpoint)
+
+    def send(self, setpoint: Setpoint) -> None:
+        """Send one setpoint now.
+
+        Raises:
+            NotConnected: Not started.
+            LinkLost: The link is down.
+            CommandRejected: The supervisor reports the vehicle crashed or locked.
+        """
+        v = self._v
+        if not self._active:
+            raise NotConnected("offboard.send() before offboard.start() (or after stop())")
+        cf = v.require_link("offboard.send()")
+        bits = v.supervisor_bits or 0
+        if codec.has_bit(bits, codec.BIT_CRASHED) or codec.has_bit(bits, codec.BIT_LOCKED):
+            self._active = False
+            raise CommandRejected("offboard.send()", f"supervisor: {codec.describe_bits(bits)}")
+        if setpoint.kind is SetpointKind.VELOCITY:
+            pose = v.store.pose()
+            yaw = pose.yaw if pose is not None else 0.0
+            c, s = math.cos(yaw), math.sin(yaw)
+            vx_body, vy_body = c * setpoint.vx + s * setpoint.vy, -s * setpoint.vx + c * setpoint.vy
+            # Protocol >= 9 (TYPE_HOVER): yaw rate counter-clockwise positive, deg/s.
+            rate = math.degrees(setpoint.yaw_rate)
+            cf.commander.send_hover_setpoint(vx_body, vy_body, rate, setpoint.z)
+        elif setpoint.vx or setpoint.vy or setpoint.vz:
+            # Full state carries the velocity feed-forward a moving setpoint needs.
+            pos = (setpoint.x, setpoint.y, setpoint.z)
+            vel = (setpoint.vx, setpoint.vy, setpoint.vz)
+            quat = quat_from_euler(0.0, 0.0, setpoint.yaw)
+            cf.commander.send_full_state_setpoint(pos, vel, (0.0, 0.0, 0.0), quat, 0.0, 0.0, 0.0)
+        else:
+            cf.commander.send_position_setpoint(
+                setpoint.x, setpoint.y, setpoint.z, math.degrees(setpoint.yaw)
+            )
+        self._meter.record(v.clock.now_s())
+
+    def stop(self) -> None:
+        """Stop streaming; the high-level commander holds the current pose."""
+        v = self._v
+        if not self._active or v.cf is None or v.lost_detail is not None:
+            self._active = False
+            return
+        cf = v.cf
+        self.release(cf)
+        pose = v.store.pose()
+        if pose is not None:
+            cf.high_level_commander.go_to(
+                pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s
+            )
+
+
+class CrazyflieMocap:
+    """External pose input (extpose / extpos)."""
+
+    def __init__(self, vehicle: CrazyflieVehicle) -> None:
+        self._v = vehicle
+
+    def send_external_pose(self, pose: Pose) -> None:
+        """Forward one mocap pose (ENU world, FLU body) to the Crazyflie's estimator."""
+        cf = self._v.require_link("send_external_pose()")
+        if self._v.config.external_pose_orientation:
+            qx, qy, qz, qw = quat_from_euler(pose.roll, pose.pitch, pose.yaw)
+            cf.extpos.send_extpose(pose.x, pose.y, pose.z, qx, qy, qz, qw)
+        else:
+            cf.extpos.send_extpos(pose.x, pose.y, pose.z)

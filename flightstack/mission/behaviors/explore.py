@@ -1,0 +1,177 @@
+"""Exploration behaviours: SPIN_SCAN, SELECT and PLAN."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from flightstack.control import Target
+from flightstack.core.errors import NoPathFound
+from flightstack.core.frames import wrap_angle
+from flightstack.core.types import Frontier
+from flightstack.mission.behaviors.base import BaseBehavior
+from flightstack.mission.blacklist import BlacklistReason
+from flightstack.mission.context import MissionContext
+from flightstack.mission.decision import (
+    FlightPath,
+    Survey,
+    expected_flight_s,
+    plan_home,
+    plan_path,
+    survey,
+)
+from flightstack.mission.events import DecisionRecord
+from flightstack.mission.selection import Choice
+from flightstack.mission.states import Outcome
+from flightstack.mission.termination import COMPLETE, TerminationMonitor
+
+_HOME_PATH_EVERY = 5
+
+
+class SpinScanBehavior(BaseBehavior):
+    """Turn in place by ``spin.angle_rad`` at ``spin.yaw_rate_rad_s`` while mapping runs.
+
+    The yaw reference ramps at the configured rate (feed-forward + PID), so readings are
+    spread evenly over the turn; the spin ends when the heading is within
+    ``stop_threshold_rad`` of the goal. Every reading taken meanwhile is fused by
+    ``Perception`` with the pose at its own timestamp.
+    """
+
+    def __init__(self) -> None:
+        self._start_s = 0.0
+        self._yaw0 = 0.0
+
+    def timeout_s(self, ctx: MissionContext) -> float:
+        """``spin.timeout_s``."""
+        return ctx.config.spin.timeout_s
+
+    def on_enter(self, ctx: MissionContext) -> None:
+        """Hold here; remember the starting heading."""
+        self._yaw0 = ctx.capture_hold()[3]
+        self._start_s = ctx.now_s
+
+    def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
+        """SUCCEEDED once the heading is within the threshold of the goal."""
+        spin = ctx.config.spin
+        goal = self._yaw0 + spin.angle_rad
+        if abs(wrap_angle(ctx.pose.yaw - goal)) <= spin.stop_threshold_rad:
+            ctx.capture_hold(yaw=wrap_angle(goal))
+            ctx.hover()
+            return Outcome.SUCCEEDED
+        turned = min(spin.angle_rad, spin.yaw_rate_rad_s * (ctx.now_s - self._start_s))
+        ramping = turned < spin.angle_rad
+        x, y, z, _ = ctx.hold_position or ctx.capture_hold()
+        rate = spin.yaw_rate_rad_s if ramping else 0.0
+        ctx.track(Target(x, y, z, wrap_angle(self._yaw0 + turned), yaw_rate=rate))
+        return None
+
+
+class SelectBehavior(BaseBehavior):
+    """Survey the map, check the budgets, choose the next goal."""
+
+    def __init__(self, termination: TerminationMonitor) -> None:
+        self.termination = termination
+
+    def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
+        """SUCCEEDED with ``ctx.goal`` set, or EXPLORED with ``ctx.termination_reason``."""
+        ctx.hover()
+        if ctx.termination_reason:
+            return Outcome.EXPLORED
+        s = _survey(ctx)
+        reason = self.termination.check(ctx, ctx.grid.known_fraction())
+        if not reason and not s.frontiers and s.blacklisted:
+            released = ctx.blacklist.release_retryable(ctx.now_s)
+            if released:
+                ctx.message(logging.INFO, f"retrying {released} blacklisted frontier(s)")
+                s = _survey(ctx)
+        if not reason and not s.frontiers:
+            reason = COMPLETE
+        if reason:
+            ctx.termination_reason = reason
+            ctx.message(logging.INFO, f"exploration ends: {reason}")
+            return Outcome.EXPLORED
+        choice = ctx.selector.choose(s, ctx.committed_xy)
+        if choice.note:
+            ctx.message(logging.WARNING, choice.note)
+        ctx.goal = choice.frontier
+        ctx.committed_xy = choice.frontier.goal_xy
+        ctx.pending = (s, choice)
+        ctx.replans = 0
+        return Outcome.SUCCEEDED
+
+
+def _survey(ctx: MissionContext) -> Survey:
+    cfg = ctx.config
+    return survey(ctx.grid, ctx.pose, cfg.frontier, cfg.planner, ctx.blacklist, ctx.now_s)
+
+
+class PlanBehavior(BaseBehavior):
+    """Plan to ``ctx.goal`` (a fresh choice, or a replan after a blocked flight)."""
+
+    def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
+        """SUCCEEDED with a path to fly, UNREACHABLE (blacklisted) when there is none."""
+        ctx.hover()
+        pending, ctx.pending = ctx.pending, None
+        goal = ctx.goal
+        if goal is None:
+            return Outcome.UNREACHABLE
+        s = pending[0] if pending is not None else _survey(ctx)
+        if pending is None:
+            goal = _committed_frontier(ctx, s)
+            if goal is None:
+                ctx.message(logging.INFO, "goal no longer a frontier; choosing again")
+                ctx.goal = ctx.committed_xy = None
+                return Outcome.UNREACHABLE
+            ctx.goal = goal
+        try:
+            path = plan_path(s, goal.goal_xy, ctx.config.planner)
+        except NoPathFound as e:
+            entry = ctx.blacklist.add(goal.goal_xy, BlacklistReason.UNREACHABLE, ctx.now_s)
+            ctx.message(logging.INFO, f"goal unreachable ({e}); blacklisted x{entry.attempts}")
+            if pending is not None:
+                self._record(ctx, s, pending[1], None, str(e))
+            ctx.goal = ctx.committed_xy = None
+            return Outcome.UNREACHABLE
+        ctx.start_path(path)
+        if pending is not None:
+            ctx.goal_deadline_s = ctx.now_s + _goal_budget_s(ctx, path.length_m)
+            self._update_home_path(ctx, s)
+            self._record(ctx, s, pending[1], path, "")
+        return Outcome.SUCCEEDED
+
+    def _record(
+        self, ctx: MissionContext, s: Survey, choice: Choice, path: FlightPath | None, failure: str
+    ) -> None:
+        n = ctx.scans_since_decision
+        map_ms = ctx.scan_ms_total / n if n else 0.0
+        ctx.scan_ms_total = 0.0
+        ctx.scans_since_decision = 0
+        known = ctx.grid.known_fraction()
+        record = DecisionRecord(ctx.decisions, s, choice, path, map_ms, known, failure)
+        ctx.decisions += 1
+        ctx.observer.on_decision(record)
+
+    def _update_home_path(self, ctx: MissionContext, s: Survey) -> None:
+        if ctx.home is None or ctx.decisions % _HOME_PATH_EVERY:
+            return
+        try:
+            ctx.home_path_m = plan_home(s, ctx.home.xy, ctx.config.planner).length_m
+        except NoPathFound:
+            ctx.home_path_m = math.dist(ctx.home.xy, s.pose.xy)
+
+
+def _committed_frontier(ctx: MissionContext, s: Survey) -> Frontier | None:
+    """The survey's frontier nearest the committed goal, if it is still close to it."""
+    xy = ctx.committed_xy
+    if xy is None or not s.frontiers:
+        return None
+    best = min(s.frontiers, key=lambda f: math.dist(f.goal_xy, xy))
+    return (
+        best if math.dist(best.goal_xy, xy) <= ctx.config.selection.oscillation_radius_m else None
+    )
+
+
+def _goal_budget_s(ctx: MissionContext, length_m: float) -> float:
+    sel = ctx.config.selection
+    nominal = expected_flight_s(length_m, ctx.config.follower.speed_m_s)
+    return sel.goal_timeout_factor * nominal + sel.goal_timeout_slack_s

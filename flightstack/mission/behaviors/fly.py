@@ -1,0 +1,211 @@
+"""Flying behaviours: FLY (to the goal) and RETURN_HOME, over one shared path tracker.
+
+Each tick the tracker runs the path follower and the PID and checks, in this order:
+
+1. arrival (within the follower's tolerance of the last waypoint);
+2. proximity: a range reading below ``safety_distance_m`` on a beam pointing along the
+   commanded motion stops the vehicle (it holds where it is) and asks for a replan;
+3. the map: every ``replan_check_period_s``, if the map changed, the rest of the path is
+   tested against the current traversable mask; a blocked segment asks for a replan.
+
+The heading is kept during the flight (the reference's ``follow_path_with_keep_yaw``), so the
+side beams paint strips that are fused as the vehicle flies.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+
+from flightstack.control import Target
+from flightstack.core.errors import NoPathFound
+from flightstack.mission.behaviors.base import BaseBehavior
+from flightstack.mission.blacklist import BlacklistReason
+from flightstack.mission.context import MissionContext
+from flightstack.mission.decision import clipped_cell, path_is_clear, plan_home, survey
+from flightstack.mission.states import Outcome
+from flightstack.planning import traversable_mask
+
+_MOTION_COS = 0.3
+_MAX_HOME_REPLANS = 10
+
+
+class Track(enum.Enum):
+    """What the tracker saw on one tick."""
+
+    RUNNING = "running"
+    ARRIVED = "arrived"
+    PROXIMITY = "proximity"
+    BLOCKED = "blocked"
+
+
+class PathTracker:
+    """Flies ``ctx.follower`` (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._next_check_s = 0.0
+        self._checked_version = -1
+        self._yaw = 0.0
+        self.detail = ""
+
+    def start(self, ctx: MissionContext) -> None:
+        """Keep the present heading; check the map from the next period on."""
+        self._yaw = ctx.pose.yaw
+        self._next_check_s = ctx.now_s + ctx.config.replan_check_period_s
+        self._checked_version = ctx.grid.version
+
+    def step(self, ctx: MissionContext) -> Track:
+        """One tick of tracking."""
+        follower = ctx.follower
+        if follower is None:
+            self.detail = "no path to follow"
+            return Track.BLOCKED
+        pose = ctx.pose
+        cmd = follower.update(pose.x, pose.y)
+        if cmd.arrived:
+            ctx.capture_hold(yaw=self._yaw)
+            ctx.hover()
+            return Track.ARRIVED
+        if self._too_close(ctx, cmd.velocity_xy):
+            ctx.capture_hold(yaw=self._yaw)
+            ctx.hover()
+            return Track.PROXIMITY
+        if self._map_blocks(ctx):
+            ctx.capture_hold(yaw=self._yaw)
+            ctx.hover()
+            return Track.BLOCKED
+        rx, ry = cmd.reference_xy
+        vx, vy = cmd.velocity_xy
+        ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
+        return Track.RUNNING
+
+    def _too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+        scan = ctx.tel.scan
+        safety = ctx.config.failsafe.safety_distance_m
+        if scan is None or ctx.tel.min_range_m >= safety:
+            return False
+        speed = math.hypot(*velocity_xy)
+        yaw = ctx.pose.yaw
+        for angle, rng, hit, valid in zip(
+            scan.angles_rad, scan.ranges_m, scan.hit, scan.valid, strict=True
+        ):
+            if not (hit and valid and rng < safety):
+                continue
+            d = (math.cos(yaw + angle), math.sin(yaw + angle))
+            along = (d[0] * velocity_xy[0] + d[1] * velocity_xy[1]) / speed if speed > 1e-6 else 1.0
+            if along > _MOTION_COS:
+                self.detail = f"obstacle {rng:.2f} m away along the motion"
+                return True
+        return False
+
+    def _map_blocks(self, ctx: MissionContext) -> bool:
+        if ctx.now_s < self._next_check_s or ctx.grid.version == self._checked_version:
+            return False
+        self._next_check_s = ctx.now_s + ctx.config.replan_check_period_s
+        self._checked_version = ctx.grid.version
+        follower = ctx.follower
+        if follower is None:
+            return False
+        states = ctx.grid.states()
+        pose = ctx.pose
+        start = clipped_cell(ctx.spec, pose.x, pose.y)
+        trav = traversable_mask(states, ctx.spec, ctx.config.planner, start)
+        clear, segment = path_is_clear(follower.remaining_waypoints(), ctx.spec, trav)
+        if not clear:
+            self.detail = f"the map now blocks the path (segment {segment})"
+        return not clear
+
+
+class FlyBehavior(BaseBehavior):
+    """Fly the planned path to the goal."""
+
+    def __init__(self) -> None:
+        self._tracker = PathTracker()
+
+    def on_enter(self, ctx: MissionContext) -> None:
+        """Start tracking."""
+        self._tracker.start(ctx)
+
+    def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
+        """SUCCEEDED on arrival; BLOCKED to replan; UNREACHABLE when the goal is given up."""
+        goal = ctx.goal
+        if goal is None:
+            return Outcome.UNREACHABLE
+        track = self._tracker.step(ctx)
+        if track is Track.ARRIVED:
+            ctx.blacklist.forget(goal.goal_xy)
+            ctx.goal = ctx.committed_xy = None
+            return Outcome.SUCCEEDED
+        if track in (Track.PROXIMITY, Track.BLOCKED):
+            ctx.replans += 1
+            ctx.message(logging.INFO, f"replan #{ctx.replans}: {self._tracker.detail}")
+            if ctx.replans > ctx.config.selection.max_replans:
+                return _give_up(ctx, BlacklistReason.BLOCKED, "blocked too often")
+            return Outcome.BLOCKED
+        if ctx.now_s > ctx.goal_deadline_s:
+            return _give_up(ctx, BlacklistReason.TIMEOUT, "goal not reached in time")
+        return None
+
+
+def _give_up(ctx: MissionContext, reason: BlacklistReason, why: str) -> Outcome:
+    goal = ctx.goal
+    if goal is not None:
+        entry = ctx.blacklist.add(goal.goal_xy, reason, ctx.now_s)
+        ctx.message(logging.INFO, f"{why}: goal blacklisted ({reason.value}, x{entry.attempts})")
+    ctx.goal = ctx.committed_xy = None
+    ctx.capture_hold()
+    ctx.hover()
+    return Outcome.UNREACHABLE
+
+
+class ReturnHomeBehavior(BaseBehavior):
+    """Fly home over known-free cells (replanning when blocked), then hand over to LAND."""
+
+    def __init__(self) -> None:
+        self._tracker = PathTracker()
+        self._failed = ""
+        self._deadline_s = math.inf
+        self._replans = 0
+
+    def timeout_s(self, ctx: MissionContext) -> float:
+        """Generous: the goal-timeout rule applied to the way home."""
+        return self._deadline_s
+
+    def on_enter(self, ctx: MissionContext) -> None:
+        """Plan home."""
+        self._failed = ""
+        home = ctx.home
+        if home is None:
+            self._failed = "home unknown"
+            return
+        cfg = ctx.config
+        s = survey(ctx.grid, ctx.pose, cfg.frontier, cfg.planner, ctx.blacklist, ctx.now_s)
+        try:
+            path = plan_home(s, home.xy, cfg.planner)
+        except NoPathFound as e:
+            self._failed = f"no way home over known-free cells: {e}"
+            return
+        ctx.start_path(path)
+        ctx.home_path_m = path.length_m
+        sel = cfg.selection
+        self._deadline_s = sel.goal_timeout_factor * path.length_m / cfg.follower.speed_m_s
+        self._deadline_s += sel.goal_timeout_slack_s
+        self._tracker.start(ctx)
+        ctx.message(logging.INFO, f"returning home: {path.length_m:.1f} m")
+
+    def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
+        """SUCCEEDED at home; BLOCKED re-enters (replans); UNREACHABLE lands where it is."""
+        if self._failed:
+            ctx.message(logging.WARNING, self._failed)
+            ctx.capture_hold()
+            ctx.hover()
+            return Outcome.UNREACHABLE
+        track = self._tracker.step(ctx)
+        if track is Track.ARRIVED:
+            return Outcome.SUCCEEDED
+        if track in (Track.PROXIMITY, Track.BLOCKED):
+            self._replans += 1
+            ctx.message(logging.INFO, f"way home replan #{self._replans}: {self._tracker.detail}")
+            return Outcome.UNREACHABLE if self._replans > _MAX_HOME_REPLANS else Outcome.BLOCKED
+        return None

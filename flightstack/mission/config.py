@@ -1,0 +1,326 @@
+"""Mission configuration: frozen dataclasses with defaults, validation and profiles.
+
+``MissionConfig.for_profile(name)`` gathers the shared exploration core's configs (the same
+``MapperConfig`` / ``FrontierConfig`` / ``PlannerConfig`` / ``ObservationSpec`` the training
+env uses for that profile) and the flight-only ones (spin, follower, PID, filter, budgets,
+failsafes, selection). ``flightstack.app.config`` builds it from TOML; nothing here reads files.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from flightstack.control import FollowerConfig, PositionControllerConfig
+from flightstack.core.errors import ConfigError
+from flightstack.core.profiles import check_profile
+from flightstack.estimation import PoseFilterConfig
+from flightstack.exploration.frontiers import FrontierConfig
+from flightstack.exploration.observation import ObservationSpec
+from flightstack.exploration.selectors import SELECTOR_NAMES
+from flightstack.mapping import MapperConfig
+from flightstack.planning import PlannerConfig
+
+# Reference spin (reference_spec.md 2.3 / 9.1): goal = yaw + pi/2 + 0.02 rad, stop within
+# 0.15 rad (real config). Stopping 0.15 rad short of pi/2 + 0.02 sweeps only 82.5 degrees
+# with 4 beams, so our default turns 0.15 rad further: the sweep is >= 91.15 degrees.
+REFERENCE_SPIN_RAD = math.pi / 2.0 + 0.02
+REFERENCE_SPIN_THRESHOLD_RAD = 0.15
+
+
+def _positive(obj: object, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{type(obj).__name__}.{name} must be a number, got {value!r}")
+        if not (math.isfinite(value) and value > 0.0):
+            raise ConfigError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class SpinConfig:
+    """Spin-scan: turn in place so the 4 beams sweep the full circle.
+
+    Attributes:
+        angle_rad: Commanded turn, rad (a little over 90 degrees plus the stop threshold).
+        yaw_rate_rad_s: Turn rate, rad/s (slow enough that successive 10 Hz readings are
+            closer than one cell at the mapping range).
+        stop_threshold_rad: Done when the heading is this close to the goal, rad.
+        timeout_s: Deadline, s.
+    """
+
+    angle_rad: float = REFERENCE_SPIN_RAD + REFERENCE_SPIN_THRESHOLD_RAD
+    yaw_rate_rad_s: float = 0.35
+    stop_threshold_rad: float = REFERENCE_SPIN_THRESHOLD_RAD
+    timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        _positive(self, "angle_rad", "yaw_rate_rad_s", "stop_threshold_rad", "timeout_s")
+        if self.stop_threshold_rad >= self.angle_rad:
+            raise ConfigError("SpinConfig.stop_threshold_rad must be below angle_rad")
+
+
+@dataclass(frozen=True, slots=True)
+class BudgetConfig:
+    """When exploration stops (besides "no reachable frontier").
+
+    Attributes:
+        max_flight_time_s: Time budget from take-off, s (vehicle clock).
+        max_distance_m: Distance budget, m.
+        min_battery_frac: Stop exploring below this state of charge (0..1).
+        plateau_decisions: Coverage plateau window, in decisions.
+        plateau_min_gain: Known-fraction gain below which the window is a plateau.
+    """
+
+    max_flight_time_s: float = 1500.0
+    max_distance_m: float = 1000.0
+    min_battery_frac: float = 0.2
+    plateau_decisions: int = 20
+    plateau_min_gain: float = 0.0005
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        _positive(self, "max_flight_time_s", "max_distance_m", "plateau_decisions")
+        if not 0.0 <= self.min_battery_frac < 1.0 or not 0.0 <= self.plateau_min_gain < 1.0:
+            raise ConfigError("BudgetConfig fractions must lie in [0, 1)")
+
+
+@dataclass(frozen=True, slots=True)
+class FailsafeConfig:
+    """Failsafe thresholds and timeouts.
+
+    Attributes:
+        hold_timeout_s: Land after holding this long (link or tracking loss), s.
+        resume_after_s: Resume once the cause has been clear this long, s.
+        geofence_margin_m: The fence lies this far inside the map edge, m.
+        geofence_breach_m: Outside the fence by more than this: return inside, m.
+        geofence_land_m: Outside the fence by more than this: land at once, m.
+        battery_reserve_frac: State of charge always kept on top of the way home (0..1).
+        battery_margin: Safety factor on the energy the way home needs.
+        safety_distance_m: A range reading below this stops the vehicle and replans, m.
+        land_timeout_s: Deadline for a normal landing, s.
+        emergency_timeout_s: Give up on a lost vehicle after this long, s.
+        emergency_descent_m_s: Descent rate commanded by the emergency landing, m/s.
+        disarm_height_m: The emergency landing disarms below this height, m.
+    """
+
+    hold_timeout_s: float = 8.0
+    resume_after_s: float = 1.0
+    geofence_margin_m: float = 0.3
+    geofence_breach_m: float = 0.3
+    geofence_land_m: float = 1.0
+    battery_reserve_frac: float = 0.1
+    battery_margin: float = 1.5
+    safety_distance_m: float = 0.12
+    land_timeout_s: float = 25.0
+    emergency_timeout_s: float = 30.0
+    emergency_descent_m_s: float = 0.3
+    disarm_height_m: float = 0.12
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        _positive(
+            self,
+            "hold_timeout_s",
+            "resume_after_s",
+            "geofence_breach_m",
+            "geofence_land_m",
+            "battery_margin",
+            "safety_distance_m",
+            "land_timeout_s",
+            "emergency_timeout_s",
+            "emergency_descent_m_s",
+            "disarm_height_m",
+        )
+        if self.geofence_land_m <= self.geofence_breach_m:
+            raise ConfigError("FailsafeConfig.geofence_land_m must exceed geofence_breach_m")
+        if not 0.0 <= self.battery_reserve_frac < 1.0 or self.geofence_margin_m < 0.0:
+            raise ConfigError("FailsafeConfig: reserve must be in [0, 1), margin >= 0")
+
+
+@dataclass(frozen=True, slots=True)
+class SelectionConfig:
+    """How goals are chosen, committed to and given up.
+
+    Attributes:
+        selector: Method name (``flightstack.exploration.selectors.SELECTOR_NAMES``).
+        model_path: ONNX model for ``policy``.
+        fallback: Selector used when the policy cannot be loaded or fails.
+        oscillation_selector: Selector used while the oscillation guard is active.
+        oscillation_window: Goals looked at to detect back-and-forth (>= 4).
+        oscillation_radius_m: Two goals this close count as the same place, m.
+        oscillation_hold_decisions: Decisions the guard keeps the fallback for.
+        blacklist_radius_m: A frontier goal this close to a blacklisted one is skipped, m.
+        blacklist_retry_s: First retry delay of a blacklisted goal, s (doubles per failure).
+        blacklist_max_attempts: After this many failures a goal is given up for good.
+        max_replans: Replans of one goal (blocked path) before it is blacklisted.
+        goal_timeout_factor: A goal times out after factor * (path length / speed) + slack.
+        goal_timeout_slack_s: The slack of that deadline, s.
+        seed: Seed of the generator handed to selectors (``random``).
+    """
+
+    selector: str = "policy"
+    model_path: Path | None = Path("models/frontier_policy.onnx")
+    fallback: str = "nearest"
+    oscillation_selector: str = "nearest_path"
+    oscillation_window: int = 4
+    oscillation_radius_m: float = 0.5
+    oscillation_hold_decisions: int = 3
+    blacklist_radius_m: float = 0.3
+    blacklist_retry_s: float = 30.0
+    blacklist_max_attempts: int = 3
+    max_replans: int = 6
+    goal_timeout_factor: float = 3.0
+    goal_timeout_slack_s: float = 10.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        for name in ("selector", "fallback", "oscillation_selector"):
+            if getattr(self, name) not in SELECTOR_NAMES:
+                raise ConfigError(
+                    f"SelectionConfig.{name}={getattr(self, name)!r} is not one of "
+                    f"{', '.join(SELECTOR_NAMES)}"
+                )
+        if self.fallback == "policy" or self.oscillation_selector == "policy":
+            raise ConfigError("the fallback selectors must not be the policy itself")
+        _positive(
+            self,
+            "oscillation_radius_m",
+            "oscillation_hold_decisions",
+            "blacklist_radius_m",
+            "blacklist_retry_s",
+            "blacklist_max_attempts",
+            "max_replans",
+            "goal_timeout_factor",
+            "goal_timeout_slack_s",
+        )
+        if self.oscillation_window < 4:
+            raise ConfigError("SelectionConfig.oscillation_window must be >= 4")
+
+
+@dataclass(frozen=True, slots=True)
+class MapConfig:
+    """Geometry of the mission map (a square centred on ``center_xy``, ENU).
+
+    Attributes:
+        side_m: Side of the mapped square, m (the arena).
+        resolution_m: Cell side, m.
+        center_x: East coordinate of the centre, m.
+        center_y: North coordinate of the centre, m.
+    """
+
+    side_m: float = 20.0
+    resolution_m: float = 0.1
+    center_x: float = 0.0
+    center_y: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        _positive(self, "side_m", "resolution_m")
+        if not (math.isfinite(self.center_x) and math.isfinite(self.center_y)):
+            raise ConfigError("MapConfig centre must be finite")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Everything the executive needs (see the module docstring).
+
+    Attributes:
+        profile: Profile the exploration-core configs come from.
+        map: Mission map geometry.
+        mapper: Occupancy update (the training env's for the profile).
+        frontier: Frontier detection (the training env's).
+        planner: Planner inflation and cost (the training env's).
+        observation: Policy observation spec (the training env's).
+        controller: PID position / yaw controller.
+        follower: Path follower.
+        pose_filter: Pose filter.
+        spin: Spin-scan.
+        budget: Exploration budgets.
+        failsafe: Failsafes.
+        selection: Goal selection.
+        cruise_height_m: Take-off and flight height, m.
+        tick_rate_hz: Executive rate on the vehicle clock, Hz.
+        height_tolerance_m: Take-off is complete within this of the cruise height, m.
+        min_mapping_height_m: Ranges are fused only above this height, m.
+        sensor_range_m: Mapping range for selectors (IG radius), m.
+        replan_check_period_s: How often the flown path is re-checked against the map, s.
+        preflight_timeout_s: Deadline for the preflight checks, s.
+        arm_timeout_s: Deadline for arming, s.
+        takeoff_timeout_s: Deadline for take-off, s.
+        command_timeout_s: Timeout of each vehicle command, s.
+        map_snapshot_period_s: Map snapshots to the observer at this period, s.
+    """
+
+    profile: str = "default"
+    map: MapConfig = field(default_factory=MapConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+    frontier: FrontierConfig = field(default_factory=FrontierConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    observation: ObservationSpec = field(default_factory=ObservationSpec)
+    controller: PositionControllerConfig = field(default_factory=PositionControllerConfig)
+    follower: FollowerConfig = field(default_factory=FollowerConfig)
+    pose_filter: PoseFilterConfig = field(default_factory=PoseFilterConfig)
+    spin: SpinConfig = field(default_factory=SpinConfig)
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
+    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    cruise_height_m: float = 1.0
+    tick_rate_hz: float = 20.0
+    height_tolerance_m: float = 0.15
+    min_mapping_height_m: float = 0.5
+    sensor_range_m: float = 3.0
+    replan_check_period_s: float = 0.25
+    preflight_timeout_s: float = 30.0
+    arm_timeout_s: float = 10.0
+    takeoff_timeout_s: float = 20.0
+    command_timeout_s: float = 3.0
+    map_snapshot_period_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        """Validate the scalar fields and their consistency."""
+        check_profile(self.profile)
+        scalars = [f.name for f in fields(self) if f.type in ("float", float)]
+        _positive(self, *scalars)
+        if self.min_mapping_height_m >= self.cruise_height_m:
+            raise ConfigError("MissionConfig.min_mapping_height_m must be below the cruise height")
+        if self.failsafe.geofence_margin_m * 2.0 >= self.map.side_m:
+            raise ConfigError("FailsafeConfig.geofence_margin_m leaves no room in the map")
+
+    @classmethod
+    def for_profile(cls, name: str = "default", **overrides: object) -> MissionConfig:
+        """The mission set-up of a profile, sharing the training env's core configs.
+
+        Args:
+            name: ``paper``, ``default`` or ``arena``.
+            **overrides: ``MissionConfig`` fields to replace.
+
+        Raises:
+            ConfigError: Unknown profile or bad override.
+        """
+        profile = check_profile(name)
+        mapper = MapperConfig.for_profile(profile)
+        side = 5.0 if profile == "arena" else 20.0
+        spin = SpinConfig()
+        if profile == "paper":
+            spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)
+        base: dict[str, object] = {
+            "profile": profile,
+            "map": MapConfig(side_m=side),
+            "mapper": mapper,
+            "frontier": FrontierConfig.for_profile(profile),
+            "planner": PlannerConfig.for_profile(profile),
+            "spin": spin,
+            "sensor_range_m": mapper.max_range_m or 3.0,
+        }
+        if profile == "arena":
+            base["follower"] = FollowerConfig(speed_m_s=0.5)
+            base["failsafe"] = FailsafeConfig(geofence_margin_m=0.2)
+        base.update(overrides)
+        try:
+            return cls(**base)  # type: ignore[arg-type]
+        except TypeError as e:
+            raise ConfigError(f"bad MissionConfig override: {e}") from e

@@ -1,0 +1,211 @@
+"""One exploration decision in flight: survey the map, choose a goal, plan the way there.
+
+The steps are those of the training env (``training.env_state.observe`` / ``plan_move``) on
+the same flight-stack functions, so a flight and a training episode decide alike:
+
+1. ``traversable_mask`` of the map with the robot's cell forced open;
+2. ``detect_frontiers`` with the reachability filter, then the planner's own connectivity
+   (4-connected without corner cutting) removes what A* could not reach;
+3. the blacklist removes goals that failed recently;
+4. the selector picks one (``selection.GoalSelector``);
+5. ``plan`` + ``shortcut``: A* over known-free cells, reduced to line-of-sight waypoints.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from flightstack.core.errors import NoPathFound
+from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
+from flightstack.mapping import OccupancyGrid
+from flightstack.mission.blacklist import FrontierBlacklist
+from flightstack.planning import (
+    PlannerConfig,
+    distance_field,
+    line_of_sight,
+    plan,
+    shortcut,
+    traversable_mask,
+)
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+_FOUR = ndimage.generate_binary_structure(2, 1)
+_EIGHT = ndimage.generate_binary_structure(2, 2)
+
+
+@dataclass(frozen=True, eq=False)
+class Survey:
+    """The map as one decision sees it.
+
+    Attributes:
+        time_s: Vehicle time of the survey, s.
+        pose: Robot pose, ENU.
+        states: int8 (rows, cols) map states (read-only snapshot).
+        spec: Map geometry.
+        traversable: bool (rows, cols) planner mask, robot cell forced open.
+        robot_cell: (row, col) of the robot, clipped into the grid.
+        frontiers: Candidates: reachable and not blacklisted.
+        blacklisted: Reachable frontiers the blacklist holds back.
+        detected: Frontiers found before the reachability and blacklist filters.
+        frontiers_ms: Wall time of steps 1-3, ms.
+    """
+
+    time_s: float
+    pose: Pose
+    states: npt.NDArray[np.int8]
+    spec: GridSpec
+    traversable: BoolArray
+    robot_cell: tuple[int, int]
+    frontiers: list[Frontier]
+    blacklisted: list[Frontier]
+    detected: int
+    frontiers_ms: float
+
+    @property
+    def start_xy(self) -> tuple[float, float]:
+        """Where plans start: the robot's (clipped) cell centre, so a robot just outside the
+        grid (e.g. after a geofence breach) still gets a path; the flight starts at the
+        robot itself (``FlightPath.waypoints[0]``)."""
+        return self.spec.center_of(*self.robot_cell)
+
+
+@dataclass(frozen=True, eq=False)
+class FlightPath:
+    """A planned path for the follower.
+
+    Attributes:
+        waypoints: float (k, 2) line-of-sight waypoints, m; the first is the robot position.
+        cells: int64 (n, 2) full A* cell path.
+        length_m: Metric length of the A* path (the training env's measure), m.
+        plan_ms: Wall time of planning and shortening, ms.
+    """
+
+    waypoints: FloatArray
+    cells: IntArray
+    length_m: float
+    plan_ms: float
+
+
+def clipped_cell(spec: GridSpec, x: float, y: float) -> tuple[int, int]:
+    """(row, col) of a world point, clipped into the grid."""
+    r, c = spec.cell_of(x, y)
+    return (min(max(r, 0), spec.rows - 1), min(max(c, 0), spec.cols - 1))
+
+
+def survey(
+    grid: OccupancyGrid,
+    pose: Pose,
+    frontier_cfg: FrontierConfig,
+    planner_cfg: PlannerConfig,
+    blacklist: FrontierBlacklist,
+    now_s: float,
+) -> Survey:
+    """Steps 1-3 of the module docstring."""
+    t0 = time.perf_counter()
+    states = grid.states()
+    spec = grid.spec
+    rc = clipped_cell(spec, pose.x, pose.y)
+    trav = traversable_mask(states, spec, planner_cfg, rc)
+    robot_xy = spec.center_of(*rc)
+    found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)
+    reachable = _reachable(found, trav, rc, planner_cfg.allow_corner_cutting)
+    allowed, blocked = blacklist.split(reachable, now_s)
+    ms = (time.perf_counter() - t0) * 1e3
+    return Survey(now_s, pose, states, spec, trav, rc, allowed, blocked, len(found), ms)
+
+
+def _reachable(
+    found: list[Frontier], trav: BoolArray, rc: tuple[int, int], corner_cutting: bool
+) -> list[Frontier]:
+    if not found:
+        return []
+    labels, _ = ndimage.label(trav, structure=_EIGHT if corner_cutting else _FOUR)
+    mine = labels[rc]
+    if mine == 0:
+        return []
+    return [f for f in found if labels[f.goal_cell] == mine]
+
+
+def plan_path(s: Survey, goal_xy: tuple[float, float], planner_cfg: PlannerConfig) -> FlightPath:
+    """Step 5: A* from the robot to ``goal_xy`` on the survey's mask, then line-of-sight.
+
+    Raises:
+        NoPathFound: The goal cannot be reached.
+    """
+    t0 = time.perf_counter()
+    path = plan(s.states, s.spec, s.start_xy, goal_xy, planner_cfg, traversable=s.traversable)
+    return _flight_path(s, path.cells, path.length_m, t0)
+
+
+def _flight_path(s: Survey, cells: IntArray, length_m: float, t0: float) -> FlightPath:
+    wp_cells = shortcut(cells, s.traversable)
+    x, y = s.spec.cell_to_world(wp_cells[:, 0], wp_cells[:, 1])
+    waypoints = np.stack([x, y], axis=1)
+    waypoints[0] = (s.pose.x, s.pose.y)
+    ms = (time.perf_counter() - t0) * 1e3
+    return FlightPath(waypoints, cells, length_m, ms)
+
+
+def plan_home(s: Survey, home_xy: tuple[float, float], planner_cfg: PlannerConfig) -> FlightPath:
+    """A path home over known-free cells; to the reachable cell nearest home if home is blocked.
+
+    Raises:
+        NoPathFound: No known-free cell near home is reachable at all.
+    """
+    t0 = time.perf_counter()
+    try:
+        path = plan(s.states, s.spec, s.start_xy, home_xy, planner_cfg, traversable=s.traversable)
+        return _flight_path(s, path.cells, path.length_m, t0)
+    except NoPathFound:
+        pass
+    cut = planner_cfg.allow_corner_cutting
+    field = distance_field(s.traversable, s.robot_cell, allow_corner_cutting=cut)
+    rows, cols = np.nonzero(np.isfinite(field))
+    if rows.size == 0:
+        raise NoPathFound("no known-free cell is reachable from here")
+    hx, hy = s.spec.cell_to_world(rows, cols)
+    best = int(np.argmin(np.hypot(hx - home_xy[0], hy - home_xy[1])))
+    target = s.spec.center_of(int(rows[best]), int(cols[best]))
+    path = plan(s.states, s.spec, s.start_xy, target, planner_cfg, traversable=s.traversable)
+    return _flight_path(s, path.cells, path.length_m, t0)
+
+
+def path_is_clear(
+    waypoints: FloatArray, spec: GridSpec, traversable: BoolArray
+) -> tuple[bool, int]:
+    """Whether every segment of a polyline stays on traversable cells.
+
+    Args:
+        waypoints: (k, 2) world points, m; the first is where the robot is (its cell is
+            not tested: the mask forces it open).
+        spec: Map geometry.
+        traversable: The current planner mask.
+
+    Returns:
+        (clear, index of the first blocked segment or -1).
+    """
+    rows, cols = spec.world_to_cell(waypoints[:, 0], waypoints[:, 1])
+    inside = spec.contains_cell(rows, cols)
+    for i in range(len(waypoints) - 1):
+        if not (inside[i] and inside[i + 1]):
+            return False, i
+        if not line_of_sight(
+            traversable, int(rows[i]), int(cols[i]), int(rows[i + 1]), int(cols[i + 1])
+        ):
+            return False, i
+    return True, -1
+
+
+def expected_flight_s(length_m: float, speed_m_s: float) -> float:
+    """Nominal time to fly a path of ``length_m`` at ``speed_m_s``, s."""
+    return length_m / speed_m_s if speed_m_s > 0.0 else math.inf

@@ -1,0 +1,108 @@
+"""Perception, run on every tick: telemetry -> pose filter -> occupancy grid.
+
+* Position fixes: mocap when a feed is given (the vehicle's own estimate otherwise); the
+  vehicle's velocity is fused as odometry. Only *new* samples (a new timestamp) are fused.
+* Every new range reading is fused into the grid with the filter's pose **at the reading's
+  own timestamp** (``PoseFilter.pose_at``), in every state in the air above
+  ``min_mapping_height_m`` — during spins, but also while flying.
+* The distance flown is integrated from the filtered pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from flightstack.core.errors import InvalidInput
+from flightstack.core.types import Pose, RangeScan
+from flightstack.estimation import PoseSource
+from flightstack.mission.context import MissionContext
+from flightstack.transport.vehicle import LinkEventKind
+
+
+class Perception:
+    """Per-tick sensing (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._last_fix_t: float | None = None
+        self._last_mocap_t: float | None = None
+        self._last_twist_t: float | None = None
+        self._last_scan_t: float | None = None
+        self._last_xy: tuple[float, float] | None = None
+
+    def update(self, ctx: MissionContext, airborne: bool) -> None:
+        """Read telemetry, update the filter, fuse new ranges (when ``airborne``)."""
+        vehicle = ctx.vehicle
+        tel = vehicle.telemetry
+        ctx.tel.state = tel.state()
+        ctx.tel.battery = tel.battery()
+        ctx.tel.link = vehicle.link.status()
+        for event in vehicle.link.poll_events():
+            level = (
+                logging.WARNING if event.kind is not LinkEventKind.VEHICLE_MESSAGE else logging.INFO
+            )
+            ctx.message(level, f"vehicle {event.kind.value}: {event.detail}")
+        raw = self._fuse_pose(ctx)
+        ctx.estimate = ctx.filter.estimate(ctx.now_s)
+        if ctx.estimate is not None:
+            ctx.observer.on_pose(ctx.now_s, ctx.estimate, raw)
+            self._integrate_distance(ctx, airborne)
+        scan = tel.ranges()
+        ctx.tel.scan = scan
+        ctx.tel.min_range_m = _min_range(scan)
+        if scan is not None and scan.timestamp_s != self._last_scan_t:
+            self._last_scan_t = scan.timestamp_s
+            if airborne:
+                self._fuse_scan(ctx, scan)
+
+    def _fuse_pose(self, ctx: MissionContext) -> Pose | None:
+        tel = ctx.vehicle.telemetry
+        vpose = tel.pose()
+        ctx.tel.vehicle_pose = vpose
+        raw: Pose | None = None
+        if ctx.mocap is not None:
+            fix = ctx.mocap.latest()
+            if fix is not None and fix.timestamp_s != self._last_mocap_t:
+                self._last_mocap_t = fix.timestamp_s
+                ctx.filter.update_pose(fix, PoseSource.MOCAP)
+                raw = fix
+        elif vpose is not None and vpose.timestamp_s != self._last_fix_t:
+            self._last_fix_t = vpose.timestamp_s
+            ctx.filter.update_pose(vpose, PoseSource.VEHICLE)
+            raw = vpose
+        twist = tel.velocity()
+        if twist is not None and twist.timestamp_s != self._last_twist_t:
+            self._last_twist_t = twist.timestamp_s
+            ctx.filter.update_velocity(twist)
+        return raw
+
+    def _integrate_distance(self, ctx: MissionContext, airborne: bool) -> None:
+        pose = ctx.pose
+        if airborne and self._last_xy is not None:
+            ctx.distance_m += math.dist(self._last_xy, pose.xy)
+        self._last_xy = pose.xy
+
+    def _fuse_scan(self, ctx: MissionContext, scan: RangeScan) -> None:
+        pose = ctx.filter.pose_at(scan.timestamp_s)
+        if pose is None or pose.z < ctx.config.min_mapping_height_m:
+            return
+        t0 = time.perf_counter()
+        try:
+            ctx.grid.integrate(scan, pose)
+        except InvalidInput as e:
+            ctx.message(logging.WARNING, f"range reading not fused: {e}")
+            return
+        ctx.scan_ms_total += (time.perf_counter() - t0) * 1e3
+        ctx.scans_since_decision += 1
+        ctx.scans_fused += 1
+        ctx.observer.on_scan(ctx.now_s, scan, pose)
+
+
+def _min_range(scan: RangeScan | None) -> float:
+    if scan is None:
+        return math.inf
+    hits = scan.hit & scan.valid
+    return float(np.min(scan.ranges_m[hits])) if np.any(hits) else math.inf

@@ -1,0 +1,94 @@
+"""The tick loop: drive a ``MissionExecutive`` at its rate on the vehicle clock until DONE.
+
+It is also the last line of defence around the executive:
+
+* ``KeyboardInterrupt`` (Ctrl-C) aborts the mission, which lands; the loop keeps ticking so
+  the landing is supervised. A second Ctrl-C escalates (LAND -> EMERGENCY_LAND).
+* An unexpected exception from a tick (a bug, not a ``FlightstackError``) aborts likewise;
+  if ticks keep failing, the vehicle is told to land directly and the error is re-raised.
+* A wall-clock limit aborts a mission that runs far too long (and stops waiting after a
+  grace period for the landing).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from flightstack.core.clock import Clock, MonotonicClock
+from flightstack.core.errors import ConfigError, FlightstackError
+from flightstack.mission.executive import MissionExecutive
+from flightstack.mission.states import MissionState
+from flightstack.transport.vehicle import VehicleClock
+
+logger = logging.getLogger(__name__)
+
+_MAX_FAILED_TICKS = 20
+
+
+@dataclass(frozen=True, slots=True)
+class RunLimits:
+    """Limits of one run.
+
+    Attributes:
+        period_s: Tick period on the vehicle clock, s.
+        wall_timeout_s: Abort after this much wall time, s.
+        landing_grace_s: After an abort for time, stop waiting this much later, s.
+    """
+
+    period_s: float = 0.05
+    wall_timeout_s: float = 3600.0
+    landing_grace_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        """All limits must be > 0."""
+        if not (self.period_s > 0.0 and self.wall_timeout_s > 0.0 and self.landing_grace_s > 0.0):
+            raise ConfigError("RunLimits values must be > 0")
+
+
+def run_mission(
+    executive: MissionExecutive,
+    clock: VehicleClock,
+    limits: RunLimits,
+    on_tick: Callable[[MissionExecutive], None] | None = None,
+    wall: Clock | None = None,
+) -> MissionState:
+    """Tick until DONE (see the module docstring); returns the final state."""
+    wall_clock = wall if wall is not None else MonotonicClock()
+    start = wall_clock.now_s()
+    failed_ticks = 0
+    timed_out = False
+    while not executive.is_done:
+        try:
+            now = clock.now_s()
+            executive.tick(now)
+            failed_ticks = 0
+            if on_tick is not None:
+                on_tick(executive)
+            elapsed = wall_clock.now_s() - start
+            if elapsed > limits.wall_timeout_s and not timed_out:
+                timed_out = True
+                executive.abort(f"wall-clock limit of {limits.wall_timeout_s:.0f} s reached")
+            if elapsed > limits.wall_timeout_s + limits.landing_grace_s:
+                logger.error("landing not confirmed %.0f s after the limit", limits.landing_grace_s)
+                break
+            clock.sleep_s(max(0.0, now + limits.period_s - clock.now_s()))
+        except KeyboardInterrupt:
+            logger.warning("interrupted: landing (Ctrl-C again escalates)")
+            executive.abort("operator interrupt (Ctrl-C)")
+        except Exception as e:
+            failed_ticks += 1
+            logger.exception("tick failed (%d in a row)", failed_ticks)
+            executive.abort(f"internal error: {type(e).__name__}: {e}")
+            if failed_ticks >= _MAX_FAILED_TICKS:
+                _land_directly(executive)
+                raise
+    return executive.state
+
+
+def _land_directly(executive: MissionExecutive) -> None:
+    try:
+        executive.ctx.vehicle.action.land(timeout_s=executive.ctx.config.command_timeout_s)
+    except FlightstackError:
+        logger.exception("direct landing command failed too")

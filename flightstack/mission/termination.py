@@ -1,0 +1,46 @@
+"""Why exploration ends: no reachable frontier, a coverage plateau, or a budget.
+
+Reasons (the summary's ``termination_reason``):
+
+* ``complete``: no reachable frontier is left (blacklisted ones were retried first);
+* ``coverage plateau``: the known fraction grew less than ``plateau_min_gain`` over the last
+  ``plateau_decisions`` decisions;
+* ``time budget`` / ``distance budget`` / ``battery budget``: a budget of ``BudgetConfig``;
+* set by failsafes: ``battery reserve``, ``geofence``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from flightstack.mission.config import BudgetConfig
+from flightstack.mission.context import MissionContext
+
+COMPLETE = "complete"
+PLATEAU = "coverage plateau"
+
+
+class TerminationMonitor:
+    """Checks the budgets and the plateau at each decision."""
+
+    def __init__(self, config: BudgetConfig) -> None:
+        self.config = config
+        self._known: deque[float] = deque(maxlen=config.plateau_decisions + 1)
+
+    def check(self, ctx: MissionContext, known_fraction: float) -> str:
+        """The reason to stop exploring now, or "" to go on (records the coverage)."""
+        cfg = self.config
+        self._known.append(known_fraction)
+        if ctx.flight_time_s >= cfg.max_flight_time_s:
+            return f"time budget ({cfg.max_flight_time_s:.0f} s)"
+        if ctx.distance_m >= cfg.max_distance_m:
+            return f"distance budget ({cfg.max_distance_m:.0f} m)"
+        battery = ctx.tel.battery
+        frac = battery.remaining_frac if battery is not None else None
+        if frac is not None and frac < cfg.min_battery_frac:
+            return f"battery budget ({frac:.0%} < {cfg.min_battery_frac:.0%})"
+        if len(self._known) == self._known.maxlen:
+            gain = self._known[-1] - self._known[0]
+            if gain < cfg.plateau_min_gain:
+                return PLATEAU
+        return ""
