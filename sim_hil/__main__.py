@@ -94,7 +94,7 @@ def build_simulator(args: argparse.Namespace) -> Simulator:
     config = SimConfig(
         autopilot=_kind(args),
         vehicle=args.vehicle,
-        profile=args.profile,
+        profile=world.profile,  # sensor models follow the world's profile
         internal_mocap=not args.no_internal_mocap,
         faults=faults,
         ranges=RangeSamplerConfig(lidar=args.lidar),

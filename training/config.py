@@ -31,6 +31,7 @@ from training.policies.extractor import check_variant
 DENSITY_CHOICES: Final[tuple[str, ...]] = (*DENSITIES, "mixed")
 ENV_KINDS: Final[tuple[str, ...]] = ("real", "toy")
 DEVICES: Final[tuple[str, ...]] = ("cpu", "cuda")
+PRECISIONS: Final[tuple[str, ...]] = ("auto", "fp32", "bf16")
 
 
 def _require(condition: bool, message: str) -> None:
@@ -123,6 +124,9 @@ class TrainConfig:
         eval_episodes: Validation episodes per run (fixed validation seeds).
         resume: Continue from the run directory's last checkpoint.
         progress_bar: Show SB3's progress bar.
+        precision: CNN precision in PPO updates: ``fp32``, ``bf16`` (autocast; rollouts,
+            evaluation and export stay float32) or ``auto`` (bf16 where the device has
+            native bf16 matmuls: AMX/AVX-512-BF16 CPUs, Ampere+ GPUs).
         ppo: The PPO hyper-parameters.
     """
 
@@ -142,6 +146,7 @@ class TrainConfig:
     eval_episodes: int = 10
     resume: bool = False
     progress_bar: bool = True
+    precision: str = "auto"
     ppo: PpoConfig = dataclasses.field(default_factory=PpoConfig)
 
     def __post_init__(self) -> None:
@@ -158,6 +163,7 @@ class TrainConfig:
         _require(self.checkpoint_every >= 1, "checkpoint_every must be >= 1")
         _require(self.eval_every >= 0, "eval_every must be >= 0")
         _require(self.eval_episodes >= 1, "eval_episodes must be >= 1")
+        _require(self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}")
         rollout = self.ppo.n_steps * self.n_envs
         _require(
             self.ppo.batch_size <= rollout,

@@ -67,6 +67,15 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def use_bf16(precision: str, device: torch.device) -> bool:
+    """Resolve ``--precision``: ``auto`` is bf16 where the device computes it natively."""
+    if precision != "auto":
+        return precision == "bf16"
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 def make_env(kind: str, profile: str, density: str, toy_size: int = 200) -> gym.Env[Any, Any]:
     """One frontier-selection env: ``FrontierSelection-v0`` (``real``) or the stand-in (``toy``).
 
@@ -157,7 +166,7 @@ def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskableP
     return MaskablePPO(
         FrontierPolicy,
         venv,
-        policy_kwargs={"variant": cfg.variant},
+        policy_kwargs={"variant": cfg.variant, "bf16_training": use_bf16(cfg.precision, device)},
         seed=cfg.seed,
         device=device,
         verbose=0,
@@ -215,7 +224,12 @@ def write_run_config(cfg: TrainConfig, model: MaskablePPO) -> None:
     cb.write_json_atomic(cfg.out_dir / "run_config.json", record)
 
 
-def _summary(cfg: TrainConfig, meter: cb.ThroughputCallback, validation: cb.ValidationCallback | None) -> dict[str, Any]:
+def _summary(
+    cfg: TrainConfig,
+    model: MaskablePPO,
+    meter: cb.ThroughputCallback,
+    validation: cb.ValidationCallback | None,
+) -> dict[str, Any]:
     eval_s = validation.eval_wall_s if validation is not None else 0.0
     figures = meter.figures(exclude_s=eval_s)
     rate = figures["steps_per_s"]
@@ -226,6 +240,7 @@ def _summary(cfg: TrainConfig, meter: cb.ThroughputCallback, validation: cb.Vali
         "n_envs": cfg.n_envs,
         "threads": cfg.threads,
         "device": cfg.device,
+        "bf16_training": bool(getattr(model.policy, "bf16_training", False)),
         "env_kind": cfg.env_kind,
         "variant": cfg.variant,
         "best_validation_return": validation.best_return if validation is not None else None,
@@ -274,7 +289,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     finally:
         venv.close()
         validation_envs.close()
-    summary = _summary(cfg, meter, validation)
+    summary = _summary(cfg, model, meter, validation)
     cb.write_json_atomic(cfg.out_dir / "summary.json", summary)
     return summary
 
@@ -298,6 +313,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     parser.add_argument("--eval-every", type=int, default=10_240, help="0 disables validation")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
     args = parser.parse_args(argv)
     return TrainConfig(
         out_dir=args.out,
@@ -316,6 +332,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         eval_episodes=args.eval_episodes,
         resume=args.resume,
         progress_bar=not args.no_progress,
+        precision=args.precision,
         ppo=PpoConfig.for_profile(args.profile),
     )
 

@@ -252,6 +252,14 @@ class CrazyflieVehicle:
             self._set_supervisor(int.from_bytes(data[1:3], "little"))
         elif data[0] == _ARM_REPLY and len(data) >= 3:
             self.arm_result = (bool(data[1]), bool(data[2]))
+            if self.supervisor_bits is not None:  # the reply is newer than the last log block
+                armed_bit = 1 << codec.BIT_ARMED
+                bits = (
+                    self.supervisor_bits | armed_bit
+                    if data[2]
+                    else self.supervisor_bits & ~armed_bit
+                )
+                self._set_supervisor(bits)
             self.arm_reply.set()
 
     def _on_failed(self, uri: str, message: str) -> None:

@@ -60,12 +60,16 @@ class FrontierConfig:
             cell centre, m (and are never 8-adjacent to one, even at 0).
         require_reachable: Keep only goals in the robot's traversable component (needs
             ``robot_xy``; without it only traversability is checked).
+        reach_connectivity: Connectivity of that component, the planner's: 4 for an
+            8-connected planner without corner cutting (it reaches exactly the 4-connected
+            region), 8 for the paper's planner, which cuts corners.
     """
 
     min_cells: int = 10
     max_cells: int = 35
     obstacle_clearance_m: float = 0.2
     require_reachable: bool = True
+    reach_connectivity: int = 4
 
     def __post_init__(self) -> None:
         """Validate; raise ``ConfigError``."""
@@ -73,6 +77,8 @@ class FrontierConfig:
             raise ConfigError("FrontierConfig needs min_cells >= 1 and max_cells >= 1")
         if not (math.isfinite(self.obstacle_clearance_m) and self.obstacle_clearance_m >= 0.0):
             raise ConfigError(f"obstacle_clearance_m must be >= 0: {self.obstacle_clearance_m}")
+        if self.reach_connectivity not in (4, 8):
+            raise ConfigError(f"reach_connectivity must be 4 or 8: {self.reach_connectivity}")
 
     @classmethod
     def for_profile(cls, name: str) -> FrontierConfig:
@@ -89,7 +95,7 @@ class FrontierConfig:
         """
         profile = check_profile(name)
         if profile == "paper":
-            return cls(min_cells=25, max_cells=35, obstacle_clearance_m=0.0)
+            return cls(min_cells=25, max_cells=35, obstacle_clearance_m=0.0, reach_connectivity=8)
         if profile == "arena":
             return cls(min_cells=8, max_cells=20, obstacle_clearance_m=0.25)
         return cls()
@@ -196,7 +202,7 @@ def _goal_mask(
         r0, c0 = max(row - radius, 0), max(col - radius, 0)
         near_r, near_c = np.nonzero(trav[r0 : row + radius + 1, c0 : col + radius + 1])
         seeds = np.stack([near_r + r0, near_c + c0], axis=1).astype(np.int64)
-    return flood_fill(trav, seeds)
+    return flood_fill(trav, seeds, config.reach_connectivity)
 
 
 def _to_frontiers(

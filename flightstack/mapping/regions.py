@@ -54,12 +54,14 @@ def label_regions(mask: BoolArray, min_cells: int = 1) -> tuple[IntArray, IntArr
     return _label(np.ascontiguousarray(mask, dtype=np.bool_), int(min_cells), OFFSETS_8)
 
 
-def flood_fill(passable: BoolArray, seeds_rc: IntArray) -> BoolArray:
-    """Cells of ``passable`` 8-connected to any of the seed cells.
+def flood_fill(passable: BoolArray, seeds_rc: IntArray, connectivity: int = 8) -> BoolArray:
+    """Cells of ``passable`` connected to any of the seed cells.
 
     Args:
         passable: (rows, cols) bool.
         seeds_rc: (k, 2) int (row, col) seeds inside the grid; non-passable seeds are ignored.
+        connectivity: 8, or 4. An 8-connected planner that forbids corner cutting reaches
+            exactly the 4-connected region, so reachability must use 4 then.
 
     Returns:
         (rows, cols) bool, the union of the seeds' regions.
@@ -71,7 +73,10 @@ def flood_fill(passable: BoolArray, seeds_rc: IntArray) -> BoolArray:
     rows, cols = passable.shape
     if np.any((seeds < 0) | (seeds >= np.array([rows, cols]))):
         raise InvalidInput(f"flood_fill seeds outside the {rows}x{cols} grid")
-    return np.asarray(_flood(np.ascontiguousarray(passable, dtype=np.bool_), seeds))
+    if connectivity not in (4, 8):
+        raise InvalidInput(f"flood_fill connectivity must be 4 or 8, got {connectivity}")
+    diagonal = 1 if connectivity == 8 else 0
+    return np.asarray(_flood(np.ascontiguousarray(passable, dtype=np.bool_), seeds, diagonal))
 
 
 def order_along(
@@ -141,8 +146,13 @@ def _claim_run(
 
 
 @_jit
-def _flood(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
-    """Kernel of ``flood_fill``: a scanline fill, whole row runs at a time, 8-connected.
+def _flood(
+    passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.int64], diagonal: int
+) -> npt.NDArray[np.bool_]:
+    """Kernel of ``flood_fill``: a scanline fill, whole row runs at a time.
+
+    ``diagonal`` is 1 for 8-connectivity (runs touching [lo - 1, hi + 1]) and 0 for
+    4-connectivity (runs overlapping [lo, hi]).
 
     A run is marked when it is found, so each run is pushed once and the stack never holds
     more runs than a grid can have (one per two cells of a row, plus one per row).
@@ -158,9 +168,9 @@ def _flood(passable: npt.NDArray[np.bool_], seeds: npt.NDArray[np.int64]) -> npt
         while top > 0:
             top -= 1
             r, lo, hi = runs[top, 0], runs[top, 1], runs[top, 2]
-            for nr in (r - 1, r + 1):  # runs touching [lo - 1, hi + 1]: 8-connectivity
+            for nr in (r - 1, r + 1):
                 if 0 <= nr < rows:
-                    for j in range(max(lo - 1, 0), min(hi + 2, cols)):
+                    for j in range(max(lo - diagonal, 0), min(hi + 1 + diagonal, cols)):
                         if passable[nr, j] and not reached[nr, j]:
                             top = _claim_run(passable, reached, nr, j, runs, top)
     return reached

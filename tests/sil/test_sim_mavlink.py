@@ -372,9 +372,8 @@ def test_link_faults_drop_and_delay_on_the_vehicle_clock() -> None:
         assert server.stats.get("fault_drop_rx", 0) >= 1  # the first heartbeat was lost
         faults.lose = False
         client.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        sent_at = loop.t
         hb = client.wait("HEARTBEAT")
-        assert loop.t - sent_at >= 0.5  # held back by the delay on the vehicle clock
+        assert loop.t >= 0.5  # the first one (t = 0.01 s) was held back 0.5 s of vehicle time
         assert hb.type == M.MAV_TYPE_QUADROTOR
     finally:
         client.close()

@@ -282,3 +282,22 @@ def test_first_scan_ring_splits_into_quarter_arcs() -> None:
     bearings = sorted(math.atan2(f.goal_xy[1], f.goal_xy[0]) for f in found)
     gaps = np.diff([*bearings, bearings[0] + 2 * math.pi])
     assert np.all(gaps > 2 * math.pi / len(found) * 0.7)  # spread round the ring
+
+
+@pytest.mark.parametrize(("connectivity", "reached"), [(4, False), (8, True)])
+def test_region_touching_only_diagonally_is_reachable_only_with_corner_cutting(
+    connectivity: int, reached: bool
+) -> None:
+    # Two free squares that touch at one corner: a planner that forbids corner cutting
+    # cannot pass, so its frontiers must not count as reachable (4-connectivity).
+    states = np.full((30, 30), UNK, dtype=np.int8)
+    states[2:10, 2:10] = FREE
+    states[10:18, 10:18] = FREE
+    states[2:10, 10:18] = OCC
+    states[10:18, 2:10] = OCC
+    spec = spec_for(30, 30)
+    config = FrontierConfig(1, 1000, 0.0, require_reachable=True, reach_connectivity=connectivity)
+    found = detect_frontiers(states, spec, config, robot_xy=spec.center_of(5, 5))
+    far = [f for f in found if f.goal_cell[0] >= 10 and f.goal_cell[1] >= 10]
+    assert bool(far) is reached
+    assert any(f.goal_cell[0] < 10 for f in found)

@@ -137,7 +137,8 @@ def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Calla
     slow = FakeConfig(start_x=-1.0, start_y=-1.0, max_speed_m_s=0.1)
     h = make_harness(mission_config(failsafe=fence), slow)
     h.run_to(S.FLY)
-    h.fake.model.x = h.ctx.geofence.x_max + 0.45
+    # pushed out south, over ground the first spin has mapped
+    h.fake.model.y = h.ctx.geofence.y_min - 0.45
     h.run_to(S.RETURN_HOME, max_s=3)
     assert h.ctx.termination_reason == "geofence"
     h.run(max_s=200)
@@ -146,7 +147,7 @@ def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Calla
     # far outside: land at once
     h2 = make_harness(mission_config(failsafe=fence), slow)
     h2.run_to(S.FLY)
-    h2.fake.model.x = h2.ctx.geofence.x_max + 0.75
+    h2.fake.model.y = h2.ctx.geofence.y_min - 0.75
     h2.run(max_s=60)
     assert h2.rec.path()[-3:] == [S.FLY, S.LAND, S.DONE]
 

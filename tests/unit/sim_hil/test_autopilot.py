@@ -405,3 +405,18 @@ def test_min_jerk_segment_starts_and_ends_at_rest_and_stays_on_the_line(
     peak = seg.sample(2.0 + duration / 2.0)
     dist = math.dist(start, end)
     assert math.hypot(*peak.velocity) == pytest.approx(1.875 * dist / duration, rel=1e-6, abs=1e-9)
+
+
+def test_arducopter_gcs_failsafe_lands_when_heartbeats_stop() -> None:
+    sim = _airborne(ARDU)
+    ap = sim.autopilot
+    assert ap.params.set("FS_GCS_ENABLE", 5).accepted  # 5 = land (off by default, as ArduCopter)
+    for _ in range(10):
+        ap.gcs_heartbeat()
+        sim.step(0.5)
+    assert ap.mode is Mode.GUIDED
+    sim.step(4.3)  # 4.8 s since the last heartbeat (FS_GCS_TIMEOUT = 5 s)
+    assert ap.mode is Mode.GUIDED
+    sim.step(0.4)
+    assert ap.mode is Mode.LAND
+    assert "GCS Failsafe" in _texts(sim)

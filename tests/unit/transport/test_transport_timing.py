@@ -23,7 +23,7 @@ class _Host:
 
 def test_link_clock_measures_a_sitl_running_four_times_real_time() -> None:
     host = _Host()
-    clock = LinkClock(host)
+    clock = LinkClock(host, window_s=2.0)
     assert clock.now_s() == 0.0  # nothing received yet
     for i in range(100):  # 30 Hz vehicle messages at 4x
         host.t = 100.0 + i / 120.0

@@ -1,0 +1,158 @@
+"""A tiny MaskablePPO run learns the stand-in task; checkpoints, resume and the CLI work."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import torch
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from flightstack.core.errors import ConfigError
+from training import callbacks as cb
+from training.config import PpoConfig, TrainConfig
+from training.policies.policy import FrontierPolicy
+from training.policies.toy_env import NearestFrontierToyEnv
+from training.train import parse_args, resolve_device, train
+
+pytestmark = pytest.mark.training
+
+
+def _toy() -> NearestFrontierToyEnv:
+    return NearestFrontierToyEnv(size=48, max_frontiers=16, min_active=2, max_active=6, episode_length=8)
+
+
+@pytest.fixture(scope="module")
+def one_thread() -> Iterator[None]:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def trained(one_thread: None) -> MaskablePPO:
+    model = MaskablePPO(
+        FrontierPolicy,
+        DummyVecEnv([_toy]),
+        n_steps=256,
+        batch_size=64,
+        n_epochs=4,
+        learning_rate=2e-3,
+        gamma=0.9,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"bf16_training": False},
+    )
+    model.learn(1536)
+    return model
+
+
+def _accuracy(model: MaskablePPO, decisions: int = 300) -> tuple[float, float]:
+    env = _toy()
+    obs, info = env.reset(seed=123)
+    hits, chance = 0, 0.0
+    for _ in range(decisions):
+        masks = env.action_masks()
+        action, _ = model.predict(obs, deterministic=True, action_masks=masks)
+        assert masks[int(action)]
+        hits += int(action) == info["nearest"]
+        chance += 1.0 / masks.sum()
+        obs, _, terminated, _, info = env.step(action)
+        if terminated:
+            obs, info = env.reset()
+    return hits / decisions, chance / decisions
+
+
+def test_tiny_ppo_learns_to_pick_the_nearest_frontier(trained):
+    accuracy, chance = _accuracy(trained)
+    assert chance < 0.35
+    assert accuracy > max(0.6, 2 * chance)
+
+
+def test_untrained_policy_is_near_chance(one_thread):
+    model = MaskablePPO(FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=1, device="cpu")
+    accuracy, chance = _accuracy(model, 200)
+    assert accuracy < chance + 0.25
+
+
+def test_model_save_load_round_trip(trained, tmp_path):
+    trained.save(tmp_path / "model.zip")
+    loaded = MaskablePPO.load(tmp_path / "model.zip", device="cpu")
+    env = _toy()
+    obs, _ = env.reset(seed=5)
+    for _ in range(20):
+        masks = env.action_masks()
+        a, _ = trained.predict(obs, deterministic=True, action_masks=masks)
+        b, _ = loaded.predict(obs, deterministic=True, action_masks=masks)
+        assert int(a) == int(b)
+        obs, *_ = env.step(a)
+    state_a, state_b = trained.policy.state_dict(), loaded.policy.state_dict()
+    assert all(torch.equal(state_a[k], state_b[k]) for k in state_a)
+
+
+def test_fp16_weights_round_trip(trained, tmp_path):
+    cb.save_fp16_weights(trained, tmp_path / "w.pt")
+    fresh = MaskablePPO(FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=2, device="cpu")
+    cb.load_fp16_weights(fresh, tmp_path / "w.pt")
+    for key, value in trained.policy.state_dict().items():
+        assert torch.allclose(fresh.policy.state_dict()[key], value, rtol=2e-3, atol=1e-4)
+
+
+def _cfg(tmp_path, steps: int, resume: bool = False) -> TrainConfig:
+    return TrainConfig(
+        out_dir=tmp_path / "run",
+        env_kind="toy",
+        toy_size=48,
+        total_steps=steps,
+        n_envs=1,
+        threads=1,
+        precision="fp32",
+        checkpoint_every=64,
+        eval_every=64,
+        eval_episodes=2,
+        resume=resume,
+        progress_bar=False,
+        ppo=PpoConfig(n_steps=64, batch_size=32, n_epochs=1),
+    )
+
+
+def test_train_writes_a_run_and_resumes(tmp_path, one_thread):
+    summary = train(_cfg(tmp_path, 128))
+    run = tmp_path / "run"
+    for name in ("last.zip", "last_weights_fp16.pt", "best.zip", "best_eval.json", "run_config.json", "summary.json"):
+        assert (run / name).is_file(), name
+    assert summary["steps"] == 128 and summary["steps_per_s"] > 0
+    assert json.loads((run / "best_eval.json").read_text())["seeds"] == [900_000, 900_001]
+    config = json.loads((run / "run_config.json").read_text())
+    assert config["obs_spec"]["size"] == 48 and config["ppo"]["n_steps"] == 64
+    assert any((run / "logs").glob("events.out.tfevents*"))
+    train(_cfg(tmp_path, 192, resume=True))
+    assert json.loads((run / "last_meta.json").read_text())["num_timesteps"] == 192
+    (run / "last.zip").unlink()
+    train(_cfg(tmp_path, 256, resume=True))
+    assert MaskablePPO.load(run / "last.zip", device="cpu").num_timesteps == 256
+
+
+def test_resume_without_checkpoint_is_refused(tmp_path, one_thread):
+    with pytest.raises(ConfigError, match="resume"):
+        train(_cfg(tmp_path, 64, resume=True))
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the guard on CPU-only hosts")
+def test_cuda_is_refused_without_a_gpu():
+    with pytest.raises(ConfigError, match="cuda"):
+        resolve_device("cuda")
+
+
+def test_cli_arguments_map_onto_the_config(tmp_path):
+    cfg = parse_args(
+        ["--profile", "paper", "--steps", "5000", "--envs", "2", "--seed", "3", "--out", str(tmp_path),
+         "--policy", "concat", "--density", "high", "--threads", "1", "--env", "toy"]
+    )
+    assert (cfg.total_steps, cfg.n_envs, cfg.seed, cfg.variant, cfg.density) == (5000, 2, 3, "concat", "high")
+    assert cfg.ppo == PpoConfig.for_profile("paper") and cfg.ppo.ent_coef == 0.0
+    assert np.isclose(cfg.ppo.learning_rate, 3e-4)
