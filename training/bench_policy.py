@@ -25,7 +25,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
-import numpy.typing as npt
 import torch
 
 from flightstack.core.types import Frontier, GridSpec, Pose
@@ -54,7 +53,9 @@ def synthetic_scene(rng: np.random.Generator, n_frontiers: int = 40) -> Selectio
         gx, gy = 1.0 + 5.8 * math.cos(angle), -0.5 + 5.8 * math.sin(angle)
         cell = spec.cell_of(gx, gy)
         frontiers.append(Frontier(cell, spec.center_of(*cell), (gx, gy), 12, i))
-    return SelectionContext(states=states, spec=spec, frontiers=frontiers, pose=Pose(1.0, -0.5), rng=rng)
+    return SelectionContext(
+        states=states, spec=spec, frontiers=frontiers, pose=Pose(1.0, -0.5), rng=rng
+    )
 
 
 def percentiles_ms(fn: Callable[[], object], iters: int, warmup: int = 20) -> tuple[float, float]:
@@ -103,9 +104,17 @@ def run(model: Path | None, iters: int) -> list[tuple[str, float, float]]:
                 return policy.logits_and_value(*tensors)
 
         rows = [
-            ("encode (numpy)", *percentiles_ms(lambda: encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, spec), iters)),
+            (
+                "encode (numpy)",
+                *percentiles_ms(
+                    lambda: encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, spec), iters
+                ),
+            ),
             ("ORT inference", *percentiles_ms(lambda: selector.scores(obs), iters)),
-            ("ORT decision (encode + inference)", *percentiles_ms(lambda: selector.select(ctx), iters)),
+            (
+                "ORT decision (encode + inference)",
+                *percentiles_ms(lambda: selector.select(ctx), iters),
+            ),
             ("torch eager inference", *percentiles_ms(torch_eager, iters)),
         ]
     return rows
@@ -113,8 +122,12 @@ def run(model: Path | None, iters: int) -> list[tuple[str, float, float]]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns 0, or 1 when the ORT decision misses the budget."""
-    parser = argparse.ArgumentParser(prog="python -m training.bench_policy", description=__doc__.split("\n")[0])
-    parser.add_argument("--model", type=Path, default=None, help="exported .onnx (default: random init)")
+    parser = argparse.ArgumentParser(
+        prog="python -m training.bench_policy", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument(
+        "--model", type=Path, default=None, help="exported .onnx (default: random init)"
+    )
     parser.add_argument("--iters", type=int, default=300)
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
     args = parser.parse_args(argv)

@@ -50,7 +50,9 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 def save_fp16_weights(model: MaskablePPO, path: Path) -> None:
     """Save the policy's floating-point weights as float16 (atomically)."""
-    state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.policy.state_dict().items()}
+    state = {
+        k: (v.half() if v.is_floating_point() else v) for k, v in model.policy.state_dict().items()
+    }
     tmp = path.with_name(path.name + ".partial")
     torch.save(state, tmp)
     os.replace(tmp, path)
@@ -240,7 +242,11 @@ class ValidationCallback(BaseCallback):
             self.model.save(tmp)
             os.replace(tmp, self.run_dir / BEST_ZIP)
             write_json_atomic(self.run_dir / BEST_EVAL, summary.to_json_dict())
-            logger.info("new best validation return %.4f at %d steps", summary.mean_return, summary.num_timesteps)
+            logger.info(
+                "new best validation return %.4f at %d steps",
+                summary.mean_return,
+                summary.num_timesteps,
+            )
         return summary
 
 
@@ -265,7 +271,9 @@ class ThroughputCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         elapsed = time.perf_counter() - self.start_s
         if elapsed > 0.0:
-            self.logger.record("time/steps_per_s_total", (self.num_timesteps - self.start_steps) / elapsed)
+            self.logger.record(
+                "time/steps_per_s_total", (self.num_timesteps - self.start_steps) / elapsed
+            )
 
     def _on_step(self) -> bool:
         return True

@@ -1,4 +1,4 @@
-"""Training configuration: ``PpoConfig`` (1:1 onto MaskablePPO's keyword arguments) and ``TrainConfig``.
+"""Training configuration: ``PpoConfig`` (1:1 onto MaskablePPO's kwargs) and ``TrainConfig``.
 
 ``PpoConfig.for_profile``:
 
@@ -80,7 +80,9 @@ class PpoConfig:
         _require(self.batch_size >= 2, f"batch_size must be >= 2, got {self.batch_size}")
         _require(self.n_epochs >= 1, f"n_epochs must be >= 1, got {self.n_epochs}")
         _require(0.0 < self.gamma <= 1.0, f"gamma must be in (0, 1], got {self.gamma}")
-        _require(0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        _require(
+            0.0 <= self.gae_lambda <= 1.0, f"gae_lambda must be in [0, 1], got {self.gae_lambda}"
+        )
         _require(self.clip_range > 0.0, f"clip_range must be > 0, got {self.clip_range}")
         _require(
             self.clip_range_vf is None or self.clip_range_vf > 0.0,
@@ -179,4 +181,7 @@ class TrainConfig:
         """A JSON-serialisable view (paths as strings, floats kept finite)."""
         data = dataclasses.asdict(self)
         data["out_dir"] = str(self.out_dir)
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in data.items()}
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in data.items()
+        }

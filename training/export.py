@@ -45,8 +45,8 @@ from flightstack.policy import OnnxPolicyModel
 from flightstack.policy import spec as contract
 from training import callbacks as cb
 from training.policies.policy import FrontierPolicy
-from training.train import git_revision, make_env
 from training.seeds import validation_seeds
+from training.train import git_revision, make_env
 
 OPSET = 18
 TOLERANCE = 1e-4
@@ -93,7 +93,7 @@ def export_onnx(policy: FrontierPolicy, path: Path, metadata: Mapping[str, str])
     policy = policy.to("cpu")
     policy.set_training_mode(False)
     extractor = policy.frontier_extractor
-    channels, side = extractor.cnn.convs[0].in_channels, _map_side(policy)
+    channels, side = extractor.cnn.in_channels, extractor.cnn.size
     slots, feature_dim = extractor.slots, extractor.feature_dim
     example = (
         torch.zeros((2, channels, side, side), dtype=torch.uint8),
@@ -124,24 +124,20 @@ def export_onnx(policy: FrontierPolicy, path: Path, metadata: Mapping[str, str])
     onnx.save(model, str(path))
 
 
-def _map_side(policy: FrontierPolicy) -> int:
-    shape = policy.observation_space["map"].shape
-    if shape is None:
-        raise ConfigError("policy observation space has no map shape")
-    return int(shape[-1])
-
-
 def random_batches(policy: FrontierPolicy, count: int, rng: np.random.Generator) -> list[ObsBatch]:
     """Random observations: binary map channels, uniform features, random masks.
 
     Two batches: ``count`` observations with the policy's K slots (one of them with every
     slot valid), and ``count`` with a reduced slot count (exercises the dynamic axis).
     """
-    channels, side = policy.frontier_extractor.cnn.convs[0].in_channels, _map_side(policy)
+    cnn = policy.frontier_extractor.cnn
+    channels, side = cnn.in_channels, cnn.size
     batches: list[ObsBatch] = []
     for slots in (policy.frontier_extractor.slots, 7):
         grid = (rng.random((count, channels, side, side)) < 0.3).astype(np.uint8) * np.uint8(255)
-        features = rng.random((count, slots, policy.frontier_extractor.feature_dim)).astype(np.float32)
+        features = rng.random((count, slots, policy.frontier_extractor.feature_dim)).astype(
+            np.float32
+        )
         mask = rng.random((count, slots)) < rng.uniform(0.05, 1.0, size=(count, 1))
         mask[:, 0] |= ~mask.any(axis=1)
         mask[0] = True
@@ -201,7 +197,9 @@ class ParityReport:
         )
 
 
-def compare(policy: FrontierPolicy, runtime: OnnxPolicyModel, batches: Sequence[ObsBatch]) -> ParityReport:
+def compare(
+    policy: FrontierPolicy, runtime: OnnxPolicyModel, batches: Sequence[ObsBatch]
+) -> ParityReport:
     """Run torch and onnxruntime on every batch and compare (see ``ParityReport``)."""
     n, logit_delta, value_delta, agree, masks_ok = 0, 0.0, 0.0, 0, True
     policy.set_training_mode(False)
@@ -212,7 +210,9 @@ def compare(policy: FrontierPolicy, runtime: OnnxPolicyModel, batches: Sequence[
             )
         ref, ref_value = t_logits.numpy(), t_value.numpy().reshape(-1)
         got, got_value = runtime.run(grid, features, mask)
-        masks_ok &= bool(np.array_equal(np.isneginf(got), ~mask) and np.array_equal(np.isneginf(ref), ~mask))
+        masks_ok &= bool(
+            np.array_equal(np.isneginf(got), ~mask) and np.array_equal(np.isneginf(ref), ~mask)
+        )
         logit_delta = max(logit_delta, float(np.max(np.abs(got[mask] - ref[mask]), initial=0.0)))
         value_delta = max(value_delta, float(np.max(np.abs(got_value - ref_value))))
         agree += int(np.sum(np.argmax(got, axis=1) == np.argmax(ref, axis=1)))
@@ -226,7 +226,11 @@ def resolve_checkpoint(path: Path) -> Path:
     Raises:
         ConfigError: Nothing loadable there.
     """
-    candidates = [path / cb.BEST_ZIP, path / cb.LAST_ZIP] if path.is_dir() else [path, path.with_suffix(".zip")]
+    candidates = (
+        [path / cb.BEST_ZIP, path / cb.LAST_ZIP]
+        if path.is_dir()
+        else [path, path.with_suffix(".zip")]
+    )
     for candidate in candidates:
         if candidate.is_file():
             return candidate
@@ -245,7 +249,9 @@ def _eval_summary(checkpoint: Path) -> dict[str, Any]:
     return {}
 
 
-def build_metadata(run_config: Mapping[str, Any], checkpoint: Path, num_timesteps: int) -> dict[str, str]:
+def build_metadata(
+    run_config: Mapping[str, Any], checkpoint: Path, num_timesteps: int
+) -> dict[str, str]:
     """The ``metadata_props`` of the exported model.
 
     Raises:
@@ -303,7 +309,9 @@ def export_checkpoint(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
-    parser = argparse.ArgumentParser(prog="python -m training.export", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m training.export", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("checkpoint", type=Path, help="runs/NAME/best, a .zip, or a run directory")
     parser.add_argument("--out", type=Path, default=Path("models/frontier_policy.onnx"))
     parser.add_argument("--random-obs", type=int, default=16, help="random observations per batch")
@@ -312,14 +320,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     start = time.perf_counter()
     try:
-        report = export_checkpoint(args.checkpoint, args.out, args.random_obs, args.real_obs, args.seed)
+        report = export_checkpoint(
+            args.checkpoint, args.out, args.random_obs, args.real_obs, args.seed
+        )
     except (ConfigError, PolicyError) as e:
         say(f"export failed: {e}")
         return 1
+    size_mb, wall_s = args.out.stat().st_size / 1e6, time.perf_counter() - start
+    say(f"wrote {args.out} ({size_mb:.1f} MB) in {wall_s:.1f} s")
     say(
-        f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - start:.1f} s; "
-        f"parity over {report.observations} observations: max |dlogit| {report.max_abs_logit_delta:.2e}, "
-        f"max |dvalue| {report.max_abs_value_delta:.2e}, argmax agreement {100 * report.argmax_agreement:.1f} %"
+        f"parity over {report.observations} observations: "
+        f"max |dlogit| {report.max_abs_logit_delta:.2e}, "
+        f"max |dvalue| {report.max_abs_value_delta:.2e}, "
+        f"argmax agreement {100 * report.argmax_agreement:.1f} %"
     )
     return 0
 

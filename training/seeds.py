@@ -106,13 +106,17 @@ class TrainingSeedWrapper(gym.Wrapper[Any, Any, Any, Any]):
         epoch: See ``TrainingSeeds``.
     """
 
-    def __init__(self, env: gym.Env[Any, Any], run_seed: int, env_index: int, epoch: int = 0) -> None:
+    def __init__(
+        self, env: gym.Env[Any, Any], run_seed: int, env_index: int, epoch: int = 0
+    ) -> None:
         super().__init__(env)
         self._env_index = env_index
         self._epoch = epoch
         self._seeds = TrainingSeeds(run_seed, env_index, epoch)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         """Reset the wrapped env with the next training seed."""
         if seed is not None:
             self._seeds = TrainingSeeds(seed, self._env_index, self._epoch)

@@ -2,9 +2,10 @@
 
 Usage::
 
-    python -m training.train --profile default --steps 200000 --envs 2 --seed 0 \\
-        --out runs/NAME [--resume] [--policy attention|concat] [--device cpu|cuda] \\
+    python -m training.train --profile default --steps 200000 --envs 2 --seed 0
+        --out runs/NAME [--resume] [--policy attention|concat] [--device cpu|cuda]
         [--density low|medium|high|mixed] [--threads T] [--env real|toy]
+        [--precision auto|fp32|bf16]
 
 Writes into ``--out``: ``run_config.json`` (provenance), TensorBoard and CSV logs under
 ``logs/``, the rolling checkpoint and fp16 weights, ``best.zip`` + ``best_eval.json`` (see
@@ -73,7 +74,8 @@ def use_bf16(precision: str, device: torch.device) -> bool:
         return precision == "bf16"
     if device.type == "cuda":
         return bool(torch.cuda.is_bf16_supported())
-    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    mkldnn = bool(torch.backends.mkldnn.is_available())  # type: ignore[no-untyped-call]
+    return mkldnn and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def make_env(kind: str, profile: str, density: str, toy_size: int = 200) -> gym.Env[Any, Any]:
@@ -114,11 +116,20 @@ def git_revision(timeout_s: float = 5.0) -> str:
     root = Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=timeout_s, check=True
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=True,
         ).stdout.strip()
         status = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root, capture_output=True, text=True, timeout=timeout_s, check=True,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=True,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -140,8 +151,11 @@ def build_vec_env(cfg: TrainConfig, epoch: int) -> VecEnv:
 
 
 class ValidationEnv:
-    """The in-process validation env, built on first use (with ``mixed``, the env draws
-    each validation seed's density from the seed itself, so every run sees the same worlds)."""
+    """The in-process validation env, built on first use.
+
+    With ``mixed`` the env draws each validation seed's density from the seed itself, so
+    every validation run sees the same worlds.
+    """
 
     def __init__(self, cfg: TrainConfig) -> None:
         self._cfg = cfg
@@ -208,8 +222,12 @@ def write_run_config(cfg: TrainConfig, model: MaskablePPO) -> None:
     record = {
         "train": cfg.to_json_dict(),
         "ppo": cfg.ppo.to_kwargs(),
-        "env": {"kind": cfg.env_kind, "profile": cfg.profile, "density": cfg.density,
-                "class": type(probe.unwrapped).__name__},
+        "env": {
+            "kind": cfg.env_kind,
+            "profile": cfg.profile,
+            "density": cfg.density,
+            "class": type(probe.unwrapped).__name__,
+        },
         "obs_spec": json.loads(spec.to_json()),
         "obs_spec_fingerprint": spec.fingerprint(),
         "policy": {
@@ -244,7 +262,9 @@ def _summary(
         "env_kind": cfg.env_kind,
         "variant": cfg.variant,
         "best_validation_return": validation.best_return if validation is not None else None,
-        "last_validation": validation.last.to_json_dict() if validation and validation.last else None,
+        "last_validation": validation.last.to_json_dict()
+        if validation and validation.last
+        else None,
     }
 
 
@@ -284,7 +304,9 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             reset_num_timesteps=not cfg.resume,
             progress_bar=cfg.progress_bar,
         )
-        if validation is not None and (validation.last is None or validation.last.num_timesteps != model.num_timesteps):
+        if validation is not None and (
+            validation.last is None or validation.last.num_timesteps != model.num_timesteps
+        ):
             validation.run_validation()
     finally:
         venv.close()
@@ -296,7 +318,9 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 
 def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     """Parse the command line into a ``TrainConfig``."""
-    parser = argparse.ArgumentParser(prog="python -m training.train", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m training.train", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--profile", default="default", choices=("paper", "default", "arena"))
     parser.add_argument("--steps", type=int, default=200_000, help="total env steps")
     parser.add_argument("--envs", type=int, default=1, help="vectorised envs")

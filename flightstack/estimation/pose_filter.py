@@ -20,7 +20,8 @@ predicts the posterior forward to ``now_s`` without changing it, so consumers ge
 *now*, not the pose when the last packet was taken.
 
 Gating: each position fix is tested against the prediction with the squared Mahalanobis
-distance ``y' S^-1 y`` (4 degrees of freedom) and rejected above ``gate_chi2``. Fixes that
+distance ``y' S^-1 y`` (3 degrees of freedom) and rejected above ``gate_chi2``; its heading is
+gated and fused on its own (``yaw_gate_chi2``), so a fast turn never costs a position. Fixes that
 keep being rejected for ``reinit_after_s`` re-initialise the filter (the tracking really
 jumped, e.g. a mocap re-calibration), because a gate must not lock the filter out forever.
 
@@ -49,7 +50,9 @@ from flightstack.core.types import Pose, Twist
 FloatArray = npt.NDArray[np.float64]
 
 _DIM_X = 8
-_H_POSE = np.hstack([np.eye(4), np.zeros((4, 4))])
+_H_POS = np.hstack([np.eye(3), np.zeros((3, 5))])
+_H_YAW = np.zeros((1, _DIM_X))
+_H_YAW[0, 3] = 1.0
 _H_VEL = np.hstack([np.zeros((4, 4)), np.eye(4)])
 
 
@@ -73,7 +76,8 @@ class PoseFilterConfig:
         vehicle_yaw_sigma_rad: Vehicle-estimate yaw noise std, rad.
         velocity_sigma_m_s: Odometry velocity noise std, m/s.
         yaw_rate_sigma_rad_s: Odometry yaw-rate noise std, rad/s.
-        gate_chi2: Squared-Mahalanobis gate for position fixes (4 dof; 18.47 = 99.9 %).
+        gate_chi2: Squared-Mahalanobis gate of a position fix (3 dof; 16.27 = 99.9 %).
+        yaw_gate_chi2: Squared-Mahalanobis gate of its heading (1 dof; 10.83 = 99.9 %).
         reinit_after_s: Consecutive rejections for this long re-initialise the filter, s
             (below ``stale_after_s``).
         stale_after_s: Tracking is stale when no fix was accepted for this long, s.
@@ -90,7 +94,8 @@ class PoseFilterConfig:
     vehicle_yaw_sigma_rad: float = 0.03
     velocity_sigma_m_s: float = 0.1
     yaw_rate_sigma_rad_s: float = 0.1
-    gate_chi2: float = 18.47
+    gate_chi2: float = 16.27
+    yaw_gate_chi2: float = 10.83
     reinit_after_s: float = 0.3
     stale_after_s: float = 0.5
     history_s: float = 0.5
@@ -134,6 +139,7 @@ class FilterStats:
         rewinds: Late measurements that made the filter re-filter its history.
         dropped_late: Measurements older than the history window (ignored).
         reinits: Re-initialisations after persistent rejections.
+        yaw_rejected: Headings rejected by the yaw gate (their positions may be fused).
     """
 
     accepted: int = 0
@@ -142,6 +148,7 @@ class FilterStats:
     rewinds: int = 0
     dropped_late: int = 0
     reinits: int = 0
+    yaw_rejected: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +198,7 @@ class PoseFilter:
         self._measurements: list[_Measurement] = []
         self._last_accept_s: float | None = None
         self._first_reject_s: float | None = None
+        self._first_yaw_reject_s: float | None = None
         self._counts = {k: 0 for k in FilterStats.__dataclass_fields__}
         cfg = self.config
         self._r_pose = {
@@ -305,18 +313,41 @@ class PoseFilter:
         z = m.z.copy()
         z[3, 0] = float(kf.x[3, 0]) + wrap_angle(float(z[3, 0]) - float(kf.x[3, 0]))
         R = self._r_pose[m.source]
-        y = z - _H_POSE @ kf.x
-        S = _H_POSE @ kf.P @ _H_POSE.T + R
-        d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
-        if d2 > self.config.gate_chi2:
+        self._fuse_yaw(m, z, R)
+        if self._mahalanobis2(z[0:3], _H_POS, R[0:3, 0:3]) > self.config.gate_chi2:
             return self._reject(m)
-        kf.update(z, R=R, H=_H_POSE)
+        kf.update(z[0:3], R=R[0:3, 0:3], H=_H_POS)
         last = self._last_accept_s
         self._last_accept_s = m.t_s if last is None else max(last, m.t_s)
         self._first_reject_s = None
         self._counts["accepted"] += 1
         self._snapshot()
         return True
+
+    def _mahalanobis2(self, z: FloatArray, H: FloatArray, R: FloatArray) -> float:
+        kf = self._kf
+        y = z - H @ kf.x
+        S = H @ kf.P @ H.T + R
+        return float((y.T @ np.linalg.solve(S, y))[0, 0])
+
+    def _fuse_yaw(self, m: _Measurement, z: FloatArray, R: FloatArray) -> None:
+        """Gate and fuse the heading on its own, so a fast turn never discards a position."""
+        zy, Ry = z[3:4], R[3:4, 3:4]
+        if self._mahalanobis2(zy, _H_YAW, Ry) <= self.config.yaw_gate_chi2:
+            self._kf.update(zy, R=Ry, H=_H_YAW)
+            self._first_yaw_reject_s = None
+            return
+        self._counts["yaw_rejected"] += 1
+        if self._first_yaw_reject_s is None:
+            self._first_yaw_reject_s = m.t_s
+        elif m.t_s - self._first_yaw_reject_s >= self.config.reinit_after_s:
+            # The heading really is elsewhere: take it, with an uncertain yaw rate.
+            self._kf.x[3, 0] = float(zy[0, 0])
+            self._kf.P[3, :] = 0.0
+            self._kf.P[:, 3] = 0.0
+            self._kf.P[3, 3] = float(Ry[0, 0])
+            self._kf.P[7, 7] = max(float(self._kf.P[7, 7]), 1.0)
+            self._first_yaw_reject_s = None
 
     def _reject(self, m: _Measurement) -> bool:
         self._counts["rejected"] += 1

@@ -7,4 +7,10 @@ project; ``spec`` holds the graph and metadata contract shared with ``training.e
 from flightstack.policy.onnx_selector import OnnxPolicyModel, OnnxPolicySelector, PolicyMetadata
 from flightstack.policy.spec import spec_fingerprint, spec_json
 
-__all__ = ["OnnxPolicyModel", "OnnxPolicySelector", "PolicyMetadata", "spec_fingerprint", "spec_json"]
+__all__ = [
+    "OnnxPolicyModel",
+    "OnnxPolicySelector",
+    "PolicyMetadata",
+    "spec_fingerprint",
+    "spec_json",
+]

@@ -79,11 +79,15 @@ def _json_object(text: str) -> dict[str, Any]:
 def _read_metadata(path: Path, props: dict[str, str]) -> PolicyMetadata:
     fingerprint = props.get(contract.META_SPEC_FINGERPRINT)
     if not fingerprint:
-        raise PolicyError(f"{path}: no {contract.META_SPEC_FINGERPRINT} in the model metadata "
-                          "(not written by training.export?)")
+        raise PolicyError(
+            f"{path}: no {contract.META_SPEC_FINGERPRINT} in the model metadata "
+            "(not written by training.export?)"
+        )
     fmt = props.get(contract.META_FORMAT, "")
     if fmt != contract.FORMAT_VERSION:
-        raise PolicyError(f"{path}: graph format {fmt!r}, this runtime reads {contract.FORMAT_VERSION!r}")
+        raise PolicyError(
+            f"{path}: graph format {fmt!r}, this runtime reads {contract.FORMAT_VERSION!r}"
+        )
     try:
         steps = int(props.get(contract.META_NUM_TIMESTEPS, "0"))
     except ValueError:
@@ -119,12 +123,16 @@ def _check_graph(path: Path, session: ort.InferenceSession, spec: ObservationSpe
     inputs = {i.name: i for i in session.get_inputs()}
     outputs = [o.name for o in session.get_outputs()]
     if tuple(sorted(inputs)) != tuple(sorted(contract.INPUT_NAMES)) or outputs[:1] != ["logits"]:
-        raise PolicyError(f"{path}: graph inputs {sorted(inputs)} / outputs {outputs} are not "
-                          f"{list(contract.INPUT_NAMES)} / {list(contract.OUTPUT_NAMES)}")
+        raise PolicyError(
+            f"{path}: graph inputs {sorted(inputs)} / outputs {outputs} are not "
+            f"{list(contract.INPUT_NAMES)} / {list(contract.OUTPUT_NAMES)}"
+        )
     map_shape = list(inputs["map"].shape)[1:]
     expected = [spec.channels, spec.size, spec.size]
     if map_shape != expected or inputs["map"].type != "tensor(uint8)":
-        raise PolicyError(f"{path}: map input {inputs['map'].type}{map_shape}, expected uint8{expected}")
+        raise PolicyError(
+            f"{path}: map input {inputs['map'].type}{map_shape}, expected uint8{expected}"
+        )
 
 
 class OnnxPolicyModel:
@@ -210,7 +218,10 @@ class OnnxPolicySelector:
         meta = self.model.metadata
         logger.info(
             "loaded policy %s (spec %s, %d steps, rev %s)",
-            meta.path, meta.spec_fingerprint, meta.num_timesteps, meta.git_revision,
+            meta.path,
+            meta.spec_fingerprint,
+            meta.num_timesteps,
+            meta.git_revision,
         )
 
     @property

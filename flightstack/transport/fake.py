@@ -165,8 +165,8 @@ class FakeVehicle:
         for notice in self.model.notices:
             self._events.push(LinkEvent(LinkEventKind.FAILSAFE, self.model.t_s, notice, 4))
         self.model.notices.clear()
-        if self.model.mode != "OFFBOARD":
-            self._offboard_active = False
+        if self.model.mode != "OFFBOARD" and self.faults.link_lost_at_s is None:
+            self._offboard_active = False  # seen through telemetry, so not while the link is down
         if self._link_state() is LinkState.LOST and not self._lost_reported:
             self._lost_reported = True
             self._events.push(LinkEvent(LinkEventKind.LOST, self._now(), self._lost_detail(), 2))

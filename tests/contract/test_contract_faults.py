@@ -15,7 +15,7 @@ import pytest
 from flightstack.app.wiring import make_vehicle, open_vehicle
 from flightstack.core.errors import CommandRejected, LinkTimeout, TransportError
 from flightstack.core.types import Setpoint
-from flightstack.transport import LinkEventKind, LinkLost, NotReady, Vehicle
+from flightstack.transport import LinkEventKind, LinkLost, LinkState, NotReady, Vehicle
 from tests.contract.conftest import Emulator, free_port
 
 
@@ -48,11 +48,15 @@ def _until_lost(vehicle: Vehicle, budget_s: float) -> float:
     t0 = time.monotonic()
     p = vehicle.telemetry.pose()
     assert p is not None
+    while time.monotonic() - t0 < budget_s:
+        if vehicle.link.status().state is LinkState.LOST:
+            break
+        vehicle.offboard.send(Setpoint(p.x, p.y, 1.0, p.yaw))
+        time.sleep(0.05)
+    took = time.monotonic() - t0
     with pytest.raises(LinkLost, match="link lost"):
-        while time.monotonic() - t0 < budget_s:
-            vehicle.offboard.send(Setpoint(p.x, p.y, 1.0, p.yaw))
-            time.sleep(0.05)
-    return time.monotonic() - t0
+        vehicle.offboard.send(Setpoint(p.x, p.y, 1.0, p.yaw))
+    return took
 
 
 def test_mavlink_without_a_position_is_not_ready_and_refuses_to_arm(

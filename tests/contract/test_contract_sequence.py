@@ -70,7 +70,8 @@ def test_mavlink_to_the_emulator(
     outcome = _run(vehicle, world_model(world[0]), f"mavlink ({autopilot})")
     _assert_passed(outcome)
     assert outcome.autopilot == ("px4" if autopilot == "px4" else "ardupilot")
-    assert outcome.setpoint_rate_hz is not None and outcome.setpoint_rate_hz >= 10.0
+    assert outcome.setpoint_rate_hz is not None
+    assert outcome.setpoint_rate_hz >= 10.0
 
 
 def test_crtp_to_the_emulator(
@@ -82,4 +83,5 @@ def test_crtp_to_the_emulator(
     vehicle = make_vehicle(f"crazyflie:udp://127.0.0.1:{port}")
     outcome = _run(vehicle, world_model(world[0]), "crazyflie (CRTP)")
     _assert_passed(outcome)
-    assert outcome.setpoint_rate_hz is not None and outcome.setpoint_rate_hz >= 20.0
+    assert outcome.setpoint_rate_hz is not None
+    assert outcome.setpoint_rate_hz >= 20.0

@@ -30,8 +30,16 @@ def exported(tmp_path_factory) -> tuple[Path, Path]:
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("export")
     cfg = TrainConfig(
-        out_dir=root / "run", env_kind="toy", toy_size=48, total_steps=64, threads=1, precision="fp32",
-        checkpoint_every=64, eval_every=64, eval_episodes=2, progress_bar=False,
+        out_dir=root / "run",
+        env_kind="toy",
+        toy_size=48,
+        total_steps=64,
+        threads=1,
+        precision="fp32",
+        checkpoint_every=64,
+        eval_every=64,
+        eval_episodes=2,
+        progress_bar=False,
         ppo=PpoConfig(n_steps=64, batch_size=32, n_epochs=1),
     )
     train(cfg)
@@ -49,14 +57,19 @@ def _toy_spec() -> ObservationSpec:
 def test_export_matches_torch_within_tolerance(exported):
     run, out = exported
     policy = MaskablePPO.load(run / "best.zip", device="cpu").policy
-    report = compare(policy, OnnxPolicyModel(out), random_batches(policy, 6, np.random.default_rng(1)))
-    assert report.passed and report.masks_agree
-    assert report.max_abs_logit_delta <= 1e-4 and report.max_abs_value_delta <= 1e-4
-    assert report.argmax_agreement == 1.0 and report.observations == 12
+    report = compare(
+        policy, OnnxPolicyModel(out), random_batches(policy, 6, np.random.default_rng(1))
+    )
+    assert report.passed
+    assert report.masks_agree
+    assert report.max_abs_logit_delta <= 1e-4
+    assert report.max_abs_value_delta <= 1e-4
+    assert report.argmax_agreement == 1.0
+    assert report.observations == 12
 
 
 def test_metadata_carries_provenance(exported):
-    run, out = exported
+    _run, out = exported
     props = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
     spec = _toy_spec()
     assert props[contract.META_SPEC_FINGERPRINT] == spec.fingerprint()
@@ -91,17 +104,22 @@ def test_onnx_never_scores_a_masked_frontier_highest(exported):
     logits, value = model.run(grid, feats, mask)
     assert np.array_equal(np.isneginf(logits), ~mask)
     assert mask[np.arange(31), logits[:31].argmax(axis=1)].all()
-    assert np.isfinite(value).all() and not np.isnan(logits).any()
+    assert np.isfinite(value).all()
+    assert not np.isnan(logits).any()
 
 
 def test_dynamic_frontier_count(exported):
     _, out = exported
     model = OnnxPolicyModel(out)
     logits, value = model.run(
-        np.zeros((1, 5, 48, 48), np.uint8), np.full((1, 3, 5), 0.5, np.float32), np.array([[True, False, True]])
+        np.zeros((1, 5, 48, 48), np.uint8),
+        np.full((1, 3, 5), 0.5, np.float32),
+        np.array([[True, False, True]]),
     )
-    assert logits.shape == (1, 3) and value.shape == (1,)
-    assert np.isneginf(logits[0, 1]) and np.isfinite(logits[0, [0, 2]]).all()
+    assert logits.shape == (1, 3)
+    assert value.shape == (1,)
+    assert np.isneginf(logits[0, 1])
+    assert np.isfinite(logits[0, [0, 2]]).all()
 
 
 def test_parity_check_detects_a_broken_graph(exported, tmp_path):
@@ -112,13 +130,23 @@ def test_parity_check_detects_a_broken_graph(exported, tmp_path):
     biggest.CopyFrom(numpy_helper.from_array(broken.astype(np.float32), biggest.name))
     onnx.save(graph, str(tmp_path / "broken.onnx"))
     policy = MaskablePPO.load(run / "best.zip", device="cpu").policy
-    report = compare(policy, OnnxPolicyModel(tmp_path / "broken.onnx"), random_batches(policy, 4, np.random.default_rng(3)))
-    assert not report.passed and report.max_abs_logit_delta > 1e-4
+    report = compare(
+        policy,
+        OnnxPolicyModel(tmp_path / "broken.onnx"),
+        random_batches(policy, 4, np.random.default_rng(3)),
+    )
+    assert not report.passed
+    assert report.max_abs_logit_delta > 1e-4
 
 
 def test_cli_exit_status(exported, tmp_path):
     run, _ = exported
-    assert main([str(run), "--out", str(tmp_path / "cli.onnx"), "--random-obs", "2", "--real-obs", "2"]) == 0
+    assert (
+        main(
+            [str(run), "--out", str(tmp_path / "cli.onnx"), "--random-obs", "2", "--real-obs", "2"]
+        )
+        == 0
+    )
     assert (tmp_path / "cli.onnx").is_file()
     assert main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.onnx")]) == 1
     assert not (tmp_path / "x.onnx").exists()

@@ -75,7 +75,9 @@ def test_attention_equals_torch_multihead_attention():
     ours = MaskedCrossAttention(64, 4)
     ref = nn.MultiheadAttention(64, 4, batch_first=True)
     with torch.no_grad():
-        ref.in_proj_weight.copy_(torch.cat([ours.q_proj.weight, ours.k_proj.weight, ours.v_proj.weight]))
+        ref.in_proj_weight.copy_(
+            torch.cat([ours.q_proj.weight, ours.k_proj.weight, ours.v_proj.weight])
+        )
         ref.in_proj_bias.copy_(torch.cat([ours.q_proj.bias, ours.k_proj.bias, ours.v_proj.bias]))
         ref.out_proj.weight.copy_(ours.out_proj.weight)
         ref.out_proj.bias.copy_(ours.out_proj.bias)
@@ -84,7 +86,11 @@ def test_attention_equals_torch_multihead_attention():
     mask[:, 0] = True
     expected, _ = ref(query[:, None], tokens, tokens, key_padding_mask=~mask, need_weights=False)
     assert torch.allclose(ours(query, tokens, mask), expected[:, 0], atol=1e-5)
-    assert sum(p.numel() for p in ours.parameters()) == sum(p.numel() for p in ref.parameters()) == 16_640
+    assert (
+        sum(p.numel() for p in ours.parameters())
+        == sum(p.numel() for p in ref.parameters())
+        == 16_640
+    )
 
 
 def test_all_masked_row_gives_no_nan(small_policy):
@@ -95,9 +101,12 @@ def test_all_masked_row_gives_no_nan(small_policy):
         obs = {"map": grid.float(), "frontiers": feats, "mask": mask.float()}
         _, sb3_value, log_prob = small_policy(obs)
     assert torch.isneginf(logits[1]).all()
-    assert torch.isfinite(value).all() and torch.isfinite(sb3_value).all()
+    assert torch.isfinite(value).all()
+    assert torch.isfinite(sb3_value).all()
     assert torch.isfinite(log_prob).all()
-    context = small_policy.heads.actor_attention(torch.randn(1, 64), torch.randn(1, 16, 64), mask[1:2])
+    context = small_policy.heads.actor_attention(
+        torch.randn(1, 64), torch.randn(1, 16, 64), mask[1:2]
+    )
     assert torch.equal(context, torch.zeros_like(context))
 
 
@@ -121,7 +130,9 @@ def test_sampled_actions_are_never_masked(small_policy):
     obs = {"map": grid.float(), "frontiers": feats, "mask": mask.float()}
     with torch.no_grad():
         for deterministic in (False, True):
-            actions, _, _ = small_policy(obs, deterministic=deterministic, action_masks=mask.numpy())
+            actions, _, _ = small_policy(
+                obs, deterministic=deterministic, action_masks=mask.numpy()
+            )
             assert mask[torch.arange(64), actions].all()
             # Without the env's masks, the policy's own -inf/-1e8 logits still exclude padding.
             actions, _, _ = small_policy(obs, deterministic=deterministic)
@@ -156,7 +167,9 @@ def test_batched_equals_one_by_one_and_fewer_slots_work(small_policy):
     with torch.no_grad():
         logits, value = small_policy.logits_and_value(grid, feats, mask)
         for i in range(4):
-            one_logits, one_value = small_policy.logits_and_value(grid[i : i + 1], feats[i : i + 1], mask[i : i + 1])
+            one_logits, one_value = small_policy.logits_and_value(
+                grid[i : i + 1], feats[i : i + 1], mask[i : i + 1]
+            )
             assert torch.allclose(one_logits[mask[i : i + 1]], logits[i][mask[i]], atol=1e-5)
             assert torch.allclose(one_value, value[i : i + 1], atol=1e-5)
 
@@ -184,10 +197,16 @@ def test_orthogonal_init_gains():
     policy = build_policy(size=64, max_frontiers=8)
     out = policy.scorer_net.scorer.out.weight.detach()
     assert torch.linalg.matrix_norm(out, ord=2).item() == pytest.approx(0.01, rel=1e-3)
-    assert torch.linalg.matrix_norm(policy.value_net.weight.detach(), ord=2).item() == pytest.approx(1.0, rel=1e-3)
+    assert torch.linalg.matrix_norm(
+        policy.value_net.weight.detach(), ord=2
+    ).item() == pytest.approx(1.0, rel=1e-3)
     q = policy.heads.actor_attention.q_proj.weight.detach()
     assert torch.allclose(q @ q.T, torch.eye(64), atol=1e-4)
-    assert all(float(m.bias.detach().abs().max()) == 0.0 for m in policy.modules() if isinstance(m, nn.Linear))
+    assert all(
+        float(m.bias.detach().abs().max()) == 0.0
+        for m in policy.modules()
+        if isinstance(m, nn.Linear)
+    )
 
 
 def test_policy_save_load_round_trip(tmp_path, small_policy):
@@ -198,13 +217,15 @@ def test_policy_save_load_round_trip(tmp_path, small_policy):
     with torch.no_grad():
         a, va = small_policy.logits_and_value(grid, feats, mask)
         b, vb = loaded.logits_and_value(grid, feats, mask)
-    assert torch.equal(a, b) and torch.equal(va, vb)
+    assert torch.equal(a, b)
+    assert torch.equal(va, vb)
 
 
 def test_encoding_pack_unpack_round_trip():
     enc = FrontierEncoding(torch.randn(2, 3), torch.randn(2, 4, 5), torch.rand(2, 4) < 0.5)
     back = FrontierEncoding.unpack(enc.pack(), 3, 5, 4)
-    assert torch.equal(back.context, enc.context) and torch.equal(back.tokens, enc.tokens)
+    assert torch.equal(back.context, enc.context)
+    assert torch.equal(back.tokens, enc.tokens)
     assert torch.equal(back.mask, enc.mask)
 
 
@@ -217,9 +238,19 @@ def test_masked_mean_ignores_padding():
 def test_ppo_config_is_table_2_and_validates():
     paper = PpoConfig.for_profile("paper")
     assert paper.to_kwargs() == {
-        "learning_rate": 3e-4, "n_steps": 512, "batch_size": 64, "n_epochs": 5, "gamma": 0.99,
-        "gae_lambda": 0.95, "clip_range": 0.2, "clip_range_vf": None, "normalize_advantage": True,
-        "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5, "target_kl": None,
+        "learning_rate": 3e-4,
+        "n_steps": 512,
+        "batch_size": 64,
+        "n_epochs": 5,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "clip_range": 0.2,
+        "clip_range_vf": None,
+        "normalize_advantage": True,
+        "ent_coef": 0.0,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+        "target_kl": None,
     }
     assert PpoConfig.for_profile("default").ent_coef == 0.01
     with pytest.raises(ConfigError):
@@ -235,21 +266,24 @@ def test_seed_ranges_are_disjoint_and_used():
         for b in ALL_RANGES[i + 1 :]:
             assert not a.overlaps(b)
     seeds = validation_seeds(10)
-    assert seeds == tuple(range(900_000, 900_010)) and all(s in VALIDATION for s in seeds)
+    assert seeds == tuple(range(900_000, 900_010))
+    assert all(s in VALIDATION for s in seeds)
     stream = TrainingSeeds(3, 1)
     drawn = [stream.next() for _ in range(100)]
     assert all(s in TRAINING for s in drawn)
     fresh, other = TrainingSeeds(3, 1), TrainingSeeds(3, 2)
     assert drawn == [fresh.next() for _ in range(100)]
     assert drawn[:5] != [other.next() for _ in range(5)]
-    assert 5 in EVALUATION and 5 not in TRAINING
+    assert 5 in EVALUATION
+    assert 5 not in TRAINING
 
 
 def test_training_wrapper_resets_with_training_seeds():
     env = TrainingSeedWrapper(NearestFrontierToyEnv(size=64), run_seed=0, env_index=0)
     _, info_a = env.reset(seed=0)
     _, info_b = env.reset()
-    assert info_a["episode_seed"] in TRAINING and info_b["episode_seed"] in TRAINING
+    assert info_a["episode_seed"] in TRAINING
+    assert info_b["episode_seed"] in TRAINING
     again = TrainingSeedWrapper(NearestFrontierToyEnv(size=64), run_seed=0, env_index=0)
     assert again.reset(seed=0)[1]["episode_seed"] == info_a["episode_seed"]
     assert env.action_masks().dtype == bool

@@ -22,7 +22,9 @@ pytestmark = pytest.mark.training
 
 
 def _toy() -> NearestFrontierToyEnv:
-    return NearestFrontierToyEnv(size=48, max_frontiers=16, min_active=2, max_active=6, episode_length=8)
+    return NearestFrontierToyEnv(
+        size=48, max_frontiers=16, min_active=2, max_active=6, episode_length=8
+    )
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +76,9 @@ def test_tiny_ppo_learns_to_pick_the_nearest_frontier(trained):
 
 
 def test_untrained_policy_is_near_chance(one_thread):
-    model = MaskablePPO(FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=1, device="cpu")
+    model = MaskablePPO(
+        FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=1, device="cpu"
+    )
     accuracy, chance = _accuracy(model, 200)
     assert accuracy < chance + 0.25
 
@@ -96,7 +100,9 @@ def test_model_save_load_round_trip(trained, tmp_path):
 
 def test_fp16_weights_round_trip(trained, tmp_path):
     cb.save_fp16_weights(trained, tmp_path / "w.pt")
-    fresh = MaskablePPO(FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=2, device="cpu")
+    fresh = MaskablePPO(
+        FrontierPolicy, DummyVecEnv([_toy]), n_steps=64, batch_size=64, seed=2, device="cpu"
+    )
     cb.load_fp16_weights(fresh, tmp_path / "w.pt")
     for key, value in trained.policy.state_dict().items():
         assert torch.allclose(fresh.policy.state_dict()[key], value, rtol=2e-3, atol=1e-4)
@@ -123,12 +129,21 @@ def _cfg(tmp_path, steps: int, resume: bool = False) -> TrainConfig:
 def test_train_writes_a_run_and_resumes(tmp_path, one_thread):
     summary = train(_cfg(tmp_path, 128))
     run = tmp_path / "run"
-    for name in ("last.zip", "last_weights_fp16.pt", "best.zip", "best_eval.json", "run_config.json", "summary.json"):
+    for name in (
+        "last.zip",
+        "last_weights_fp16.pt",
+        "best.zip",
+        "best_eval.json",
+        "run_config.json",
+        "summary.json",
+    ):
         assert (run / name).is_file(), name
-    assert summary["steps"] == 128 and summary["steps_per_s"] > 0
+    assert summary["steps"] == 128
+    assert summary["steps_per_s"] > 0
     assert json.loads((run / "best_eval.json").read_text())["seeds"] == [900_000, 900_001]
     config = json.loads((run / "run_config.json").read_text())
-    assert config["obs_spec"]["size"] == 48 and config["ppo"]["n_steps"] == 64
+    assert config["obs_spec"]["size"] == 48
+    assert config["ppo"]["n_steps"] == 64
     assert any((run / "logs").glob("events.out.tfevents*"))
     train(_cfg(tmp_path, 192, resume=True))
     assert json.loads((run / "last_meta.json").read_text())["num_timesteps"] == 192
@@ -150,9 +165,34 @@ def test_cuda_is_refused_without_a_gpu():
 
 def test_cli_arguments_map_onto_the_config(tmp_path):
     cfg = parse_args(
-        ["--profile", "paper", "--steps", "5000", "--envs", "2", "--seed", "3", "--out", str(tmp_path),
-         "--policy", "concat", "--density", "high", "--threads", "1", "--env", "toy"]
+        [
+            "--profile",
+            "paper",
+            "--steps",
+            "5000",
+            "--envs",
+            "2",
+            "--seed",
+            "3",
+            "--out",
+            str(tmp_path),
+            "--policy",
+            "concat",
+            "--density",
+            "high",
+            "--threads",
+            "1",
+            "--env",
+            "toy",
+        ]
     )
-    assert (cfg.total_steps, cfg.n_envs, cfg.seed, cfg.variant, cfg.density) == (5000, 2, 3, "concat", "high")
-    assert cfg.ppo == PpoConfig.for_profile("paper") and cfg.ppo.ent_coef == 0.0
+    assert (cfg.total_steps, cfg.n_envs, cfg.seed, cfg.variant, cfg.density) == (
+        5000,
+        2,
+        3,
+        "concat",
+        "high",
+    )
+    assert cfg.ppo == PpoConfig.for_profile("paper")
+    assert cfg.ppo.ent_coef == 0.0
     assert np.isclose(cfg.ppo.learning_rate, 3e-4)

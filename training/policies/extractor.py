@@ -20,7 +20,7 @@ Variants:
 
 from __future__ import annotations
 
-from typing import Final, Literal, NamedTuple
+from typing import Any, Final, Literal, NamedTuple
 
 import torch
 from gymnasium import spaces
@@ -66,7 +66,9 @@ class FrontierEncoding(NamedTuple):
         )
 
     @staticmethod
-    def unpack(flat: torch.Tensor, context_dim: int, token_dim: int, slots: int) -> FrontierEncoding:
+    def unpack(
+        flat: torch.Tensor, context_dim: int, token_dim: int, slots: int
+    ) -> FrontierEncoding:
         """Inverse of ``pack`` for a fixed layout.
 
         Args:
@@ -86,14 +88,16 @@ class FrontierEncoding(NamedTuple):
         return FrontierEncoding(context, tokens, mask)
 
 
-def frontier_space_dims(observation_space: spaces.Space) -> tuple[int, int, int, int]:
+def frontier_space_dims(observation_space: spaces.Space[Any]) -> tuple[int, int, int, int]:
     """Check the Dict observation space and return (channels, side, slots, feature_dim).
 
     Raises:
         ConfigError: When the space is not the frontier-selection Dict space.
     """
     if not isinstance(observation_space, spaces.Dict):
-        raise ConfigError(f"frontier policy needs a Dict observation space, got {observation_space}")
+        raise ConfigError(
+            f"frontier policy needs a Dict observation space, got {observation_space}"
+        )
     try:
         grid, feats, mask = (observation_space[k] for k in (MAP_KEY, FRONTIERS_KEY, MASK_KEY))
     except KeyError as e:
@@ -121,7 +125,7 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
 
     def __init__(
         self,
-        observation_space: spaces.Space,
+        observation_space: spaces.Space[Any],
         variant: str = "attention",
         embed_dim: int = 64,
         cnn_dim: int = 256,
@@ -145,7 +149,9 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
             self.map_encoder = nn.Sequential(nn.Linear(cnn_dim, embed_dim), nn.ReLU())
             self.frontier_encoder = nn.Sequential(nn.Linear(feature_dim, embed_dim), nn.ReLU())
 
-    def encode(self, grid: torch.Tensor, features: torch.Tensor, mask: torch.Tensor) -> FrontierEncoding:
+    def encode(
+        self, grid: torch.Tensor, features: torch.Tensor, mask: torch.Tensor
+    ) -> FrontierEncoding:
         """Encode one batch (any number of frontier slots M).
 
         Args:
@@ -160,7 +166,7 @@ class FrontierFeaturesExtractor(BaseFeaturesExtractor):
         tokens = self.frontier_encoder(features.to(torch.float32))
         return FrontierEncoding(context, tokens, mask)
 
-    def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:  # type: ignore[override]
+    def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         """SB3 entry point: encode a preprocessed observation dict and pack it."""
         mask = observations[MASK_KEY] > 0.5
         return self.encode(observations[MAP_KEY], observations[FRONTIERS_KEY], mask).pack()

@@ -21,7 +21,13 @@ import torch
 from torch import nn
 
 from training.policies.extractor import FrontierEncoding
-from training.policies.layers import RELU_GAIN, MaskedCrossAttention, TokenScorer, masked_mean, orthogonal_init
+from training.policies.layers import (
+    RELU_GAIN,
+    MaskedCrossAttention,
+    TokenScorer,
+    masked_mean,
+    orthogonal_init,
+)
 
 
 def pack_tokens(tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -97,7 +103,9 @@ class AttentionHeads(_PackedHeads):
 
     def actor(self, encoding: FrontierEncoding) -> torch.Tensor:
         """Frontier embeddings plus the actor's attention context (the residual)."""
-        context = self.actor_attention(encoding.context, encoding.tokens, encoding.mask)
+        context: torch.Tensor = self.actor_attention(
+            encoding.context, encoding.tokens, encoding.mask
+        )
         return encoding.tokens + context.unsqueeze(1)
 
     def critic(self, encoding: FrontierEncoding) -> torch.Tensor:
@@ -117,7 +125,9 @@ class ConcatHeads(_PackedHeads):
         embed_dim: Hidden width n (64).
     """
 
-    def __init__(self, slots: int, cnn_dim: int = 256, feature_dim: int = 5, embed_dim: int = 64) -> None:
+    def __init__(
+        self, slots: int, cnn_dim: int = 256, feature_dim: int = 5, embed_dim: int = 64
+    ) -> None:
         super().__init__(cnn_dim, feature_dim, slots, embed_dim)
         self.actor_fuse = nn.Sequential(nn.Linear(cnn_dim + feature_dim, embed_dim), nn.ReLU())
         self.critic_fuse = nn.Sequential(nn.Linear(cnn_dim + feature_dim, embed_dim), nn.ReLU())

@@ -76,9 +76,13 @@ class MapCnn(nn.Module):
         bf16_training: Use bfloat16 autocast in the update (see above).
     """
 
-    def __init__(self, in_channels: int, size: int, out_dim: int = 256, bf16_training: bool = False) -> None:
+    def __init__(
+        self, in_channels: int, size: int, out_dim: int = 256, bf16_training: bool = False
+    ) -> None:
         super().__init__()
         self.bf16_training = bf16_training
+        self.in_channels = in_channels
+        self.size = size
         side = conv_output_side(size)
         layers: list[nn.Module] = []
         channels = in_channels
@@ -132,7 +136,9 @@ class MaskedCrossAttention(nn.Module):
         self.v_proj = nn.Linear(embed_dim, embed_dim)
         self.out_proj = nn.Linear(embed_dim, embed_dim)
 
-    def forward(self, query: torch.Tensor, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, query: torch.Tensor, tokens: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
         """Attend from ``query`` to the valid ``tokens``.
 
         Args:
@@ -203,7 +209,7 @@ class TokenScorer(nn.Module):
         Returns:
             (B, M) logits, ``fill`` exactly where ``mask`` is False.
         """
-        logits = self.out(self.hidden(tokens)).squeeze(-1)
+        logits: torch.Tensor = self.out(self.hidden(tokens)).squeeze(-1)
         return logits.masked_fill(~mask, fill)
 
     def reset_orthogonal(self) -> None:

@@ -69,8 +69,8 @@ class FrontierPolicy(MaskableActorCriticPolicy):
 
     def __init__(
         self,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
         lr_schedule: Schedule,
         variant: str = "attention",
         embed_dim: int = 64,
@@ -91,7 +91,10 @@ class FrontierPolicy(MaskableActorCriticPolicy):
         self.bf16_training = bf16_training
         for key in (*_FORCED, "net_arch", "share_features_extractor", "activation_fn"):
             kwargs.pop(key, None)
-        if kwargs.get("optimizer_kwargs") is None and kwargs.get("optimizer_class", torch.optim.Adam) is torch.optim.Adam:
+        if (
+            kwargs.get("optimizer_kwargs") is None
+            and kwargs.get("optimizer_class", torch.optim.Adam) is torch.optim.Adam
+        ):
             # SB3's eps, plus the fused kernel: ~40x faster than the per-tensor loop on CPU.
             kwargs["optimizer_kwargs"] = {"eps": 1e-5, "fused": True}
         super().__init__(
@@ -122,12 +125,16 @@ class FrontierPolicy(MaskableActorCriticPolicy):
 
     def _build_mlp_extractor(self) -> None:
         extractor = self.frontier_extractor
+        heads: AttentionHeads | ConcatHeads
         if self.variant == "attention":
-            self.mlp_extractor = AttentionHeads(extractor.slots, self.embed_dim, self.num_heads)
+            heads = AttentionHeads(extractor.slots, self.embed_dim, self.num_heads)
         else:
-            self.mlp_extractor = ConcatHeads(
+            heads = ConcatHeads(
                 extractor.slots, self.cnn_dim, extractor.feature_dim, self.embed_dim
             )
+        # SB3 annotates the seam as MlpExtractor but only needs its interface: latent_dim_pi,
+        # latent_dim_vf, forward, forward_actor, forward_critic (SB3 docs, custom policy).
+        self.mlp_extractor = heads  # type: ignore[assignment]
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
@@ -244,7 +251,9 @@ def build_policy(
         The policy on the CPU, in eval mode.
     """
     space = frontier_observation_space(size, max_frontiers)
-    policy = FrontierPolicy(space, spaces.Discrete(max_frontiers), constant_schedule(lr), variant=variant)
+    policy = FrontierPolicy(
+        space, spaces.Discrete(max_frontiers), constant_schedule(lr), variant=variant
+    )
     policy.set_training_mode(False)
     return policy
 

@@ -28,7 +28,7 @@ from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.exploration.observation import ObservationSpec
 from training.policies.policy import frontier_observation_space
 
-Obs = dict[str, npt.NDArray[Any]]
+Obs = dict[str, Any]
 
 #: Map channels, as in the observation encoder.
 FREE, OCCUPIED, UNKNOWN, FRONTIER, AGENT = range(5)
@@ -61,20 +61,26 @@ class NearestFrontierToyEnv(gym.Env[Obs, np.int64]):
                 f"<= max_frontiers ({max_frontiers})"
             )
         if episode_length < 1 or size < 36:
-            raise ConfigError(f"need episode_length >= 1 and size >= 36, got {episode_length}, {size}")
+            raise ConfigError(
+                f"need episode_length >= 1 and size >= 36, got {episode_length}, {size}"
+            )
         self.size = size
         self.max_frontiers = max_frontiers
         self.min_active = min_active
         self.max_active = max_active
         self.episode_length = episode_length
-        self.obs_spec = ObservationSpec(version="toy-" + ObservationSpec().version, size=size, max_frontiers=max_frontiers)
+        self.obs_spec = ObservationSpec(
+            version="toy-" + ObservationSpec().version, size=size, max_frontiers=max_frontiers
+        )
         self.observation_space = frontier_observation_space(size, max_frontiers)
         self.action_space = gym.spaces.Discrete(max_frontiers)
         self._steps = 0
         self._obs: Obs = {}
         self._distances = np.zeros(max_frontiers, dtype=np.float64)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Obs, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Obs, dict[str, Any]]:
         """Start an episode; ``seed`` re-seeds ``self.np_random`` (gymnasium convention)."""
         super().reset(seed=seed)
         self._steps = 0
@@ -94,7 +100,8 @@ class NearestFrontierToyEnv(gym.Env[Obs, np.int64]):
 
     def action_masks(self) -> npt.NDArray[np.bool_]:
         """(K,) bool, True for a selectable frontier (sb3-contrib convention)."""
-        return self._obs["mask"].astype(bool)
+        mask: npt.NDArray[np.bool_] = self._obs["mask"].astype(bool)
+        return mask
 
     def _info(self) -> dict[str, Any]:
         masked = np.where(self._obs["mask"] > 0, self._distances, np.inf)
@@ -125,7 +132,13 @@ class NearestFrontierToyEnv(gym.Env[Obs, np.int64]):
         self._stamp(grid, AGENT, agent, radius=2)
         return {"map": grid, "frontiers": features, "mask": mask}
 
-    def _stamp(self, grid: npt.NDArray[np.uint8], channel: int, xy: npt.NDArray[np.float64], radius: int) -> None:
+    def _stamp(
+        self, grid: npt.NDArray[np.uint8], channel: int, xy: npt.NDArray[np.float64], radius: int
+    ) -> None:
         # x grows with columns, y with rows, as in the encoder (unit square -> cells).
         col, row = (np.clip(xy, 0.0, 1.0 - 1e-9) * self.size).astype(int)
-        grid[channel, max(row - radius, 0) : row + radius + 1, max(col - radius, 0) : col + radius + 1] = 255
+        grid[
+            channel,
+            max(row - radius, 0) : row + radius + 1,
+            max(col - radius, 0) : col + radius + 1,
+        ] = 255

@@ -68,11 +68,13 @@ def test_filter_rejects_a_one_metre_outlier() -> None:
         f.update_pose(_noisy(rng, t, 0.01))
     t = 300 / RATE_HZ
     x, y, z, yaw = _truth(t)
+    before = f.stats().rejected
     # Act
     accepted = f.update_pose(Pose(x + 1.0, y, z, yaw, timestamp_s=t))
     # Assert
     assert not accepted
-    assert f.stats().rejected == 1
+    assert f.stats().rejected == before + 1
+    assert f.stats().accepted >= 295  # the gate lets genuine noise through
     est = f.estimate(t)
     assert est is not None
     assert _err(est.pose, t) < 0.05
@@ -127,6 +129,20 @@ def test_staleness() -> None:
     f.update_pose(Pose(0.0, 0.0, 1.0, timestamp_s=1.0))
     assert not f.is_stale(1.4)
     assert f.is_stale(1.6)
+
+
+def test_a_fast_turn_costs_no_position_fix() -> None:
+    f = PoseFilter()
+    for k in range(100):
+        f.update_pose(Pose(0.0, 0.0, 1.0, 0.0, timestamp_s=k * 0.01))
+    # the heading jumps by 1 rad (a turn the model did not expect); the position is fine
+    assert f.update_pose(Pose(0.0, 0.0, 1.0, 1.0, timestamp_s=1.0))
+    assert f.stats().yaw_rejected == 1
+    for k in range(1, 40):
+        f.update_pose(Pose(0.0, 0.0, 1.0, 1.0, timestamp_s=1.0 + k * 0.01))
+    est = f.estimate(1.4)
+    assert est is not None
+    assert est.pose.yaw == pytest.approx(1.0, abs=0.05)  # re-initialised on the new heading
 
 
 def test_velocity_before_first_fix_is_ignored_and_bad_input_raises() -> None:

@@ -34,7 +34,9 @@ helper, TensorProto = onnx.helper, onnx.TensorProto
 SPEC = ObservationSpec()
 
 
-def _graph(path: Path, *, size: int = 200, mask_in_graph: bool = True, props: dict[str, str] | None = None) -> Path:
+def _graph(
+    path: Path, *, size: int = 200, mask_in_graph: bool = True, props: dict[str, str] | None = None
+) -> Path:
     """logits = -frontiers[..., 2] (masked to -inf when ``mask_in_graph``); value = mean(map)."""
     inputs = [
         helper.make_tensor_value_info("map", TensorProto.UINT8, ["B", 5, size, size]),
@@ -95,9 +97,13 @@ def _scene(rng: np.random.Generator, n_frontiers: int) -> SelectionContext:
     frontiers = []
     for i in range(n_frontiers):
         row, col = (int(v) for v in rng.integers(0, 200, size=2))
-        frontiers.append(Frontier((row, col), spec.center_of(row, col), spec.center_of(row, col), 5, i))
+        frontiers.append(
+            Frontier((row, col), spec.center_of(row, col), spec.center_of(row, col), 5, i)
+        )
     x, y = rng.uniform(-9.0, 9.0, size=2)
-    return SelectionContext(states=states, spec=spec, frontiers=frontiers, pose=Pose(float(x), float(y)), rng=rng)
+    return SelectionContext(
+        states=states, spec=spec, frontiers=frontiers, pose=Pose(float(x), float(y)), rng=rng
+    )
 
 
 @settings(max_examples=30, deadline=None)
@@ -113,12 +119,14 @@ def test_scores_are_minus_inf_on_padding_and_metadata_is_read(model_path):
     ctx = _scene(np.random.default_rng(0), 5)
     obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, SPEC)
     scores = selector.scores(obs)
-    assert scores.shape == (64,) and scores.dtype == np.float32
+    assert scores.shape == (64,)
+    assert scores.dtype == np.float32
     assert np.array_equal(np.isneginf(scores), ~obs.mask)
     assert np.allclose(scores[obs.mask], -obs.features[obs.mask, 2])
     meta = selector.metadata
     assert (meta.num_timesteps, meta.git_revision, meta.variant) == (1234, "abc123", "attention")
-    assert meta.eval_summary == {"mean_return": -3.5} and meta.training_config["ppo"]["n_steps"] == 512
+    assert meta.eval_summary == {"mean_return": -3.5}
+    assert meta.training_config["ppo"]["n_steps"] == 512
 
 
 def test_padding_is_never_chosen_even_if_the_graph_forgets_the_mask(tmp_path):
@@ -135,7 +143,8 @@ def test_mismatched_spec_is_refused_naming_both_fingerprints(model_path):
     other = ObservationSpec(max_frontiers=32)
     with pytest.raises(PolicySpecMismatch) as err:
         OnnxPolicySelector(model_path, other)
-    assert SPEC.fingerprint() in str(err.value) and other.fingerprint() in str(err.value)
+    assert SPEC.fingerprint() in str(err.value)
+    assert other.fingerprint() in str(err.value)
 
 
 def test_missing_file_is_a_policy_error_naming_the_path(tmp_path):
@@ -148,10 +157,17 @@ def test_missing_file_is_a_policy_error_naming_the_path(tmp_path):
 def test_damaged_file_is_a_policy_error_with_the_cause(model_path, tmp_path, damage):
     data = model_path.read_bytes()
     bad = tmp_path / f"{damage}.onnx"
-    bad.write_bytes({"garbage": b"\x00not an onnx model\xff" * 50, "truncated": data[: len(data) // 2], "empty": b""}[damage])
+    bad.write_bytes(
+        {
+            "garbage": b"\x00not an onnx model\xff" * 50,
+            "truncated": data[: len(data) // 2],
+            "empty": b"",
+        }[damage]
+    )
     with pytest.raises(PolicyError) as err:
         OnnxPolicySelector(bad, SPEC)
-    assert str(bad) in str(err.value) and "cannot be loaded" in str(err.value)
+    assert str(bad) in str(err.value)
+    assert "cannot be loaded" in str(err.value)
     assert err.value.__cause__ is not None
 
 
@@ -177,5 +193,6 @@ def test_no_frontier_is_invalid_input(model_path):
 
 def test_registry_builds_the_policy_selector(model_path):
     selector = make_selector("policy", model_path=model_path)
-    assert isinstance(selector, OnnxPolicySelector) and isinstance(selector, FrontierSelector)
+    assert isinstance(selector, OnnxPolicySelector)
+    assert isinstance(selector, FrontierSelector)
     assert selector.name == "policy"
