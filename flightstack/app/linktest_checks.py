@@ -9,13 +9,16 @@ import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
 from flightstack.core.errors import ConfigError, FlightstackError
-from flightstack.core.types import Pose, RangeScan
+from flightstack.core.types import Pose, RangeScan, Setpoint
 from flightstack.transport.errors import LinkLost
 from flightstack.transport.vehicle import LinkEventKind, Vehicle
+
+_T = TypeVar("_T")
 
 WorldModel = Callable[[Pose], RangeScan]
 """The scan an ideal sensor would read at a pose (body-frame beams, same angles)."""
@@ -281,3 +284,32 @@ def check_self_consistent(
     if not checked:
         return CheckStatus.PASS, "readings fresh; no beam verifiable along the move axis"
     return CheckStatus.PASS, "consistent with the move: " + ", ".join(checked)
+
+
+class Settle:
+    """True once a condition has held continuously for ``settle_s`` (on pose timestamps)."""
+
+    def __init__(self, settle_s: float) -> None:
+        self._settle_s = settle_s
+        self._since: float | None = None
+
+    def update(self, ok: bool, pose: Pose) -> bool:
+        """Feed one observation; True once ``ok`` has held for ``settle_s`` of pose time."""
+        if not ok:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = pose.timestamp_s
+        return pose.timestamp_s - self._since >= self._settle_s
+
+
+def setpoint_distance(pose: Pose, sp: Setpoint) -> float:
+    """3D distance from a pose to a setpoint's position, m."""
+    return math.sqrt((pose.x - sp.x) ** 2 + (pose.y - sp.y) ** 2 + (pose.z - sp.z) ** 2)
+
+
+def required(value: _T | None, what: str) -> _T:
+    """``value``, or StepFailed when an earlier step did not produce it."""
+    if value is None:
+        raise StepFailed(f"{what} unknown (an earlier step did not set it)")
+    return value

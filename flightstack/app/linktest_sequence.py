@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import TypeVar
 
 import numpy as np
 
@@ -29,6 +28,7 @@ from flightstack.app.linktest_checks import (
     CheckStatus,
     LinktestConfig,
     SequenceOutcome,
+    Settle,
     StepFailed,
     Ticker,
     WorldModel,
@@ -37,13 +37,14 @@ from flightstack.app.linktest_checks import (
     check_self_consistent,
     describe_scan,
     open_ranges,
+    required,
+    setpoint_distance,
 )
 from flightstack.core.errors import FlightstackError
 from flightstack.core.types import Pose, RangeScan, Setpoint
 from flightstack.transport.vehicle import FlightPhase, Vehicle
 
 Step = Callable[[], tuple[CheckStatus, str]]
-_T = TypeVar("_T")
 _LAND_STEPS = ("land", "disarm")
 
 
@@ -235,7 +236,7 @@ class SequenceSteps:
         start = self._pose()
         self.v.action.takeoff(height, timeout_s=5.0)
         self.ticker.restart()
-        settle = _Settle(self.cfg.arrive_settle_s)
+        settle = Settle(self.cfg.arrive_settle_s)
 
         def at_height() -> bool:
             pose = self._pose()
@@ -247,15 +248,15 @@ class SequenceSteps:
 
     def hold(self) -> tuple[CheckStatus, str]:
         """Stream the hold point and stay within tolerance for ``hold_s``."""
-        hold = _required(self._hold, "hold point")
+        hold = required(self._hold, "hold point")
         self.v.offboard.start(hold, timeout_s=5.0)
         self.ticker.restart()
         tol = self.cfg.hold_tolerance_m
-        settle = _Settle(self.cfg.arrive_settle_s)
+        settle = Settle(self.cfg.arrive_settle_s)
 
         def settled(_now: float) -> bool:
             pose = self._pose()
-            return settle.update(_dist(pose, hold) <= tol, pose)
+            return settle.update(setpoint_distance(pose, hold) <= tol, pose)
 
         self._stream(lambda _t: hold, settled, self.cfg.step_timeout_s)
         worst = 0.0
@@ -263,7 +264,7 @@ class SequenceSteps:
 
         def held(now: float) -> bool:
             nonlocal worst
-            worst = max(worst, _dist(self._pose(), hold))
+            worst = max(worst, setpoint_distance(self._pose(), hold))
             if worst > tol:
                 raise StepFailed(f"left the hold point by {worst:.3f} m (> {tol:.2f} m)")
             return now - t_start >= self.cfg.hold_s
@@ -288,7 +289,7 @@ class SequenceSteps:
 
     def ranges(self) -> tuple[CheckStatus, str]:
         """Read the beams and pick the most open direction."""
-        hold = _required(self._hold, "hold point")
+        hold = required(self._hold, "hold point")
         pose = self._pose()
         if self.v.info.has_rangefinders is False:
             self._move_heading = pose.yaw
@@ -311,8 +312,8 @@ class SequenceSteps:
 
     def move(self) -> tuple[CheckStatus, str]:
         """Ramp the setpoint ``move_m`` along the chosen heading and arrive within tolerance."""
-        hold = _required(self._hold, "hold point")
-        heading = _required(self._move_heading, "move direction")
+        hold = required(self._hold, "hold point")
+        heading = required(self._move_heading, "move direction")
         cfg = self.cfg
         ux, uy = math.cos(heading), math.sin(heading)
         goal = Setpoint(hold.x + cfg.move_m * ux, hold.y + cfg.move_m * uy, hold.z, hold.yaw)
@@ -320,7 +321,7 @@ class SequenceSteps:
         start = self._pose()
         t0 = self.v.clock.now_s()
         sp_cross: float | None = None
-        settle = _Settle(cfg.arrive_settle_s)
+        settle = Settle(cfg.arrive_settle_s)
 
         def target(now: float) -> Setpoint:
             nonlocal sp_cross
@@ -335,15 +336,15 @@ class SequenceSteps:
             along = (pose.x - start.x) * ux + (pose.y - start.y) * uy
             if sp_cross is not None and self.latency_s is None and along >= cfg.latency_threshold_m:
                 self.latency_s = max(0.0, pose.timestamp_s - sp_cross)
-            return settle.update(_dist(pose, goal) <= cfg.arrive_tolerance_m, pose)
+            return settle.update(setpoint_distance(pose, goal) <= cfg.arrive_tolerance_m, pose)
 
         took = self._stream(target, arrived, cfg.move_m / cfg.move_speed_m_s + cfg.step_timeout_s)
-        error = _dist(self._pose(), goal)
+        error = setpoint_distance(self._pose(), goal)
         return CheckStatus.PASS, f"arrived within {error:.3f} m after {took:.1f} s"
 
     def ranges_consistent(self) -> tuple[CheckStatus, str]:
         """Compare the beams at the goal with the world (or with the beams before the move)."""
-        goal = _required(self._goal, "goal")
+        goal = required(self._goal, "goal")
         if self._scan_before is None:
             return CheckStatus.SKIP, "no rangefinders"
         scan = self._fresh_scan(goal, self.v.clock.now_s())
@@ -408,29 +409,3 @@ class SequenceSteps:
 
         self._wait(disarmed, 3.0, "disarmed state in telemetry")
         return CheckStatus.PASS, "disarmed"
-
-
-class _Settle:
-    """True once a condition has held continuously for ``settle_s`` (on pose timestamps)."""
-
-    def __init__(self, settle_s: float) -> None:
-        self._settle_s = settle_s
-        self._since: float | None = None
-
-    def update(self, ok: bool, pose: Pose) -> bool:
-        if not ok:
-            self._since = None
-            return False
-        if self._since is None:
-            self._since = pose.timestamp_s
-        return pose.timestamp_s - self._since >= self._settle_s
-
-
-def _dist(pose: Pose, sp: Setpoint) -> float:
-    return math.sqrt((pose.x - sp.x) ** 2 + (pose.y - sp.y) ** 2 + (pose.z - sp.z) ** 2)
-
-
-def _required(value: _T | None, what: str) -> _T:
-    if value is None:
-        raise StepFailed(f"{what} unknown (an earlier step did not set it)")
-    return value

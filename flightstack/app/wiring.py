@@ -27,7 +27,7 @@ from flightstack.transport.vehicle import Vehicle
 VEHICLE_BRIDGES: Mapping[str, str] = {
     "mavlink": "firmware_bridge.mavlink.vehicle:MavlinkVehicle",
     "crazyflie": "firmware_bridge.crazyflie.vehicle:CrazyflieVehicle",
-    "fake": "flightstack.transport.fake:fake_from_uri",
+    "fake": "flightstack.transport.fake_uri:fake_from_uri",
 }
 """Link scheme -> ``"module:callable"`` taking ``(target: str, **opts)`` and returning a Vehicle."""
 

@@ -22,7 +22,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from flightstack.core.errors import NoPathFound
-from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
@@ -209,3 +209,23 @@ def path_is_clear(
 def expected_flight_s(length_m: float, speed_m_s: float) -> float:
     """Nominal time to fly a path of ``length_m`` at ``speed_m_s``, s."""
     return length_m / speed_m_s if speed_m_s > 0.0 else math.inf
+
+
+def warm_up(frontier_cfg: FrontierConfig, planner_cfg: PlannerConfig) -> None:
+    """Run every compiled kernel once on a tiny map, so the first decision in flight does not
+    pay numba's cache load (hundreds of ms: seconds of vehicle time in a fast SITL)."""
+    spec = GridSpec.centered(2.0, 0.1)
+    grid = OccupancyGrid(spec)
+    angles = np.linspace(-np.pi, np.pi, 16, endpoint=False)
+    readings = np.where(np.arange(16) % 2 == 0, 0.6, np.inf)
+    grid.integrate(RangeScan.from_readings(angles, readings, 1.0), Pose(0.0, 0.0, 1.0))
+    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, FrontierBlacklist(0.1, 1.0, 1), 0.0)
+    free = np.argwhere(s.traversable)
+    if len(free) > 1:
+        goal = s.spec.center_of(int(free[-1][0]), int(free[-1][1]))
+        try:
+            plan_path(s, goal, planner_cfg)
+        except NoPathFound:
+            pass
+        path_is_clear(np.array([s.start_xy, goal]), s.spec, s.traversable)
+    distance_field(s.traversable, s.robot_cell, allow_corner_cutting=planner_cfg.allow_corner_cutting)

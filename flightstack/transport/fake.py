@@ -12,14 +12,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import cast
 
 from flightstack.core.clock import ManualClock
 from flightstack.core.errors import CommandRejected, LinkTimeout
 from flightstack.core.types import Pose, RangeScan, Setpoint, SetpointKind, Twist
-from flightstack.transport.errors import LinkLost, NotConnected, NotReady, UnsupportedLink
+from flightstack.transport.errors import LinkLost, NotConnected, NotReady
 from flightstack.transport.fake_model import FakeConfig, FakeModel
-from flightstack.transport.fake_world import RoomWorld
 from flightstack.transport.store import EventQueue
 from flightstack.transport.timing import ManualVehicleClock, SetpointMeter
 from flightstack.transport.vehicle import (
@@ -353,8 +351,8 @@ class _FakeOffboard:
             # A velocity setpoint moves the target from where it is (or from the vehicle).
             base = m.target if m.target.kind is SetpointKind.VELOCITY else None
             x, y, yaw = (base.x, base.y, base.yaw) if base else (m.x, m.y, m.yaw)
-            setpoint = Setpoint(x, y, setpoint.z, yaw, setpoint.vx, setpoint.vy, 0.0,
-                                setpoint.yaw_rate, SetpointKind.VELOCITY, setpoint.timestamp_s)  # fmt: skip
+            sp = setpoint
+            setpoint = Setpoint(x, y, sp.z, yaw, sp.vx, sp.vy, 0.0, sp.yaw_rate, sp.kind)
         m.target = setpoint
         m.last_setpoint_s = fake._now()
 
@@ -407,34 +405,3 @@ class _FakeMocap:
         fake = self._fake
         if fake.faults.link_lost_at_s is None and fake._connected:
             fake._last_external_pose_s = fake._now()
-
-
-def fake_from_uri(target: str, **opts: object) -> FakeVehicle:
-    """Build a ``FakeVehicle`` from a ``fake:`` URI target (the wiring's entry point).
-
-    ``fake:`` has no rangefinders; ``fake:room`` sees the default 5 x 5 m ``RoomWorld``.
-
-    Args:
-        target: ``""`` or ``"room"``.
-        **opts: ``clock`` (ManualClock), ``config`` (FakeConfig), ``range_model``.
-
-    Raises:
-        UnsupportedLink: Unknown target or option.
-    """
-    unknown = set(opts) - {"clock", "config", "range_model"}
-    if unknown:
-        raise UnsupportedLink(f"fake: unknown options {sorted(unknown)}")
-    if target not in ("", "room"):
-        raise UnsupportedLink(f"fake:{target}: the fake knows only 'fake:' and 'fake:room'")
-    clock = opts.get("clock")
-    config = opts.get("config")
-    model = opts.get("range_model")
-    if clock is not None and not isinstance(clock, ManualClock):
-        raise UnsupportedLink("fake: option clock must be a ManualClock")
-    if config is not None and not isinstance(config, FakeConfig):
-        raise UnsupportedLink("fake: option config must be a FakeConfig")
-    if model is None and target == "room":
-        model = RoomWorld()
-    if model is not None and not callable(model):
-        raise UnsupportedLink("fake: option range_model must be callable")
-    return FakeVehicle(clock, config, cast(RangeModel | None, model), uri=f"fake:{target}")

@@ -154,12 +154,17 @@ class CrtpServer:
         if not data or len(data) > MAX_PAYLOAD + 1:
             count(self.stats, "bad_length")
             return
-        self._client = addr
         head, payload = data[0], bytes(data[1:])
         if head == NULL_HEADER and not payload:
+            # cflib's scan probe (a fresh socket per port): answer it without taking it
+            # for the link's client.
             self.received["null"] += 1
-            self._link.transmit(bytes([NULL_HEADER]))
+            try:
+                self._sock.sendto(bytes([NULL_HEADER]), addr)
+            except OSError:
+                count(self.stats, "socket_errors")
             return
+        self._client = addr  # one link per Crazyflie, as a radio: the latest sender
         port, channel = head >> 4, head & 0x03
         key = f"P{port}C{channel}"
         if payload and (port, channel) in _COMMAND_CHANNELS:

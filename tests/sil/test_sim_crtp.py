@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import math
+import socket
 import struct
 import threading
 import time
@@ -131,6 +132,16 @@ def test_connect_reads_params_and_caches_tocs(bare: Any, tmp_path: Path) -> None
     within(5.0, scf.close_link)
     assert server.received["P5C0:2"] == items_first  # second time from the CRC-keyed cache
     assert server.received["P15C0"] > 0  # link statistics pings, echoed
+
+
+def test_scan_probe_is_answered(bare: Any) -> None:
+    _ap, server, _loop = bare
+    host, port = server.endpoint.removeprefix("udp://").split(":")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.settimeout(1.0)  # what cflib's UdpDriver.scan_interface does on 19850-19859
+        probe.connect((host, int(port)))
+        probe.send(b"\xff")
+        assert probe.recv(1024) == b"\xff"
 
 
 def test_sync_logger_reads_ranges_in_mm(bare: Any) -> None:

@@ -48,7 +48,9 @@ def test_follows_an_l_path_to_arrival_within_tolerance_and_speed_limit() -> None
     assert math.dist(track[-1], (3.0, 2.0)) <= 0.1
     assert max(math.hypot(*c.velocity_xy) for c in cmds) <= 0.8 + 1e-9
     # the corner is cut by at most about the look-ahead, never more
-    dist_to_path = [min(abs(py), math.hypot(px - 3.0, 0)) if px <= 3.0 else abs(px - 3.0) for px, py in track]
+    dist_to_path = [
+        min(abs(py), math.hypot(px - 3.0, 0)) if px <= 3.0 else abs(px - 3.0) for px, py in track
+    ]
     assert max(dist_to_path) < cfg.lookahead_m
     # progress (remaining length) never increases
     remaining = [c.remaining_m for c in cmds]
@@ -106,7 +108,9 @@ def test_geofence_clamps_position_and_velocity_setpoints() -> None:
     inside = Setpoint(0.0, 0.0, 1.0, vx=0.2, kind=SetpointKind.VELOCITY)
     assert fence.clamp_setpoint(inside, 0.0, 0.0) is inside
     # at the east edge, flying east: the outward velocity is removed
-    vel = fence.clamp_setpoint(Setpoint(0.9, 0.0, 1.0, vx=1.0, vy=0.1, kind=SetpointKind.VELOCITY), 0.9, 0.0)
+    vel = fence.clamp_setpoint(
+        Setpoint(0.9, 0.0, 1.0, vx=1.0, vy=0.1, kind=SetpointKind.VELOCITY), 0.9, 0.0
+    )
     assert vel.vx == pytest.approx(0.2)
     assert vel.vy == pytest.approx(0.1)
     # outside: it points back in

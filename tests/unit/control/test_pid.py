@@ -13,7 +13,9 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.types import Pose, SetpointKind
 
 
-def _simulate(gains: PidGains, target: float, steps: int, dt: float, disturbance: float = 0.0) -> float:
+def _simulate(
+    gains: PidGains, target: float, steps: int, dt: float, disturbance: float = 0.0
+) -> float:
     """A first-order plant x' = u + d driven by the loop; returns the final state."""
     pid = Pid(gains)
     x = 0.0
@@ -31,7 +33,9 @@ def test_integral_removes_a_constant_disturbance() -> None:
     gains = PidGains(kp=1.0, ki=0.5, integral_limit=1.0)
     assert _simulate(gains, 1.0, 5000, 0.01, disturbance=-0.3) == pytest.approx(1.0, abs=1e-2)
     # without the integral the same disturbance leaves an offset of d/kp
-    assert _simulate(PidGains(kp=1.0), 1.0, 5000, 0.01, disturbance=-0.3) == pytest.approx(0.7, abs=1e-2)
+    assert _simulate(PidGains(kp=1.0), 1.0, 5000, 0.01, disturbance=-0.3) == pytest.approx(
+        0.7, abs=1e-2
+    )
 
 
 def test_integrator_is_clamped_and_does_not_wind_up_when_saturated() -> None:

@@ -25,21 +25,27 @@ from flightstack.transport.fake_model import FakeConfig
 from flightstack.transport.fake_world import RoomWorld
 
 SIDE_M = 4.0
-WORLD = RoomWorld(-2.0, 2.0, -2.0, 2.0, poles=((0.6, 0.7, 0.12), (-0.7, -0.3, 0.12), (1.0, -1.0, 0.1)))
+WORLD = RoomWorld(
+    -2.0, 2.0, -2.0, 2.0, poles=((0.6, 0.7, 0.12), (-0.7, -0.3, 0.12), (1.0, -1.0, 0.1))
+)
 
 
 @dataclass
 class Recorder:
     """Collects what the executive reports."""
 
-    states: list[tuple[float, MissionState, MissionState, Outcome, str]] = field(default_factory=list)
+    states: list[tuple[float, MissionState, MissionState, Outcome, str]] = field(
+        default_factory=list
+    )
     decisions: list[DecisionRecord] = field(default_factory=list)
     scans_by_state: dict[str, int] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
     setpoints: int = 0
     current: str = "preflight"
 
-    def on_state(self, t_s: float, old: MissionState, new: MissionState, outcome: Outcome, reason: str) -> None:
+    def on_state(
+        self, t_s: float, old: MissionState, new: MissionState, outcome: Outcome, reason: str
+    ) -> None:
         self.states.append((t_s, old, new, outcome, reason))
         self.current = new.value
 
@@ -100,7 +106,9 @@ def mission_config(**overrides: object) -> MissionConfig:
 
 @pytest.fixture
 def make_harness() -> Callable[..., Harness]:
-    def make(config: MissionConfig | None = None, fake_config: FakeConfig | None = None, **ctx_kw: object) -> Harness:
+    def make(
+        config: MissionConfig | None = None, fake_config: FakeConfig | None = None, **ctx_kw: object
+    ) -> Harness:
         clock = ManualClock()
         fake = FakeVehicle(clock, fake_config or FakeConfig(start_x=-1.3, start_y=-1.3), WORLD)
         fake.connect()

@@ -47,7 +47,9 @@ def test_full_mission_explores_the_room_and_lands_at_home(make_harness: Callable
     assert d.total_ms > 0.0
 
 
-def test_spin_turns_a_little_over_a_quarter_and_stops_within_threshold(make_harness: Callable) -> None:
+def test_spin_turns_a_little_over_a_quarter_and_stops_within_threshold(
+    make_harness: Callable,
+) -> None:
     h = make_harness()
     h.run_to(S.SPIN_SCAN)
     yaw0 = h.ctx.pose.yaw
@@ -90,7 +92,9 @@ def test_short_link_loss_holds_then_resumes(make_harness: Callable) -> None:
     assert _on_ground(h)
 
 
-def test_permanent_link_loss_ends_on_the_ground_through_the_vehicles_watchdog(make_harness: Callable) -> None:
+def test_permanent_link_loss_ends_on_the_ground_through_the_vehicles_watchdog(
+    make_harness: Callable,
+) -> None:
     h = make_harness()
     h.run_to(S.FLY)
     h.fake.lose_link()
@@ -171,7 +175,9 @@ def test_abort_mid_flight_lands(make_harness: Callable) -> None:
     assert _on_ground(h)
 
 
-def test_refused_landing_escalates_to_an_emergency_landing(make_harness: Callable, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_refused_landing_escalates_to_an_emergency_landing(
+    make_harness: Callable, monkeypatch: pytest.MonkeyPatch
+) -> None:
     h = make_harness()
     h.run_to(S.FLY)
 
@@ -185,7 +191,9 @@ def test_refused_landing_escalates_to_an_emergency_landing(make_harness: Callabl
     assert h.fake.model.z < 0.2 and not h.fake.model.armed
 
 
-def test_missing_model_flies_with_nearest_and_says_so(make_harness: Callable, tmp_path: Path) -> None:
+def test_missing_model_flies_with_nearest_and_says_so(
+    make_harness: Callable, tmp_path: Path
+) -> None:
     from tests.unit.mission.conftest import mission_config  # noqa: PLC0415
 
     cfg = mission_config(selection=SelectionConfig(model_path=tmp_path / "missing.onnx"))

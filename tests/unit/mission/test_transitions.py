@@ -119,7 +119,10 @@ def test_nominal_mission_flow() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.sampled_from(list(O)), min_size=1, max_size=40), st.sampled_from(sorted(FAILURE_OUTCOMES, key=lambda o: o.value)))
+@given(
+    st.lists(st.sampled_from(list(O)), min_size=1, max_size=40),
+    st.sampled_from(sorted(FAILURE_OUTCOMES, key=lambda o: o.value)),
+)
 def test_after_a_failure_in_the_air_the_mission_never_climbs_again(
     before: list[Outcome], failure: Outcome
 ) -> None:

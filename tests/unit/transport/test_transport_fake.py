@@ -18,7 +18,8 @@ from flightstack.transport import (
     NotReady,
     Vehicle,
 )
-from flightstack.transport.fake import FakeConfig, FakeVehicle, fake_from_uri
+from flightstack.transport.fake import FakeConfig, FakeVehicle
+from flightstack.transport.fake_uri import fake_from_uri
 from flightstack.transport.fake_world import RoomWorld
 
 
