@@ -125,6 +125,8 @@ class EvalSummary:
         mean_return: Mean of ``returns``.
         std_return: Sample standard deviation of ``returns`` (0 for one episode).
         mean_length: Mean of ``lengths``.
+        path_m: Episode path lengths, m (the env's ``total_path_m``; NaN if it has none).
+        mean_path_m: Mean of ``path_m`` (None when unknown).
         wall_s: Time the run took, s.
     """
 
@@ -135,26 +137,30 @@ class EvalSummary:
     mean_return: float
     std_return: float
     mean_length: float
+    path_m: tuple[float, ...]
+    mean_path_m: float | None
     wall_s: float
 
     def to_json_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        return asdict(self)
+        """JSON-ready dict (NaN path lengths become null)."""
+        data = asdict(self)
+        data["path_m"] = [None if math.isnan(p) else p for p in self.path_m]
+        return data
 
 
-def run_episode(model: MaskablePPO, env: gym.Env[Any, Any], seed: int) -> tuple[float, int]:
-    """One deterministic episode; returns (return, decisions)."""
-    obs, _ = env.reset(seed=seed)
+def run_episode(model: MaskablePPO, env: gym.Env[Any, Any], seed: int) -> tuple[float, int, float]:
+    """One deterministic episode; returns (return, decisions, path length in m or NaN)."""
+    obs, info = env.reset(seed=seed)
     total, steps = 0.0, 0
     action_masks = env.get_wrapper_attr("action_masks")
     while steps < MAX_EPISODE_DECISIONS:
         action, _ = model.predict(obs, deterministic=True, action_masks=action_masks())
-        obs, reward, terminated, truncated, _ = env.step(int(action))
+        obs, reward, terminated, truncated, info = env.step(int(action))
         total += float(reward)
         steps += 1
         if terminated or truncated:
             break
-    return total, steps
+    return total, steps, float(info.get("total_path_m", math.nan))
 
 
 def evaluate(
@@ -172,8 +178,9 @@ def evaluate(
     """
     start = time.perf_counter()
     results = [run_episode(model, env_for_seed(s), s) for s in seeds]
-    returns = np.array([r for r, _ in results], dtype=np.float64)
-    lengths = [n for _, n in results]
+    returns = np.array([r for r, _, _ in results], dtype=np.float64)
+    lengths = [n for _, n, _ in results]
+    paths = np.array([p for _, _, p in results], dtype=np.float64)
     std = float(returns.std(ddof=1)) if len(returns) > 1 else 0.0
     return EvalSummary(
         num_timesteps=int(model.num_timesteps),
@@ -183,6 +190,8 @@ def evaluate(
         mean_return=float(returns.mean()),
         std_return=std,
         mean_length=float(np.mean(lengths)),
+        path_m=tuple(float(p) if np.isfinite(p) else math.nan for p in paths),
+        mean_path_m=float(paths.mean()) if np.isfinite(paths).all() else None,
         wall_s=time.perf_counter() - start,
     )
 
@@ -236,6 +245,8 @@ class ValidationCallback(BaseCallback):
         self.logger.record("eval/mean_return", summary.mean_return)
         self.logger.record("eval/std_return", summary.std_return)
         self.logger.record("eval/mean_length", summary.mean_length)
+        if summary.mean_path_m is not None:
+            self.logger.record("eval/mean_path_m", summary.mean_path_m)
         if summary.mean_return > self.best_return:
             self.best_return = summary.mean_return
             tmp = self.run_dir / "best.partial.zip"

@@ -127,6 +127,8 @@ class MissionExecutive:
             self.perception.update(ctx, airborne)
         except FlightstackError as e:
             ctx.message(logging.WARNING, f"perception: {e}")
+        if airborne:
+            ctx.observer.on_map(now_s, ctx.grid)
         verdict = self.monitor.check(ctx) if airborne else None
         outcome = more_severe(self._run_behavior(now_s, dt), self._failsafe(verdict))
         if outcome is not None:

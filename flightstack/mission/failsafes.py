@@ -3,6 +3,7 @@
 =====  =====================================  ==================  ==========================
 Prio   Condition                              Outcome             Cause
 =====  =====================================  ==================  ==========================
+0      vehicle disarmed in the air (crash)    LAND_NOW            ``disarmed``
 1      battery critical                       LAND_NOW            ``battery_critical``
 2      far outside the geofence               LAND_NOW            ``geofence``
 3      link lost                              HOLD_REQUIRED       ``link``
@@ -98,6 +99,7 @@ class FailsafeMonitor:
         if battery is not None:
             self.battery.record(ctx.now_s, battery.remaining_frac)
         for check in (
+            self._disarmed,
             self._battery_critical,
             self._geofence_land,
             self._link,
@@ -117,6 +119,12 @@ class FailsafeMonitor:
         if cause == "tracking":
             return self._tracking(ctx) is None
         return self.check(ctx) is None
+
+    def _disarmed(self, ctx: MissionContext) -> Verdict | None:
+        state = ctx.tel.state
+        if state is not None and not state.armed:
+            return Verdict(Outcome.LAND_NOW, "disarmed", "vehicle disarmed in the air (crash?)")
+        return None
 
     def _battery_critical(self, ctx: MissionContext) -> Verdict | None:
         b = ctx.tel.battery

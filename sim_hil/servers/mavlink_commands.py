@@ -156,7 +156,8 @@ class MavlinkCommands:
             return CommandOutcome(M.MAV_RESULT_DENIED, f"takeoff height {height:g} m invalid")
         yaw_deg = cmd.params[3]
         yaw = None
-        if math.isfinite(yaw_deg):
+        # ArduCopter ignores param4 on a copter take-off (MAVProxy sends 0); PX4 honours it.
+        if self._ctx.kind is AutopilotKind.PX4 and math.isfinite(yaw_deg):
             yaw = codec.yaw_ned_to_enu_deg(yaw_deg)
         return _from_result(self._ap.takeoff(height, None, yaw))
 

@@ -105,7 +105,7 @@ def start_emulator(world_file: Path, *args: str, speedup: float = SPEEDUP) -> Em
 @pytest.fixture(scope="session")
 def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[World, Path]:
     """An arena world with a few poles, saved for the emulator."""
-    w = world_for_seed("arena", "low", 11)
+    w = world_for_seed("arena", "low", 5)  # the start sees two poles within range
     path = tmp_path_factory.mktemp("world") / "world.json"
     w.save(path)
     return w, path

@@ -550,6 +550,14 @@ def _fly_mission(client: WallClient, st: SimThread) -> None:
         raise AssertionError(f"never within 0.1 m of {goal_ned}: last {pos}")
     truth = st.sim.state
     assert math.dist((truth.x, truth.y, truth.z), (1.2, 0.8, 1.0)) < 0.15  # ENU ground truth
+    att = client.wait("ATTITUDE")
+    assert abs(att.yaw - math.pi / 2) < 0.1  # started facing east (ENU yaw 0) = NED yaw 90 deg
+    gpi = client.wait("GLOBAL_POSITION_INT")
+    assert abs(gpi.relative_alt - 1000) < 100
+    assert abs(gpi.hdg - 9000) < 600
+    odo = client.wait("ODOMETRY")
+    assert math.dist((odo.x, odo.y, odo.z), goal_ned) < 0.15
+    assert odo.frame_id == M.MAV_FRAME_LOCAL_NED
     conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
     assert client.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_NAV_LAND).result == 0
     client.wait(
@@ -580,11 +588,14 @@ def _stream_until(
             if msg.get_type() == mtype and cond(msg):
                 return msg
             msg = client.conn.recv_match(blocking=False)
-    raise AssertionError(f"no {mtype} while streaming towards {goal_ned}")
+    texts = [m.text for m in client.history if m.get_type() == "STATUSTEXT"]
+    last = [m for m in client.history if m.get_type() in ("LOCAL_POSITION_NED", "HEARTBEAT")][-2:]
+    raise AssertionError(f"no {mtype} while streaming towards {goal_ned}: {last} {texts}")
 
 
 def test_px4_offboard_needs_a_setpoint_stream_then_flies() -> None:
-    with SimThread(AutopilotKind.PX4, 3.0, [(3.0, 3.0)]) as st:
+    # 1.5x: a 0.33 s stall of this thread would already be an offboard loss (COM_OF_LOSS_T).
+    with SimThread(AutopilotKind.PX4, 1.5, [(3.0, 3.0)]) as st:
         server = MavlinkServer(st.sim.autopilot, "udpin:127.0.0.1:0", st.sim.server_rng())
         st.sim.add_server(server)
         client = WallClient(int(server.endpoint.rsplit(":", 1)[1]))

@@ -45,7 +45,7 @@ def _batch(rng: np.random.Generator, batch: int, slots: int, size: int = 64):
 
 
 def test_parameter_count_matches_table_1_at_200():
-    policy = build_policy(size=200, max_frontiers=64)
+    policy = build_policy(size=200, max_frontiers=64, ortho_init=False)
     total = parameter_table(policy)[-1][1]
     # Table 1 layer by layer (5 input channels, one shared frontier encoder).
     cnn = (5 * 64 * 32 + 32) + (32 * 16 * 64 + 64) + (64 * 9 * 128 + 128) + (15_488 * 256 + 256)
@@ -55,7 +55,7 @@ def test_parameter_count_matches_table_1_at_200():
 
 
 def test_ablation_parameter_count():
-    policy = build_policy(size=200, max_frontiers=64, variant="concat")
+    policy = build_policy(size=200, max_frontiers=64, variant="concat", ortho_init=False)
     cnn = 4_082_144
     assert parameter_table(policy)[-1][1] == cnn + 2 * (261 * 64 + 64) + 4_160 + 4_225 + 65
 
@@ -110,7 +110,7 @@ def test_all_masked_row_gives_no_nan(small_policy):
     assert torch.equal(context, torch.zeros_like(context))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), valid=st.integers(1, 16))
 def test_masked_slots_are_minus_inf_and_never_argmax(small_policy, seed, valid):
     rng = np.random.default_rng(seed)

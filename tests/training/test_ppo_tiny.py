@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import torch
 from sb3_contrib import MaskablePPO
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from flightstack.core.errors import ConfigError
 from training import callbacks as cb
 from training.config import PpoConfig, TrainConfig
 from training.policies.policy import FrontierPolicy
 from training.policies.toy_env import NearestFrontierToyEnv
-from training.train import parse_args, resolve_device, train
+from training.train import build_vec_env, parse_args, resolve_device, train
 
 pytestmark = pytest.mark.training
 
@@ -196,3 +196,24 @@ def test_cli_arguments_map_onto_the_config(tmp_path):
     assert cfg.ppo == PpoConfig.for_profile("paper")
     assert cfg.ppo.ent_coef == 0.0
     assert np.isclose(cfg.ppo.learning_rate, 3e-4)
+
+
+def test_two_subprocess_envs_step_with_masks(tmp_path):
+    cfg = TrainConfig(
+        out_dir=tmp_path, env_kind="toy", toy_size=48, n_envs=2, seed=4, progress_bar=False
+    )
+    venv = build_vec_env(cfg, epoch=0)
+    try:
+        assert isinstance(venv.unwrapped, SubprocVecEnv)
+        venv.seed(cfg.seed)
+        obs = venv.reset()
+        assert obs["map"].shape == (2, 5, 48, 48)
+        for _ in range(5):
+            masks = np.stack(venv.env_method("action_masks"))
+            actions = np.array([np.flatnonzero(m)[0] for m in masks])
+            obs, rewards, _, _ = venv.step(actions)
+            assert (rewards <= 0).all()
+        # Different env indices draw different training worlds.
+        assert not np.array_equal(obs["frontiers"][0], obs["frontiers"][1])
+    finally:
+        venv.close()

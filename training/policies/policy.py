@@ -237,7 +237,11 @@ def frontier_observation_space(
 
 
 def build_policy(
-    size: int = 200, max_frontiers: int = 64, variant: str = "attention", lr: float = 3e-4
+    size: int = 200,
+    max_frontiers: int = 64,
+    variant: str = "attention",
+    lr: float = 3e-4,
+    ortho_init: bool = True,
 ) -> FrontierPolicy:
     """A freshly initialised policy outside any algorithm (tests, parameter counts, benches).
 
@@ -246,13 +250,19 @@ def build_policy(
         max_frontiers: Frontier slots K.
         variant: ``attention`` or ``concat``.
         lr: Adam learning rate.
+        ortho_init: SB3-style orthogonal init (False keeps torch's defaults, e.g. to count
+            parameters quickly).
 
     Returns:
         The policy on the CPU, in eval mode.
     """
     space = frontier_observation_space(size, max_frontiers)
     policy = FrontierPolicy(
-        space, spaces.Discrete(max_frontiers), constant_schedule(lr), variant=variant
+        space,
+        spaces.Discrete(max_frontiers),
+        constant_schedule(lr),
+        variant=variant,
+        ortho_init=ortho_init,
     )
     policy.set_training_mode(False)
     return policy

@@ -34,6 +34,9 @@ class LandBehavior(BaseBehavior):
 
     def on_enter(self, ctx: MissionContext) -> None:
         """Command the landing (raises when the vehicle refuses or cannot be reached)."""
+        if on_ground(ctx):
+            ctx.message(logging.INFO, "already on the ground")
+            return
         ctx.message(logging.INFO, "landing")
         ctx.vehicle.action.land(timeout_s=ctx.config.command_timeout_s)
 

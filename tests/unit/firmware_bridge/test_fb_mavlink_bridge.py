@@ -275,3 +275,64 @@ def test_signed_link(tmp_path: Path) -> None:
     finally:
         v.close()
         peer.close()
+
+
+class _TcpPeer:
+    """A TCP autopilot that sends HEARTBEATs, hangs up on request and accepts again."""
+
+    def __init__(self) -> None:
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.server.settimeout(0.05)
+        self.port = self.server.getsockname()[1]
+        self.hang_up = threading.Event()
+        self.stop = threading.Event()
+        self.accepted = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.server.accept()
+            except TimeoutError:
+                continue
+            self.accepted += 1
+            self._serve(conn)
+
+    def _serve(self, conn: socket.socket) -> None:
+        mav = M.MAVLink(conn.makefile("wb", buffering=0), 1, 1)
+        with conn:
+            while not (self.stop.is_set() or self.hang_up.is_set()):
+                try:
+                    mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                       M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4)  # fmt: skip
+                except OSError:
+                    return
+                time.sleep(0.05)
+        self.hang_up.clear()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.server.close()
+
+
+def test_tcp_link_is_reopened_after_the_vehicle_hangs_up() -> None:
+    peer = _TcpPeer()
+    v = MavlinkVehicle(f"tcp:127.0.0.1:{peer.port}", reconnect_period_s=0.2,
+                       heartbeat_timeout_s=0.6, min_silence_host_s=0.3)  # fmt: skip
+    try:
+        v.connect(timeout_s=3.0)
+        peer.hang_up.set()
+        deadline = time.monotonic() + 5.0
+        kinds: list[LinkEventKind] = []
+        while LinkEventKind.RECONNECTED not in kinds and time.monotonic() < deadline:
+            kinds += [e.kind for e in v.link.poll_events()]
+            time.sleep(0.02)
+        assert LinkEventKind.LOST in kinds
+        assert LinkEventKind.RECONNECTED in kinds
+        assert peer.accepted == 2
+        assert v.link.status().state is LinkState.CONNECTED
+    finally:
+        v.close()
+        peer.close()

@@ -1,0 +1,197 @@
+"""``flightstack``: the command line (also ``python -m flightstack``).
+
+Subcommands:
+
+* ``sitl``: a whole mission against the emulator over MAVLink or CRTP on loopback;
+* ``fly``: a real flight (preflight report, explicit confirmation, mission);
+* ``replay LOG``: re-run a log's decisions with another selector or model;
+* ``plot LOG``: the map and trajectory of a log as a PNG;
+* ``bench-mission``: per-decision latency of a SITL mission on one core;
+* ``linktest``, ``bench``, ``demo``: delegated to ``flightstack.app.linktest``,
+  ``flightstack.bench`` and ``flightstack.demo``.
+
+Exit status: 0 when the mission ended landed (``sitl``, ``fly``) or the command succeeded;
+1 when a mission did not end landed; 2 for configuration and usage errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from flightstack.core.errors import FlightstackError
+from flightstack.core.profiles import DENSITIES, PROFILES
+from flightstack.exploration.selectors import SELECTOR_NAMES
+from flightstack.mission import Progress
+
+_DELEGATES = {
+    "linktest": "flightstack.app.linktest",
+    "bench": "flightstack.bench",
+    "demo": "flightstack.demo",
+}
+
+
+class ProgressLine:
+    """One refreshing status line on stderr (state, coverage, path length, battery)."""
+
+    def __init__(self, period_s: float = 0.25) -> None:
+        self._period = period_s
+        self._next = 0.0
+        self._width = 0
+        self._tty = sys.stderr.isatty()
+
+    def __call__(self, p: Progress) -> None:
+        """Show ``p`` (at most every ``period_s`` of wall time)."""
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + (self._period if self._tty else 5.0)
+        battery = "  --" if p.battery_frac is None else f"{p.battery_frac:4.0%}"
+        text = (f"t {p.time_s:7.1f} s  {p.state.name:<14} known {p.known_fraction:6.1%}  "
+                f"path {p.path_length_m:6.1f} m  battery {battery}  decisions {p.decisions:3d}"
+                f"  [{p.selector}]")  # fmt: skip
+        if self._tty:
+            pad = " " * max(0, self._width - len(text))
+            sys.stderr.write("\r" + text + pad)
+            self._width = len(text)
+        else:
+            sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+
+    def end(self) -> None:
+        """Finish the line."""
+        if self._tty and self._width:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("sitl", help="fly a mission against the emulator (no hardware)")
+    p.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
+    p.add_argument("--profile", choices=PROFILES, default="default")
+    p.add_argument("--density", choices=DENSITIES, default="medium")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
+    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
+    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--vehicle", choices=("crazyflie", "generic"),
+                   help="emulated airframe (default: crazyflie on CRTP, generic on MAVLink)")
+    p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
+    p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    p.add_argument("-v", "--verbose", action="store_true")
+
+
+def _fly_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("fly", help="fly a real mission (preflight report, confirmation)")
+    p.add_argument("--link", help="vehicle link URI (overrides the config file)")
+    p.add_argument("--mocap", help="mocap source KIND:ADDRESS (overrides the config file)")
+    p.add_argument("--config", type=Path, help="flight TOML file")
+    p.add_argument("--out", type=Path, help="run folder")
+    p.add_argument("--yes", action="store_true", help="skip the confirmation (scripted SITL use)")
+    p.add_argument("-v", "--verbose", action="store_true")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``flightstack`` argument parser."""
+    parser = argparse.ArgumentParser(prog="flightstack", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    _sitl_parser(sub)
+    _fly_parser(sub)
+    r = sub.add_parser("replay", help="re-run a log's decisions through another selector")
+    r.add_argument("log", type=Path)
+    who = r.add_mutually_exclusive_group(required=True)
+    who.add_argument("--selector", choices=SELECTOR_NAMES)
+    who.add_argument("--model", type=Path)
+    r.add_argument("--json", action="store_true", help="print the report as JSON")
+    pl = sub.add_parser("plot", help="PNG of a log's map and trajectory")
+    pl.add_argument("log", type=Path)
+    pl.add_argument("--out", type=Path)
+    b = sub.add_parser("bench-mission", help="per-decision latency of a SITL mission, one core")
+    b.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
+    b.add_argument("--seed", type=int, default=7)
+    b.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
+    b.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
+    b.add_argument("--speedup", type=float, default=10.0)
+    b.add_argument("--json", action="store_true")
+    for name in _DELEGATES:
+        sub.add_parser(name, help=f"see: flightstack {name} --help", add_help=False)
+    return parser
+
+
+def _run_sitl(args: argparse.Namespace) -> int:
+    from flightstack.app.sitl import SitlOptions, run_sitl  # noqa: PLC0415 (keeps --help fast)
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = args.out or Path("runs") / f"sitl-{args.link}-{args.seed}-{stamp}"
+    opts = SitlOptions(link=args.link, profile=args.profile, density=args.density, seed=args.seed,
+                       selector=args.selector, model=args.model, speedup=args.speedup, out=out,
+                       wall_timeout_s=args.timeout, vehicle=args.vehicle)  # fmt: skip
+    line = ProgressLine()
+    try:
+        result = run_sitl(opts, line)
+    finally:
+        line.end()
+    s = result.summary
+    print(f"{'LANDED' if result.landed else 'NOT LANDED'}: {s['termination_reason']}; "
+          f"coverage {s['coverage']:.1%}, path {s['path_length_m']} m, flight {s['flight_time_s']} s, "
+          f"collisions {s['collisions']}, wall {s['wall_time_s']} s")  # fmt: skip
+    if s.get("selector_note"):
+        print(f"note: {s['selector_note']}")
+    print(f"run folder: {result.run_dir}")
+    return 0 if result.landed else 1
+
+
+def _delegate(name: str, argv: Sequence[str]) -> int:
+    module = importlib.import_module(_DELEGATES[name])
+    status = module.main(list(argv))
+    return int(status or 0)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``flightstack`` console script; returns the exit status."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list and args_list[0] in _DELEGATES:
+        return _delegate(args_list[0], args_list[1:])
+    args = build_parser().parse_args(args_list)
+    verbose = getattr(args, "verbose", False)
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
+    try:
+        return _dispatch(args)
+    except FlightstackError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "sitl":
+        return _run_sitl(args)
+    if args.command == "fly":
+        from flightstack.app.fly import run_fly_command  # noqa: PLC0415
+
+        return run_fly_command(args)
+    if args.command == "replay":
+        from flightstack.app.replay import format_report, replay  # noqa: PLC0415
+
+        report = replay(args.log, selector=args.selector, model=args.model)
+        print(json.dumps(report.to_dict(), indent=2) if args.json else format_report(report))
+        return 0
+    if args.command == "plot":
+        from flightstack.app.plots import plot_log  # noqa: PLC0415
+
+        print(plot_log(args.log, args.out))
+        return 0
+    if args.command == "bench-mission":
+        from flightstack.app.bench_mission import run_bench  # noqa: PLC0415
+
+        return run_bench(args)
+    raise FlightstackError(f"unknown command {args.command!r}")

@@ -1,0 +1,221 @@
+"""``FlightRecorder``: the flight log, an MCAP file with JSON channels, viewable in Foxglove.
+
+Channels (schemas in ``schemas``; log time = vehicle time):
+
+=================  ========================  ==============================================
+topic              schema                    content
+=================  ========================  ==============================================
+``/pose``          foxglove.PoseInFrame      filtered pose, every tick
+``/vehicle_pose``  foxglove.PoseInFrame      the raw fix the filter fused
+``/scan``          foxglove.LaserScan        every fused range reading, at its pose
+``/map``           foxglove.Grid             map snapshots (periodic and at each decision)
+``/decision/scene`` foxglove.SceneUpdate     frontiers (coloured by score), goal, path
+``/decision``      flightstack.Decision      map, pose, frontiers, scores, choice, timings
+``/state``         flightstack.MissionState  transitions with outcome and reason
+``/setpoint``      flightstack.Setpoint      setpoints sent
+``/log``           foxglove.Log              messages
+``/summary``       flightstack.Summary       the run's summary, last
+=================  ========================  ==============================================
+
+The recorder also keeps what the summary and the PNG need (trajectory, decision timings,
+last map) in memory. ``close()`` finishes the file; it is idempotent and safe in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import numpy.typing as npt
+from mcap.writer import CompressionType, Writer
+
+from flightstack.app import schemas
+from flightstack.core.types import GridSpec, Pose, RangeScan, Setpoint
+from flightstack.estimation import FilteredPose
+from flightstack.mapping import OccupancyGrid
+from flightstack.mission.events import DecisionRecord
+from flightstack.mission.states import MissionState, Outcome
+
+logger = logging.getLogger(__name__)
+
+_TOPICS = {
+    "/pose": "foxglove.PoseInFrame",
+    "/vehicle_pose": "foxglove.PoseInFrame",
+    "/scan": "foxglove.LaserScan",
+    "/map": "foxglove.Grid",
+    "/decision/scene": "foxglove.SceneUpdate",
+    "/decision": "flightstack.Decision",
+    "/state": "flightstack.MissionState",
+    "/setpoint": "flightstack.Setpoint",
+    "/log": "foxglove.Log",
+    "/summary": "flightstack.Summary",
+}
+
+
+@dataclass
+class DecisionTiming:
+    """Per-decision latencies, ms."""
+
+    map_ms: float
+    frontiers_ms: float
+    select_ms: float
+    plan_ms: float
+    total_ms: float
+
+
+@dataclass
+class FlightMemory:
+    """What the recorder keeps in memory for the summary and the plot."""
+
+    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
+    timings: list[DecisionTiming] = field(default_factory=list)
+    states: list[tuple[float, str, str, str, str]] = field(default_factory=list)
+    goals: list[tuple[float, float]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    last_states: npt.NDArray[np.int8] | None = None
+    spec: GridSpec | None = None
+    selectors: dict[str, int] = field(default_factory=dict)
+
+
+class FlightRecorder:
+    """Writes the flight log (see the module docstring); a ``MissionObserver``.
+
+    Args:
+        path: The ``.mcap`` file to write.
+        map_period_s: Map snapshot period, s (vehicle time).
+        cruise_z: Height at which frontier markers are drawn, m.
+    """
+
+    def __init__(self, path: Path, map_period_s: float = 2.0, cruise_z: float = 1.0) -> None:
+        self.path = path
+        self._stream: IO[bytes] = path.open("wb")
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="flightstack")
+        schema_ids = {n: self._writer.register_schema(n, "jsonschema", d) for n, d in schemas.SCHEMAS.items()}
+        self._channels = {
+            topic: self._writer.register_channel(topic, "json", schema_ids[name])
+            for topic, name in _TOPICS.items()
+        }
+        self._map_period = map_period_s
+        self._next_map_s = 0.0
+        self._z = cruise_z
+        self._closed = False
+        self.memory = FlightMemory()
+
+    def _write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
+        if self._closed:
+            return
+        ns = int(max(0.0, t_s) * 1e9)
+        data = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_jsonable)
+        self._writer.add_message(self._channels[topic], ns, data.encode(), ns)
+
+    def on_state(
+        self, t_s: float, old: MissionState, new: MissionState, outcome: Outcome, reason: str
+    ) -> None:
+        """Log a transition."""
+        self.memory.states.append((t_s, old.value, new.value, outcome.value, reason))
+        self._write("/state", t_s, {"t": t_s, "from": old.value, "to": new.value,
+                                    "outcome": outcome.value, "reason": reason})  # fmt: skip
+
+    def on_pose(self, t_s: float, estimate: FilteredPose, raw: Pose | None) -> None:
+        """Log the filtered pose and the raw fix."""
+        p = estimate.pose
+        self.memory.trajectory.append((t_s, p.x, p.y, p.z))
+        self._write("/pose", t_s, schemas.pose_in_frame(t_s, p))
+        if raw is not None:
+            self._write("/vehicle_pose", t_s, schemas.pose_in_frame(raw.timestamp_s, raw))
+
+    def on_scan(self, t_s: float, scan: RangeScan, pose: Pose) -> None:
+        """Log a fused range reading."""
+        message = schemas.laser_scan(scan.timestamp_s, scan, pose)
+        if message is not None:
+            self._write("/scan", t_s, message)
+
+    def on_map(self, t_s: float, grid: OccupancyGrid) -> None:
+        """Log a map snapshot when one is due."""
+        if t_s < self._next_map_s:
+            return
+        self._next_map_s = t_s + self._map_period
+        self._snapshot(t_s, grid.states(), grid.spec)
+
+    def _snapshot(self, t_s: float, states: npt.NDArray[np.int8], spec: GridSpec) -> None:
+        self.memory.last_states = states
+        self.memory.spec = spec
+        self._write("/map", t_s, schemas.grid(t_s, states, spec))
+
+    def on_decision(self, record: DecisionRecord) -> None:
+        """Log a decision (map, frontiers, scores, choice, path, timings)."""
+        s, c = record.survey, record.choice
+        t = s.time_s
+        path = record.path
+        timing = DecisionTiming(record.map_ms, s.frontiers_ms, c.select_ms,
+                                path.plan_ms if path else 0.0, record.total_ms)  # fmt: skip
+        self.memory.timings.append(timing)
+        self.memory.goals.append(c.frontier.goal_xy)
+        self.memory.selectors[c.selector] = self.memory.selectors.get(c.selector, 0) + 1
+        self._snapshot(t, s.states, s.spec)
+        self._write("/decision", t, {
+            "t": t, "index": record.index,
+            "pose": {"x": s.pose.x, "y": s.pose.y, "z": s.pose.z, "yaw": s.pose.yaw},
+            "spec": schemas.spec_json(s.spec), "states": schemas.pack_states(s.states),
+            "frontiers": [schemas.frontier_json(f) for f in s.frontiers],
+            "blacklisted": [schemas.frontier_json(f) for f in s.blacklisted],
+            "detected": s.detected, "chosen": c.index, "selector": c.selector,
+            "scores": _finite_or_none(c.scores), "note": c.note,
+            "goal_xy": list(c.frontier.goal_xy),
+            "path": path.waypoints.tolist() if path else None,
+            "path_length_m": path.length_m if path else None,
+            "known_fraction": record.known_fraction, "failure": record.failure,
+            "timing_ms": timing.__dict__,
+        })  # fmt: skip
+        scene = schemas.decision_scene(t, list(s.frontiers), c.scores, c.index,
+                                       path.waypoints if path else None, self._z)  # fmt: skip
+        self._write("/decision/scene", t, scene)
+
+    def on_setpoint(self, t_s: float, setpoint: Setpoint) -> None:
+        """Log a setpoint."""
+        sp = setpoint
+        self._write("/setpoint", t_s, {"t": t_s, "kind": sp.kind.value, "x": sp.x, "y": sp.y,
+                                       "z": sp.z, "yaw": sp.yaw, "vx": sp.vx, "vy": sp.vy,
+                                       "vz": sp.vz, "yaw_rate": sp.yaw_rate})  # fmt: skip
+
+    def on_message(self, t_s: float, level: int, text: str) -> None:
+        """Log a message."""
+        if level >= logging.WARNING:
+            self.memory.warnings.append(text)
+        self._write("/log", t_s, {"timestamp": schemas.stamp(t_s),
+                                  "level": schemas.LOG_LEVELS.get(level, 2), "message": text,
+                                  "name": "mission", "file": "", "line": 0})  # fmt: skip
+
+    def write_summary(self, t_s: float, summary: dict[str, Any]) -> None:
+        """Log the run's summary (last message)."""
+        self._write("/summary", t_s, summary)
+
+    def close(self) -> None:
+        """Finish the MCAP file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+
+def _finite_or_none(values: tuple[float, ...] | None) -> list[float | None] | None:
+    if values is None:
+        return None
+    return [v if math.isfinite(v) else None for v in values]
+
+
+def _jsonable(value: object) -> object:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -1,0 +1,324 @@
+"""``flightstack sitl``: a whole mission against the emulator, over the real protocol on loopback.
+
+1. ``python -m sim_hil world`` writes the seed's world to the run folder (the same world the
+   training env draws for that seed);
+2. ``python -m sim_hil serve --world ...`` runs as a separate process in its own session (so
+   a Ctrl-C reaches only us, and we land before stopping it), on free loopback ports:
+   MAVLink ``udpout`` to our ``udpin`` port, or CRTP-over-UDP that cflib connects to;
+3. ``open_vehicle`` connects the bridge, the executive flies the mission on the vehicle's
+   clock (the emulator's time, ``--speedup`` times real time);
+4. the emulator is stopped (SIGINT, then SIGKILL after a timeout) even on error, and writes
+   its ground truth; the run folder gets ``flight.mcap``, ``summary.json`` (coverage,
+   path_length_m, flight_time_s, termination_reason, collisions, landed, ...), ``map.png``,
+   ``world.json``, ``ground_truth.json``, ``emulator.log`` and ``mission.log``.
+
+The emulator is found by module name (``sim_hil``) in a subprocess: ``flightstack`` imports
+nothing of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flightstack.app.coverage import TrueWorld, reachable_coverage
+from flightstack.app.plots import save_map_png
+from flightstack.app.recorder import FlightRecorder
+from flightstack.app.summary import build_summary
+from flightstack.app.wiring import open_vehicle
+from flightstack.core.errors import ConfigError, FlightstackError
+from flightstack.estimation import PoseFilterConfig
+from flightstack.mission import (
+    MissionConfig,
+    MissionContext,
+    MissionExecutive,
+    Progress,
+    RunLimits,
+    run_mission,
+)
+from flightstack.mission.config import MapConfig, SelectionConfig
+from flightstack.mission.decision import warm_up
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_MODEL = Path("models/frontier_policy.onnx")
+LINKS = ("mavlink", "crazyflie")
+AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
+"""Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
+CLEARANCE_M = 0.15
+"""Planner inflation beyond the airframe radius (tracking error, pole quantisation), m."""
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """One SITL run.
+
+    Attributes:
+        link: ``mavlink`` or ``crazyflie`` (CRTP).
+        profile: World and mission profile.
+        density: Pole density.
+        seed: World seed.
+        selector: Frontier selector name.
+        model: ONNX model for ``policy``.
+        speedup: Emulator speed, vehicle seconds per wall second.
+        out: Run folder (created).
+        wall_timeout_s: The mission is aborted (and lands) after this much wall time, s.
+        connect_timeout_s: Link connect timeout, s.
+        vehicle: Emulated airframe (``crazyflie``: 0.05 m radius; ``generic``: a 1.5 kg quad
+            of 0.30 m radius); the emulator's default for the link when None.
+        mission: Mission configuration overrides applied last (``MissionConfig`` fields).
+    """
+
+    link: str = "mavlink"
+    profile: str = "default"
+    density: str = "medium"
+    seed: int = 7
+    selector: str = "policy"
+    model: Path | None = DEFAULT_MODEL
+    speedup: float = 10.0
+    out: Path = Path("runs/sitl")
+    wall_timeout_s: float = 300.0
+    connect_timeout_s: float = 30.0
+    vehicle: str | None = None
+    mission: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Validate."""
+        if self.link not in LINKS:
+            raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
+        if not self.speedup > 0.0:
+            raise ConfigError(f"--speedup must be > 0, got {self.speedup}")
+        if self.vehicle not in (None, *AIRFRAME_RADIUS_M):
+            raise ConfigError(f"--vehicle must be one of {', '.join(AIRFRAME_RADIUS_M)}")
+
+    @property
+    def airframe(self) -> str:
+        """The emulated airframe (the emulator's default: a Crazyflie on CRTP)."""
+        if self.vehicle is not None:
+            return self.vehicle
+        return "crazyflie" if self.link == "crazyflie" else "generic"
+
+
+@dataclass(frozen=True)
+class SitlResult:
+    """What a run produced.
+
+    Attributes:
+        summary: The ``summary.json`` content.
+        run_dir: The run folder.
+    """
+
+    summary: dict[str, Any]
+    run_dir: Path
+
+    @property
+    def landed(self) -> bool:
+        """True when the mission ended on the ground."""
+        return bool(self.summary.get("landed"))
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nobody uses right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Emulator:
+    """``python -m sim_hil serve`` as a child process, stopped cleanly (context manager)."""
+
+    def __init__(self, args: list[str], log_path: Path) -> None:
+        self.args = args
+        self.log_path = log_path
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._log = log_path.open("wb")
+
+    def start(self, ready_timeout_s: float = 60.0) -> None:
+        """Start it and wait until it prints its world line.
+
+        Raises:
+            FlightstackError: It exited or did not get ready in time.
+        """
+        cmd = [sys.executable, "-m", "sim_hil", "serve", *self.args]
+        logger.info("emulator: %s", " ".join(cmd))
+        self._proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        deadline = time.monotonic() + ready_timeout_s
+        while time.monotonic() < deadline:
+            if self._proc.poll() is not None:
+                raise FlightstackError(f"emulator exited ({self._proc.returncode}): {self.tail()}")
+            if "world " in self.log_path.read_text(errors="replace"):
+                return
+            time.sleep(0.1)
+        raise FlightstackError(f"emulator not ready after {ready_timeout_s:.0f} s: {self.tail()}")
+
+    def tail(self, lines: int = 5) -> str:
+        """The last lines of its log."""
+        self._log.flush()
+        return " | ".join(self.log_path.read_text(errors="replace").strip().splitlines()[-lines:])
+
+    def stop(self, timeout_s: float = 15.0) -> int | None:
+        """SIGINT (it writes its ground truth), then SIGKILL after ``timeout_s``."""
+        proc = self._proc
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                logger.warning("emulator ignored SIGINT; killing it")
+                proc.kill()
+                proc.wait(timeout=timeout_s)
+        self._log.close()
+        return proc.returncode
+
+    def __enter__(self) -> Emulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def write_world(opts: SitlOptions, path: Path, timeout_s: float = 60.0) -> TrueWorld:
+    """Have the emulator write the seed's world file and read it back."""
+    cmd = [sys.executable, "-m", "sim_hil", "world", "--profile", opts.profile,
+           "--density", opts.density, "--seed", str(opts.seed), "--out", str(path)]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+    if done.returncode != 0:
+        raise FlightstackError(f"sim_hil world failed: {done.stderr.strip() or done.stdout}")
+    return TrueWorld.load(path)
+
+
+def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
+    """The mission set-up of a SITL run: the profile's, on the world's arena."""
+    model = opts.model
+    if opts.selector == "policy" and (model is None or not model.exists()):
+        logger.warning("model %s not found: flying with 'nearest'", model)
+    selection = SelectionConfig(selector=opts.selector, model_path=model, seed=opts.seed)
+    # Vehicle-time thresholds: a loaded host delays telemetry by tens of ms of wall time,
+    # which is half a second of vehicle time at 10x; staleness must not read that as loss.
+    stale = max(0.5, 0.15 * opts.speedup)
+    pose_filter = PoseFilterConfig(stale_after_s=stale, reinit_after_s=0.6 * stale)
+    base = MissionConfig.for_profile(opts.profile)
+    radius = max(base.planner.robot_radius_m, AIRFRAME_RADIUS_M[opts.airframe] + CLEARANCE_M)
+    overrides: dict[str, Any] = {
+        "map": MapConfig(side_m=world.arena_side_m),
+        "selection": selection,
+        "pose_filter": pose_filter,
+        "planner": dataclasses.replace(base.planner, robot_radius_m=radius),
+    }
+    overrides.update(opts.mission)
+    return dataclasses.replace(base, **overrides)
+
+
+def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[list[str], str]:
+    port = free_udp_port()
+    args = ["--world", str(world_path), "--seed", str(opts.seed), "--speedup", str(opts.speedup),
+            "--ground-truth", str(run_dir / "ground_truth.json"), "--vehicle", opts.airframe]  # fmt: skip
+    if opts.link == "mavlink":
+        return [*args, "--mavlink", f"udpout:127.0.0.1:{port}"], f"mavlink:udpin:127.0.0.1:{port}"
+    return [*args, "--crtp", f"udp://127.0.0.1:{port}"], f"crazyflie:udp://127.0.0.1:{port}"
+
+
+def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = None) -> SitlResult:
+    """Fly one SITL mission (see the module docstring)."""
+    run_dir = opts.out
+    run_dir.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(run_dir / "mission.log", mode="w")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    logging.getLogger().addHandler(handler)
+    wall0 = time.monotonic()
+    try:
+        world = write_world(opts, run_dir / "world.json")
+        config = mission_config(opts, world)
+        warm_up(config.frontier, config.planner)
+        args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+        with Emulator(args, run_dir / "emulator.log") as emulator:
+            emulator.start()
+            executive, recorder = _fly(opts, config, uri, run_dir, progress)
+        gt = _read_json(run_dir / "ground_truth.json")
+        summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
+                                time.monotonic() - wall0)  # fmt: skip
+        summary["coverage"] = reachable_coverage(executive.ctx.grid, world)
+        _finish(run_dir, executive, recorder, world, summary)
+        return SitlResult(summary, run_dir)
+    finally:
+        logging.getLogger().removeHandler(handler)
+        handler.close()
+
+
+def _fly(
+    opts: SitlOptions,
+    config: MissionConfig,
+    uri: str,
+    run_dir: Path,
+    progress: Callable[[Progress], None] | None,
+) -> tuple[MissionExecutive, FlightRecorder]:
+    recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
+                              config.cruise_height_m)  # fmt: skip
+    try:
+        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
+        try:
+            ctx = MissionContext(config, vehicle, observer=recorder)
+            executive = MissionExecutive(ctx)
+            if ctx.selector.load_note:
+                logger.warning("%s", ctx.selector.load_note)
+            limits = RunLimits(1.0 / config.tick_rate_hz, opts.wall_timeout_s)
+            on_tick = (lambda ex: progress(ex.progress())) if progress is not None else None
+            run_mission(executive, vehicle.clock, limits, on_tick)
+        finally:
+            vehicle.close()
+    except BaseException:
+        recorder.close()  # flush the log of a failed run
+        raise
+    return executive, recorder
+
+
+def opts_dict(opts: SitlOptions) -> dict[str, Any]:
+    """The options as JSON-ready values."""
+    return {
+        "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
+        "selector": opts.selector, "model": str(opts.model) if opts.model else None,
+        "speedup": opts.speedup, "vehicle": opts.airframe,
+    }  # fmt: skip
+
+
+def _finish(
+    run_dir: Path,
+    executive: MissionExecutive,
+    recorder: FlightRecorder,
+    world: TrueWorld,
+    summary: dict[str, Any],
+) -> None:
+    ctx = executive.ctx
+    try:
+        recorder.write_summary(ctx.now_s, summary)
+    finally:
+        recorder.close()
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    traj = [(x, y) for _, x, y, _ in recorder.memory.trajectory]
+    title = (f"{summary['link']} seed {summary['seed']}: {summary['termination_reason']}, "
+             f"coverage {summary['coverage']:.1%}, path {summary['path_length_m']:.1f} m")  # fmt: skip
+    save_map_png(run_dir / "map.png", ctx.grid.states(), ctx.spec, traj, world, title,
+                 recorder.memory.goals)  # fmt: skip
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        logger.warning("no ground truth at %s: %s", path, e)
+        return None
+    return data if isinstance(data, dict) else None

@@ -1,0 +1,88 @@
+"""The run summary (``summary.json``): what a mission achieved and how fast it decided."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from flightstack.app.coverage import TrueWorld
+from flightstack.app.recorder import FlightRecorder
+from flightstack.mission import MissionExecutive, MissionState
+from flightstack.transport.vehicle import FlightPhase
+
+
+def latency_table(recorder: FlightRecorder) -> dict[str, dict[str, float]]:
+    """p50 / p99 / max of each decision stage, ms."""
+    timings = recorder.memory.timings
+    out: dict[str, dict[str, float]] = {}
+    for stage in ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms"):
+        values = np.array([getattr(t, stage) for t in timings], dtype=np.float64)
+        if values.size == 0:
+            continue
+        out[stage] = {
+            "p50": round(float(np.percentile(values, 50)), 3),
+            "p99": round(float(np.percentile(values, 99)), 3),
+            "max": round(float(values.max()), 3),
+        }
+    return out
+
+
+def landed(executive: MissionExecutive) -> bool:
+    """True when the mission is over and the vehicle last reported being on the ground."""
+    if executive.state is not MissionState.DONE:
+        return False
+    state = executive.ctx.tel.state
+    if state is not None:
+        return state.phase is FlightPhase.ON_GROUND or not state.armed
+    pose = executive.ctx.tel.vehicle_pose
+    return pose is not None and pose.z < 0.1
+
+
+def collisions(ground_truth: dict[str, Any] | None) -> int | None:
+    """Number of collisions the emulator recorded (None without a ground truth)."""
+    if ground_truth is None:
+        return None
+    hits = ground_truth.get("collisions", [])
+    return len(hits) if isinstance(hits, list) else None
+
+
+def _clean(value: float) -> float | None:
+    return round(value, 4) if math.isfinite(value) else None
+
+
+def build_summary(
+    options: dict[str, Any],
+    executive: MissionExecutive,
+    recorder: FlightRecorder,
+    world: TrueWorld | None,
+    ground_truth: dict[str, Any] | None,
+    wall_s: float,
+) -> dict[str, Any]:
+    """The summary of one run (coverage is filled in by the caller that knows the world)."""
+    ctx = executive.ctx
+    gt_summary = (ground_truth or {}).get("summary", {})
+    return {
+        **options,
+        "coverage": None,
+        "known_fraction": _clean(ctx.grid.known_fraction()),
+        "path_length_m": _clean(ctx.distance_m),
+        "flight_time_s": _clean(ctx.flight_time_s),
+        "wall_time_s": _clean(wall_s),
+        "termination_reason": ctx.termination_reason or ctx.failure or executive.state.value,
+        "collisions": collisions(ground_truth),
+        "crashed": (ground_truth or {}).get("crashed"),
+        "landed": landed(executive),
+        "final_state": executive.state.value,
+        "failure": ctx.failure,
+        "decisions": ctx.decisions,
+        "selector_used": ctx.selector.name,
+        "selector_note": ctx.selector.load_note or ctx.selector.policy_failure,
+        "selectors": dict(recorder.memory.selectors),
+        "latency_ms": latency_table(recorder),
+        "ground_truth_distance_m": gt_summary.get("distance_m"),
+        "states": [s[2] for s in recorder.memory.states],
+        "warnings": recorder.memory.warnings[-20:],
+        "world_poles": None if world is None else len(world.poles_xy),
+    }

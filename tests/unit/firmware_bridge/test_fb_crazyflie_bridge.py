@@ -1,0 +1,73 @@
+"""CrazyflieVehicle checks that need no radio: pre-arm refusals, link-quality events, URIs."""
+
+from __future__ import annotations
+
+from unittest.mock import MagicMock
+
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.supervisor import Supervisor
+
+from firmware_bridge.crazyflie.vehicle import CrazyflieVehicle
+from flightstack.core.errors import CommandRejected, LinkTimeout
+from flightstack.transport import BatteryState, LinkEventKind, LinkLost, UnsupportedLink
+
+
+def _connected(decks: dict[str, int | None], volts: float = 4.1) -> CrazyflieVehicle:
+    v = CrazyflieVehicle("udp://127.0.0.1:19850")
+    v.cf = MagicMock(spec=Crazyflie)
+    v.cf.supervisor = MagicMock(spec=Supervisor)  # instance attributes are not on the class spec
+    v._setup_done.set()  # as after cflib's fully_connected
+    v.protocol_version = 12
+    v.decks = decks
+    v.supervisor_bits = 0b1  # can be armed
+    v.store.set_battery(BatteryState(volts))
+    return v
+
+
+def test_arm_is_refused_without_the_multiranger_deck() -> None:
+    v = _connected({"bcMultiranger": 0})
+    with pytest.raises(CommandRejected, match=r"deck\.bcMultiranger = 0: deck not detected"):
+        v.action.arm()
+    v.cf.supervisor.send_arming_request.assert_not_called()
+    assert "deck.bcMultiranger" in " ".join(v.link.readiness().waiting_for)
+
+
+def test_arm_is_refused_on_a_low_battery() -> None:
+    v = _connected({"bcMultiranger": 1}, volts=3.3)
+    with pytest.raises(CommandRejected, match=r"battery 3\.30 V < 3\.50 V"):
+        v.action.arm()
+
+
+def test_supervisor_refusal_and_timeout() -> None:
+    v = _connected({"bcMultiranger": 1})
+
+    def refuse(do_arm: bool) -> None:
+        v._on_supervisor(MagicMock(data=bytes([0x81, 0, 0])))
+
+    v.cf.supervisor.send_arming_request.side_effect = refuse
+    with pytest.raises(CommandRejected, match="supervisor refused arming"):
+        v.action.arm(timeout_s=0.5)
+    v.cf.supervisor.send_arming_request.side_effect = None
+    with pytest.raises(LinkTimeout, match=r"no supervisor reply within 0\.2 s"):
+        v.action.arm(timeout_s=0.2)
+
+
+def test_link_quality_drops_become_events_and_loss_blocks_commands() -> None:
+    v = _connected({"bcMultiranger": 1})
+    v._on_quality(95.0)
+    v._on_quality(40.0)
+    v._on_quality(92.0)
+    kinds = [e.kind for e in v.link.poll_events()]
+    assert kinds == [LinkEventKind.QUALITY_LOW, LinkEventKind.QUALITY_RESTORED]
+    v._on_lost("udp://127.0.0.1:19850", "Too many packets lost")
+    assert [e.kind for e in v.link.poll_events()] == [LinkEventKind.LOST]
+    with pytest.raises(LinkLost, match="Too many packets lost"):
+        v.action.land()
+
+
+def test_bad_crazyflie_uris() -> None:
+    with pytest.raises(UnsupportedLink):
+        CrazyflieVehicle("radio:0/80")
+    with pytest.raises(UnsupportedLink, match="unknown option"):
+        CrazyflieVehicle("usb://0", colour="red")
