@@ -4,9 +4,9 @@
 
 The map is realistic: a seeded 40-pole 20x20 m forest (profile ``default``, density
 ``medium``), explored by greedy nearest-frontier stops with the 720-beam lidar until about half
-of it is known. The same world is rasterised at 200x200 (0.1 m cells) and at 1000x1000
-(0.02 m cells), so the 1000 figure shows how each stage scales with resolution (25x the cells,
-5x the cells per beam). Stages:
+of it is known. The same scans at the same poses are integrated at 200x200 (0.1 m cells) and
+at 1000x1000 (0.02 m cells), so the 1000 figure shows how each stage scales with resolution
+on one map (25x the cells, 5x the cells per beam). Stages:
 
 * ``integrate_ms``: one 720-beam, 3 m scan into the grid;
 * ``frontiers_ms``: frontier detection (clusters, split, goals) given the traversable mask;
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from flightstack.core.types import GridSpec, Pose
+from flightstack.core.types import GridSpec, Pose, RangeScan
 from flightstack.demo import _load_sim, _nearest
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
 from flightstack.exploration.observation import ObservationSpec, encode
@@ -51,17 +51,26 @@ def _pin_one_core() -> None:
         pass
 
 
-def _half_explored(cells: int, seed: int) -> tuple[OccupancyGrid, Pose, Any, Any]:
-    """Explore the seeded medium world greedily until about half of it is known."""
+def _half_explored(
+    seed: int,
+) -> tuple[OccupancyGrid, list[tuple[Pose, RangeScan]], Any, Any]:
+    """Explore the seeded medium world greedily at 0.1 m until about half of it is known.
+
+    Returns:
+        The 200x200 grid, the (pose, scan) pairs that built it, the world and the lidar.
+    """
     world, lidar = _load_sim("default", "medium", seed)
-    spec = GridSpec.centered(world.arena_side_m, world.arena_side_m / cells)
+    spec = GridSpec.centered(world.arena_side_m, 0.1)
     grid = OccupancyGrid(spec, MapperConfig.for_profile("default"))
     fcfg = FrontierConfig.for_profile("default")
     pcfg = PlannerConfig.for_profile("default")
     rng = np.random.default_rng(seed)
     pose = Pose(world.start.x, world.start.y, world.start.z)
+    history: list[tuple[Pose, RangeScan]] = []
     for _ in range(60):
-        grid.integrate(lidar.scan(world, pose, rng), pose)
+        scan = lidar.scan(world, pose, rng)
+        history.append((pose, scan))
+        grid.integrate(scan, pose)
         if grid.known_fraction() >= 0.5:
             break
         states = grid.states()
@@ -72,7 +81,17 @@ def _half_explored(cells: int, seed: int) -> tuple[OccupancyGrid, Pose, Any, Any
             break
         goal = frontiers[_nearest(frontiers, pose)]
         pose = Pose(goal.goal_xy[0], goal.goal_xy[1], pose.z)
-    return grid, pose, world, lidar
+    return grid, history, world, lidar
+
+
+def _rasterise(cells: int, history: list[tuple[Pose, RangeScan]], side_m: float) -> OccupancyGrid:
+    """The same scans, at the same poses, integrated into a ``cells`` x ``cells`` grid."""
+    grid = OccupancyGrid(
+        GridSpec.centered(side_m, side_m / cells), MapperConfig.for_profile("default")
+    )
+    for pose, scan in history:
+        grid.integrate(scan, pose)
+    return grid
 
 
 def _timeit(fn: Callable[[], object], repeats: int) -> dict[str, float]:
@@ -98,9 +117,14 @@ def _corner_cells(trav: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
     return (int(rows[lo]), int(cols[lo])), (int(rows[hi]), int(cols[hi]))
 
 
-def bench_size(cells: int, repeats: int, seed: int = 3) -> dict[str, Any]:
-    """Time every stage on a half-explored map of ``cells`` x ``cells``."""
-    grid, pose, world, lidar = _half_explored(cells, seed)
+def bench_size(
+    cells: int, repeats: int, explored: tuple[OccupancyGrid, list[tuple[Pose, RangeScan]], Any, Any]
+) -> dict[str, Any]:
+    """Time every stage on the half-explored map rasterised at ``cells`` x ``cells``."""
+    _, history, world, lidar = explored
+    grid = _rasterise(cells, history, world.arena_side_m)
+    pose = history[-1][0]
+    seed = 3
     spec = grid.spec
     fcfg = FrontierConfig.for_profile("default")
     pcfg = PlannerConfig.for_profile("default")
@@ -143,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=200)
     args = parser.parse_args(argv)
     _pin_one_core()
-    result = {str(n): bench_size(n, args.repeats) for n in (200, 1000)}
+    explored = _half_explored(seed=3)
+    result = {str(n): bench_size(n, args.repeats, explored) for n in (200, 1000)}
     if args.json:
         print(json.dumps(result))
         return 0

@@ -57,6 +57,8 @@ AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
 CLEARANCE_M = 0.15
 """Planner inflation beyond the airframe radius (tracking error, pole quantisation), m."""
+SAFETY_MARGIN_M = 0.12
+"""Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""
 
 
 @dataclass(frozen=True)
@@ -212,12 +214,15 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     stale = max(0.5, 0.15 * opts.speedup)
     pose_filter = PoseFilterConfig(stale_after_s=stale, reinit_after_s=0.6 * stale)
     base = MissionConfig.for_profile(opts.profile)
-    radius = max(base.planner.robot_radius_m, AIRFRAME_RADIUS_M[opts.airframe] + CLEARANCE_M)
+    body = AIRFRAME_RADIUS_M[opts.airframe]
+    radius = max(base.planner.robot_radius_m, body + CLEARANCE_M)
+    safety = dataclasses.replace(base.failsafe, safety_distance_m=body + SAFETY_MARGIN_M)
     overrides: dict[str, Any] = {
         "map": MapConfig(side_m=world.arena_side_m),
         "selection": selection,
         "pose_filter": pose_filter,
         "planner": dataclasses.replace(base.planner, robot_radius_m=radius),
+        "failsafe": safety,
     }
     overrides.update(opts.mission)
     return dataclasses.replace(base, **overrides)

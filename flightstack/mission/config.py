@@ -243,6 +243,7 @@ class MissionConfig:
         failsafe: Failsafes.
         selection: Goal selection.
         cruise_height_m: Take-off and flight height, m.
+        flight_yaw: ``path`` (face the look-ahead point) or ``keep`` (hold the heading).
         tick_rate_hz: Executive rate on the vehicle clock, Hz.
         height_tolerance_m: Take-off is complete within this of the cruise height, m.
         min_mapping_height_m: Ranges are fused only above this height, m.
@@ -269,6 +270,7 @@ class MissionConfig:
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     cruise_height_m: float = 1.0
+    flight_yaw: str = "path"
     tick_rate_hz: float = 20.0
     height_tolerance_m: float = 0.15
     min_mapping_height_m: float = 0.5
@@ -285,6 +287,8 @@ class MissionConfig:
         check_profile(self.profile)
         scalars = [f.name for f in fields(self) if f.type in ("float", float)]
         _positive(self, *scalars)
+        if self.flight_yaw not in ("path", "keep"):
+            raise ConfigError(f"MissionConfig.flight_yaw must be 'path' or 'keep', got {self.flight_yaw!r}")
         if self.min_mapping_height_m >= self.cruise_height_m:
             raise ConfigError("MissionConfig.min_mapping_height_m must be below the cruise height")
         if self.failsafe.geofence_margin_m * 2.0 >= self.map.side_m:
@@ -307,6 +311,9 @@ class MissionConfig:
         spin = SpinConfig()
         if profile == "paper":
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)
+            base_yaw = "keep"
+        else:
+            base_yaw = "path"
         base: dict[str, object] = {
             "profile": profile,
             "map": MapConfig(side_m=side),
@@ -314,6 +321,7 @@ class MissionConfig:
             "frontier": FrontierConfig.for_profile(profile),
             "planner": PlannerConfig.for_profile(profile),
             "spin": spin,
+            "flight_yaw": base_yaw,
             "sensor_range_m": mapper.max_range_m or 3.0,
         }
         if profile == "arena":

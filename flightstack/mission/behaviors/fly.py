@@ -8,8 +8,11 @@ Each tick the tracker runs the path follower and the PID and checks, in this ord
 3. the map: every ``replan_check_period_s``, if the map changed, the rest of the path is
    tested against the current traversable mask; a blocked segment asks for a replan.
 
-The heading is kept during the flight (the reference's ``follow_path_with_keep_yaw``), so the
-side beams paint strips that are fused as the vehicle flies.
+Heading (``MissionConfig.flight_yaw``): ``path`` turns the vehicle to face the look-ahead
+point, so the front beam always looks where the vehicle goes (it sees an obstacle hidden in
+unknown space 3 m ahead, which is then mapped and makes the path check replan) while the side
+beams paint strips; ``keep`` holds the heading of the start of the path (the reference's
+``follow_path_with_keep_yaw``). Readings are fused either way.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from flightstack.mission.states import Outcome
 from flightstack.planning import traversable_mask
 
 _MOTION_COS = 0.3
+_FACE_MIN_M = 0.2
 _MAX_HOME_REPLANS = 10
 
 
@@ -77,6 +81,10 @@ class PathTracker:
             return Track.BLOCKED
         rx, ry = cmd.reference_xy
         vx, vy = cmd.velocity_xy
+        if ctx.config.flight_yaw == "path":
+            dx, dy = cmd.carrot_xy[0] - pose.x, cmd.carrot_xy[1] - pose.y
+            if math.hypot(dx, dy) > _FACE_MIN_M:
+                self._yaw = math.atan2(dy, dx)
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
         return Track.RUNNING
 
