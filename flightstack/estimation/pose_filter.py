@@ -10,7 +10,8 @@ Measurements carry their own time of validity:
 * ``update_pose(pose, source)``: a position + yaw fix. ``source`` picks its noise: ``mocap``
   (about 100 Hz, millimetre noise) or ``vehicle`` (the vehicle's own estimate, a noisier and
   possibly lagging fix used when no mocap reaches the flight computer, e.g. in SITL);
-* ``update_velocity(twist)``: the vehicle's odometry (velocity and yaw rate).
+* ``update_velocity(twist)``: the vehicle's odometry (linear velocity; the yaw rate is left
+  to the heading fixes, since bridges that do not report it leave it at 0).
 
 Latency compensation: a measurement older than the filter's present (a late mocap packet,
 a vehicle estimate overtaken by a fresher mocap fix) rewinds the filter to the snapshot
@@ -53,7 +54,7 @@ _DIM_X = 8
 _H_POS = np.hstack([np.eye(3), np.zeros((3, 5))])
 _H_YAW = np.zeros((1, _DIM_X))
 _H_YAW[0, 3] = 1.0
-_H_VEL = np.hstack([np.zeros((4, 4)), np.eye(4)])
+_H_VEL = np.hstack([np.zeros((3, 4)), np.eye(3), np.zeros((3, 1))])
 
 
 class PoseSource(enum.Enum):
@@ -75,7 +76,6 @@ class PoseFilterConfig:
         vehicle_pos_sigma_m: Vehicle-estimate position noise std, m.
         vehicle_yaw_sigma_rad: Vehicle-estimate yaw noise std, rad.
         velocity_sigma_m_s: Odometry velocity noise std, m/s.
-        yaw_rate_sigma_rad_s: Odometry yaw-rate noise std, rad/s.
         gate_chi2: Squared-Mahalanobis gate of a position fix (3 dof; 16.27 = 99.9 %).
         yaw_gate_chi2: Squared-Mahalanobis gate of its heading (1 dof; 10.83 = 99.9 %).
         reinit_after_s: Consecutive rejections for this long re-initialise the filter, s
@@ -93,7 +93,6 @@ class PoseFilterConfig:
     vehicle_pos_sigma_m: float = 0.03
     vehicle_yaw_sigma_rad: float = 0.03
     velocity_sigma_m_s: float = 0.1
-    yaw_rate_sigma_rad_s: float = 0.1
     gate_chi2: float = 16.27
     yaw_gate_chi2: float = 10.83
     reinit_after_s: float = 0.3
@@ -209,7 +208,7 @@ class PoseFilter:
                 [cfg.vehicle_pos_sigma_m**2] * 3 + [cfg.vehicle_yaw_sigma_rad**2]
             ),
         }
-        self._r_vel = np.diag([cfg.velocity_sigma_m_s**2] * 3 + [cfg.yaw_rate_sigma_rad_s**2])
+        self._r_vel = np.diag([cfg.velocity_sigma_m_s**2] * 3)
 
     @property
     def is_initialised(self) -> bool:
@@ -249,7 +248,7 @@ class PoseFilter:
         return self._add(_Measurement(pose.timestamp_s, z, True, source))
 
     def update_velocity(self, twist: Twist) -> bool:
-        """Fuse an odometry velocity (ENU) and yaw rate taken at ``twist.timestamp_s``.
+        """Fuse an odometry velocity (ENU; the yaw rate is not used) taken at ``twist.timestamp_s``.
 
         Returns:
             True when fused; False before initialisation or when too late.
@@ -306,7 +305,7 @@ class PoseFilter:
         self._predict_to(m.t_s)
         kf = self._kf
         if not m.is_pose:
-            kf.update(m.z, R=self._r_vel, H=_H_VEL)
+            kf.update(m.z[0:3], R=self._r_vel, H=_H_VEL)
             self._counts["velocity_updates"] += 1
             self._snapshot()
             return True

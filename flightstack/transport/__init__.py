@@ -13,6 +13,8 @@ from flightstack.transport.errors import (
     NotReady,
     UnsupportedLink,
 )
+from flightstack.transport.mocap import MocapSource
+from flightstack.transport.ranges import RangeSource
 from flightstack.transport.vehicle import (
     Actions,
     BatteryLevel,
@@ -49,9 +51,11 @@ __all__ = [
     "LinkLost",
     "LinkState",
     "LinkStatus",
+    "MocapSource",
     "NotConnected",
     "NotReady",
     "Offboard",
+    "RangeSource",
     "Readiness",
     "SetpointStats",
     "Telemetry",
