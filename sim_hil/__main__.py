@@ -4,13 +4,29 @@
 
     python -m sim_hil serve --profile default --density medium --seed 7
         --mavlink udpout:127.0.0.1:14550 --crtp udp://127.0.0.1:19850 [--can virtual:ch0]
+        [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE]
         [--speedup 10] [--faults faults.toml] [--world world.json]
         [--autopilot arducopter|px4|crazyflie] [--ground-truth PATH] [--duration S]
 
-``--mavlink`` may be repeated. Each endpoint served is printed on its own line
-(``mavlink udpout:127.0.0.1:14550``). SIGINT and SIGTERM stop the loop cleanly; the ground
-truth (trajectory, collisions, events) is then written to ``--ground-truth``. ``--speedup 0``
-runs as fast as possible (lockstep with the clients' own pace is then the clients' job).
+``--mavlink`` may be repeated. ``--mocap`` streams the emulator's own mocap frames (noise,
+latency and dropouts as configured) to a ``simmocap:udp://HOST:PORT`` listener.
+``--signing-key`` turns on MAVLink 2 signing on every ``--mavlink`` endpoint: a file holding
+the 32-byte secret raw or as 64 hex digits (or, less privately, the 64 hex digits themselves).
+
+Standard output is machine-readable, one line each, flushed:
+
+* ``serving KIND ENDPOINT`` per endpoint, with the port really bound (so port 0 picks a free
+  one): ``serving mavlink udpin:127.0.0.1:45123``, ``serving crtp udp://127.0.0.1:41234``,
+  ``serving can dronecan:virtual:ch0#42``, ``serving mocap udp://127.0.0.1:15000`` (the
+  destination);
+* ``world ...``: the world and vehicle, then ``ready`` once every endpoint is up and the loop
+  starts;
+* at the end ``stopped at t=...``, then ``stats KIND ENDPOINT {json}`` per endpoint (its
+  counters: malformed input, handler errors, frames sent...).
+
+SIGINT and SIGTERM stop the loop cleanly; the ground truth (trajectory, collisions, events) is
+then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lockstep with the
+clients' own pace is then the clients' job).
 
 ``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world.
 """
@@ -18,12 +34,15 @@ runs as fast as possible (lockstep with the clients' own pace is then the client
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import Any, NamedTuple, Protocol
 from urllib.parse import urlparse
 
 import numpy as np
@@ -32,11 +51,43 @@ from flightstack.core.errors import ConfigError, FlightstackError
 from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
-from sim_hil.simulator import Server, SimConfig, Simulator
+from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
 
 _SIM_SEED_SALT = 0x51A7
+SIGNING_KEY_BYTES = 32
+_HEX_KEY = re.compile(r"[0-9a-fA-F]{64}")
+
+
+class _Endpoint(Protocol):
+    """What ``serve`` reports of a server."""
+
+    @property
+    def endpoint(self) -> str:
+        """The served URL, bound port filled in."""
+        ...
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """The server's counters."""
+        ...
+
+
+class Served(NamedTuple):
+    """One endpoint ``serve`` runs: its kind (``mavlink``, ``crtp``, ``can``, ``mocap``)."""
+
+    kind: str
+    server: _Endpoint
+
+    def line(self) -> str:
+        """``serving KIND ENDPOINT``."""
+        return f"serving {self.kind} {self.server.endpoint}"
+
+    def stats_line(self) -> str:
+        """``stats KIND ENDPOINT {json counters}``."""
+        stats: dict[str, Any] = dict(self.server.stats)
+        return f"stats {self.kind} {self.server.endpoint} {json.dumps(stats, sort_keys=True)}"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -48,6 +99,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--mavlink", action="append", default=[], help="pymavlink URL (repeatable)")
     s.add_argument("--crtp", help="CRTP-over-UDP endpoint, udp://HOST:PORT")
     s.add_argument("--can", help="DroneCAN range node bus, e.g. virtual:ch0")
+    s.add_argument("--mocap", help="send the mocap frames to udp://HOST:PORT (simmocap: listens)")
+    s.add_argument(
+        "--signing-key",
+        metavar="KEYFILE",
+        help="MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits (or the hex)",
+    )
     s.add_argument("--speedup", type=float, default=1.0, help="vehicle s per wall s (0 = max)")
     s.add_argument("--faults", type=Path, help="fault-injection TOML file")
     s.add_argument("--autopilot", choices=[k.value for k in AutopilotKind])
@@ -103,29 +160,69 @@ def build_simulator(args: argparse.Namespace) -> Simulator:
     return Simulator(world, config, rng)
 
 
-def add_servers(sim: Simulator, args: argparse.Namespace) -> list[str]:
-    """Create the requested servers (imported lazily) and return their endpoint lines."""
-    lines: list[str] = []
+def load_signing_key(spec: str) -> bytes:
+    """The 32-byte MAVLink signing secret named by ``--signing-key``.
+
+    Args:
+        spec: A file holding 32 raw bytes or 64 hex digits (surrounding whitespace allowed),
+            or the 64 hex digits themselves.
+
+    Raises:
+        ConfigError: Neither a readable key file nor 64 hex digits (the value is not echoed
+            when it might be a key).
+    """
+    path = Path(spec)
+    if path.is_file():
+        data = path.read_bytes()
+        if len(data) == SIGNING_KEY_BYTES:
+            return data
+        text = data.strip()
+        if _HEX_KEY.fullmatch(text.decode("ascii", errors="replace")):
+            return bytes.fromhex(text.decode("ascii"))
+        raise ConfigError(
+            f"--signing-key file {spec}: need {SIGNING_KEY_BYTES} raw bytes or 64 hex digits, "
+            f"found {len(data)} bytes"
+        )
+    if _HEX_KEY.fullmatch(spec):
+        return bytes.fromhex(spec)
+    shown = "the value given" if re.fullmatch(r"[0-9a-fA-F]+", spec) else repr(spec)
+    raise ConfigError(f"--signing-key: {shown} is neither a key file nor 64 hex digits")
+
+
+def add_servers(sim: Simulator, args: argparse.Namespace) -> list[Served]:
+    """Create the requested servers (imported lazily), add them to ``sim``, return them."""
+    served: list[Served] = []
     ap = sim.autopilot
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    if key is not None and not args.mavlink:
+        raise ConfigError("--signing-key needs a --mavlink endpoint")
     for url in args.mavlink:
         from sim_hil.servers.mavlink_server import MavlinkServer
 
-        server: Server = MavlinkServer(ap, url, sim.server_rng(), sim.link_faults("mavlink"))
-        sim.add_server(server)
-        lines.append(f"mavlink {url}")
+        mav = MavlinkServer(ap, url, sim.server_rng(), sim.link_faults("mavlink"), signing_key=key)
+        sim.add_server(mav)
+        served.append(Served("mavlink", mav))
     if args.crtp:
         from sim_hil.servers.crtp_server import CrtpServer
 
         host, port = _crtp_endpoint(args.crtp)
-        sim.add_server(CrtpServer(ap, host, port, sim.server_rng(), sim.link_faults("crtp")))
-        lines.append(f"crtp udp://{host}:{port}")
+        crtp = CrtpServer(ap, host, port, sim.server_rng(), sim.link_faults("crtp"))
+        sim.add_server(crtp)
+        served.append(Served("crtp", crtp))
     if args.can:
         from sim_hil.servers.can_node import CanRangeNode
 
         node = CanRangeNode(ap, args.can, sim.server_rng(), sim.link_faults("can"))
         sim.add_server(node)
-        lines.append(f"can {getattr(node, 'endpoint', args.can)}")
-    return lines
+        served.append(Served("can", node))
+    if args.mocap:
+        from sim_hil.servers.mocap_stream import MocapStream
+
+        stream = MocapStream(args.mocap)
+        sim.add_server(stream)
+        sim.add_mocap_listener(stream.publish)
+        served.append(Served("mocap", stream))
+    return served
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -137,18 +234,23 @@ def _serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    served: list[Served] = []
     try:
-        for line in add_servers(sim, args):
-            print(line, flush=True)
+        served = add_servers(sim, args)
+        for endpoint in served:
+            print(endpoint.line(), flush=True)
         w = sim.world
         print(f"world {w.profile}/{w.density} seed {w.seed}: {w.n_poles} poles, start "
               f"({w.start.x:.2f}, {w.start.y:.2f}); autopilot {sim.config.autopilot.value}, "
               f"vehicle {sim.vehicle.name}", flush=True)  # fmt: skip
         speedup = None if args.speedup == 0 else args.speedup
+        print("ready", flush=True)
         stats = sim.run(speedup=speedup, until_s=args.duration, stop_event=stop)
         print(f"stopped at t={sim.time_s:.2f} s, real-time factor {stats.real_time_factor:.1f}",
               flush=True)  # fmt: skip
     finally:
+        for endpoint in served:
+            print(endpoint.stats_line(), flush=True)
         sim.close()
         if args.ground_truth is not None:
             sim.write_ground_truth(args.ground_truth)

@@ -106,6 +106,7 @@ class Autopilot(AutopilotCore):
         self._landed_at_s: float | None = None
         self._gcs_heartbeat_s: float | None = None
         self._refusal_said_s = -1.0e9
+        self._refusal_said = ""
         if kind is AutopilotKind.CRAZYFLIE:
             self.params.on_change("kalman.resetEstimation", self._on_reset_estimation)
             self.params.on_change("stabilizer.stop", self._on_emergency_stop_param)
@@ -412,9 +413,11 @@ class Autopilot(AutopilotCore):
 
     # ------------------------------------------------------------------------ helpers
     def _refuse(self, reason: str) -> CommandResult:
-        # Say each distinct refusal at most every 2 s: clients retry at stream rates.
-        if self._now_s - self._refusal_said_s >= 2.0 or not self._statustext:
+        # Say each distinct refusal at most every 2 s: clients retry at stream rates. (The
+        # MAVLink endpoint that sent a refused command adds the reason to its ACK's texts.)
+        if self._now_s - self._refusal_said_s >= 2.0 or reason != self._refusal_said:
             self._refusal_said_s = self._now_s
+            self._refusal_said = reason
             self._say(SEV_ERROR, reason)
         return CommandResult.refused(reason)
 

@@ -3,12 +3,18 @@
 ``autopilot.py`` holds the public command API and the per-firmware rules; this module holds
 what they share: the enums and the ``VehicleSnapshot`` of the pinned interface, the
 configuration, the active control target and how it becomes an ``AttitudeCommand``, the
-landed-state detector, the battery level monitor and the STATUSTEXT queue.
+landed-state detector, the battery level monitor and the STATUSTEXT ring.
+
+STATUSTEXT ring: every text the autopilot says gets the next sequence number and stays in a
+ring of the last ``STATUSTEXT_RING_SIZE``. Each consumer (one per MAVLink endpoint) keeps its
+own cursor and calls ``statustext_since(cursor)``, so several endpoints each get every text;
+``statustext_drain`` is the same with one built-in cursor (tests, single consumers).
 """
 
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,7 +30,7 @@ from sim_hil.params import ParamSpec, ParamStore, arducopter_params, crazyflie_p
 from sim_hil.sensors import MultiRangerReading
 
 SEV_CRITICAL, SEV_ERROR, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 3, 4, 5, 6
-_STATUSTEXT_QUEUE_MAX = 200
+STATUSTEXT_RING_SIZE = 200
 _EVENT_LOG_MAX = 5000
 
 
@@ -224,7 +230,9 @@ class AutopilotCore:
         self._ground_s = 0.0
         self._air_s = 0.0
         self._battery_monitor = BatteryMonitor(_BATTERY_PERSIST_S[kind])
-        self._statustext: deque[tuple[int, str]] = deque(maxlen=_STATUSTEXT_QUEUE_MAX)
+        self._statustext: deque[tuple[int, str]] = deque(maxlen=STATUSTEXT_RING_SIZE)
+        self._statustext_next = 0  # sequence number of the next text said
+        self._drain_cursor = 0
         self.event_log: deque[tuple[float, int, str]] = deque(maxlen=_EVENT_LOG_MAX)
         self._ranges: MultiRangerReading | None = None
         self._ranges_time_s = 0.0
@@ -280,14 +288,37 @@ class AutopilotCore:
         self._lidar = scan
         self._version += 1
 
+    @property
+    def statustext_cursor(self) -> int:
+        """The cursor of "now": ``statustext_since`` with it returns only later texts."""
+        return self._statustext_next
+
+    def statustext_since(self, cursor: int) -> tuple[int, list[tuple[int, str]]]:
+        """The (severity 0..7, text) messages said since ``cursor``, oldest first.
+
+        Args:
+            cursor: What the previous call returned; 0 (or anything older than the ring)
+                means every text still in the ring. A consumer that fell more than
+                ``STATUSTEXT_RING_SIZE`` texts behind misses the oldest ones.
+
+        Returns:
+            (the cursor to pass next time, the texts).
+        """
+        end = self._statustext_next
+        first = end - len(self._statustext)
+        start = max(cursor, first)
+        if start >= end:
+            return end, []
+        return end, list(itertools.islice(self._statustext, start - first, None))
+
     def statustext_drain(self) -> list[tuple[int, str]]:
-        """Return and clear the queued (severity 0..7, text) messages."""
-        out = list(self._statustext)
-        self._statustext.clear()
+        """The messages said since the previous drain (one built-in ``statustext_since`` cursor)."""
+        self._drain_cursor, out = self.statustext_since(self._drain_cursor)
         return out
 
     def _say(self, severity: int, text: str) -> None:
         self._statustext.append((severity, text))
+        self._statustext_next += 1
         self.event_log.append((self._now_s, severity, text))
         self._version += 1
 

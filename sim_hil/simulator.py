@@ -9,6 +9,8 @@ One loop iteration (a *tick*, ``poll_period_s`` of vehicle time, 2 ms by default
 3. the battery is discharged by the electrical power of motors and avionics;
 4. the mocap, odometry and range sensors are sampled on the vehicle clock; in *internal
    mocap* mode (the default) the mocap frames are fed to the autopilot as external poses;
+   every delivered frame also goes to the mocap listeners (``add_mocap_listener``: the UDP
+   mocap stream of ``sim_hil.servers.mocap_stream``);
 5. every server is polled with the vehicle time.
 
 ``run(speedup)`` paces the ticks against the wall clock (``None`` = as fast as possible,
@@ -25,6 +27,7 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -46,6 +49,7 @@ from sim_hil.faults import FaultConfig, LinkFaults, WindField
 from sim_hil.sensors import Lidar, LidarConfig, MultiRanger, MultiRangerConfig
 from sim_hil.vehicle_sensors import (
     MocapConfig,
+    MocapSample,
     MocapSystem,
     Odometry,
     OdometryConfig,
@@ -189,6 +193,7 @@ class Simulator:
         )  # fmt: skip
         self.wind = WindField(cfg.faults.wind, r_wind)
         self.servers: list[Server] = []
+        self._mocap_listeners: list[Callable[[MocapSample], None]] = []
         self.collisions: list[CollisionEvent] = []
         self._t = 0.0
         self._ticks = 0
@@ -241,6 +246,14 @@ class Simulator:
     def add_server(self, server: Server) -> None:
         """Poll ``server`` every tick from now on (the simulator closes it in ``close``)."""
         self.servers.append(server)
+
+    def add_mocap_listener(self, listener: Callable[[MocapSample], None]) -> None:
+        """Hand every delivered mocap frame to ``listener``, at its delivery time, oldest first.
+
+        The frames are the ``MocapSystem``'s (noise, latency, dropouts as configured), whether
+        or not they are also fed to the autopilot (``internal_mocap``).
+        """
+        self._mocap_listeners.append(listener)
 
     def link_faults(self, name: str) -> LinkFaults:
         """A fault model for link ``name`` (``mavlink``, ``crtp``, ``can``) on the vehicle clock."""
@@ -362,10 +375,12 @@ class Simulator:
 
     def _feed_mocap(self, t_s: float) -> None:
         frames = self.mocap.update(t_s, self._truth())
-        if self.config.internal_mocap:
-            for f in frames:
+        for f in frames:
+            if self.config.internal_mocap:
                 p = f.pose
                 self.autopilot.external_pose(p.x, p.y, p.z, p.yaw, p.timestamp_s)
+            for listener in self._mocap_listeners:
+                listener(f)
 
     def _sense_ranges(self, t_s: float) -> None:
         ap = self.autopilot

@@ -36,7 +36,7 @@ def plot_path_length_bars(
     """Fig. 10b: grouped bars of mean path length ± std (m)."""
     densities = density_order(summary)
     methods = method_order({m for d in densities for m in summary[d]})
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(methods) * len(densities) / 2), 4.0))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(methods) * len(densities) / 2), 4.8))
     width = 0.8 / max(len(methods), 1)
     x = np.arange(len(densities))
     for i, m in enumerate(methods):
@@ -53,7 +53,13 @@ def plot_path_length_bars(
     ax.set_xticks(x, densities)
     ax.set_xlabel("obstacle density")
     ax.set_ylabel("total path length (m)")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(
+        fontsize=7,
+        ncol=min(len(methods), 5),
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.18),
+        frameon=False,
+    )
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=120)

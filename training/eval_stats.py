@@ -47,6 +47,11 @@ PAPER_LABELS: Final[dict[str, str]] = {
     "tare": "TARE Local",
     "omniscient": "Omniscient (reference)",
     "policy": "Ours (policy)",
+    "ig_ref": "Information Gain, reference code",
+    "hybrid75_ref": "Hybrid 75-25, reference code",
+    "hybrid50_ref": "Hybrid 50-50, reference code",
+    "hybrid25_ref": "Hybrid 25-75, reference code",
+    "tare_ref": "TARE Local, reference code",
 }
 DENSITY_POLES: Final[dict[str, int]] = {"low": 20, "medium": 40, "high": 80}
 BASELINE: Final[str] = "nearest"
@@ -201,6 +206,11 @@ def paired_vs_nearest(
     return out
 
 
+def paper_reference(method: str, density: str) -> tuple[float, float] | None:
+    """The paper's (mean, std) for a method (``*_ref`` variants share their base's row)."""
+    return PAPER_TABLE3.get(method.removesuffix("_ref"), {}).get(density)
+
+
 def _fmt_p(p: float | None) -> str:
     if p is None:
         return "-"
@@ -253,7 +263,7 @@ def summary_markdown(
             e = summary[d].get(m)
             cells.append(f"{e['mean']:.2f} ± {e['std']:.2f} ({e['n']})" if e else "-")
             if with_paper:
-                ref = PAPER_TABLE3.get(m, {}).get(d)
+                ref = paper_reference(m, d)
                 cells.append(f"{ref[0]:.2f} ± {ref[1]:.2f}" if ref else "-")
                 cells.append(f"{e['mean'] / ref[0]:.3f}" if e and ref else "-")
         lines.append("| " + " | ".join(cells) + " |")

@@ -268,6 +268,31 @@ def _summary(
     }
 
 
+def _learn(cfg: TrainConfig, model: MaskablePPO, validation_env: ValidationEnv) -> dict[str, Any]:
+    write_run_config(cfg, model)
+    for name, count in parameter_table(model.policy):
+        say(f"  {name:<40s} {count:>10,d}")
+    meter = cb.ThroughputCallback()
+    callbacks: list[Any] = [meter, cb.CheckpointCallback(cfg.out_dir, cfg.checkpoint_every)]
+    validation = None
+    if cfg.eval_every > 0:
+        validation = cb.ValidationCallback(
+            cfg.out_dir, validation_env.for_seed, validation_env.seeds, cfg.eval_every
+        )
+        callbacks.append(validation)
+    model.learn(
+        max(cfg.total_steps - model.num_timesteps, 0),
+        callback=CallbackList(callbacks),
+        reset_num_timesteps=not cfg.resume,
+        progress_bar=cfg.progress_bar,
+    )
+    if validation is not None and (
+        validation.last is None or validation.last.num_timesteps != model.num_timesteps
+    ):
+        validation.run_validation()
+    return _summary(cfg, model, meter, validation)
+
+
 def train(cfg: TrainConfig) -> dict[str, Any]:
     """Run (or resume) one training run and return its summary (also in ``summary.json``).
 
@@ -276,42 +301,27 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 
     Returns:
         The summary: steps, wall time, steps per second (updates included), validation.
+
+    Raises:
+        ConfigError: Bad device, or ``resume`` without a checkpoint in the run directory.
     """
     device = resolve_device(cfg.device)
     torch.set_num_threads(cfg.threads)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    epoch = resume_step(cfg.out_dir) if cfg.resume else 0
-    venv = build_vec_env(cfg, epoch)
-    model = load_for_resume(cfg, venv, device) if cfg.resume else new_model(cfg, venv, device)
-    model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
-    write_run_config(cfg, model)
-    for name, count in parameter_table(model.policy):
-        say(f"  {name:<40s} {count:>10,d}")
-    meter = cb.ThroughputCallback()
-    callbacks: list[Any] = [meter, cb.CheckpointCallback(cfg.out_dir, cfg.checkpoint_every)]
-    validation_envs = ValidationEnv(cfg)
-    validation = None
-    if cfg.eval_every > 0:
-        validation = cb.ValidationCallback(
-            cfg.out_dir, validation_envs.for_seed, validation_envs.seeds, cfg.eval_every
-        )
-        callbacks.append(validation)
-    remaining = max(cfg.total_steps - model.num_timesteps, 0)
+    if cfg.resume and not any((cfg.out_dir / n).exists() for n in (cb.LAST_ZIP, cb.LAST_FP16)):
+        raise ConfigError(f"--resume: no {cb.LAST_ZIP} or {cb.LAST_FP16} in {cfg.out_dir}")
+    venv = build_vec_env(cfg, resume_step(cfg.out_dir) if cfg.resume else 0)
+    validation_env = ValidationEnv(cfg)
     try:
-        model.learn(
-            remaining,
-            callback=CallbackList(callbacks),
-            reset_num_timesteps=not cfg.resume,
-            progress_bar=cfg.progress_bar,
-        )
-        if validation is not None and (
-            validation.last is None or validation.last.num_timesteps != model.num_timesteps
-        ):
-            validation.run_validation()
+        model = load_for_resume(cfg, venv, device) if cfg.resume else new_model(cfg, venv, device)
+        model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
+        try:
+            summary = _learn(cfg, model, validation_env)
+        finally:
+            model.logger.close()
     finally:
         venv.close()
-        validation_envs.close()
-    summary = _summary(cfg, model, meter, validation)
+        validation_env.close()
     cb.write_json_atomic(cfg.out_dir / "summary.json", summary)
     return summary
 

@@ -80,8 +80,11 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
     p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
     p.add_argument("--speedup", type=float, default=10.0)
-    p.add_argument("--vehicle", choices=("crazyflie", "generic"),
-                   help="emulated airframe (default: crazyflie on CRTP, generic on MAVLink)")
+    p.add_argument(
+        "--vehicle",
+        choices=("crazyflie", "generic"),
+        help="emulated airframe (default: crazyflie on CRTP, generic on MAVLink)",
+    )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -125,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run_sitl(args: argparse.Namespace) -> int:
-    from flightstack.app.sitl import SitlOptions, run_sitl  # noqa: PLC0415 (keeps --help fast)
+    from flightstack.app.sitl import SitlOptions, run_sitl
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("runs") / f"sitl-{args.link}-{args.seed}-{stamp}"
@@ -180,22 +183,22 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "sitl":
         return _run_sitl(args)
     if args.command == "fly":
-        from flightstack.app.fly import run_fly_command  # noqa: PLC0415
+        from flightstack.app.fly import run_fly_command
 
         return run_fly_command(args)
     if args.command == "replay":
-        from flightstack.app.replay import format_report, replay  # noqa: PLC0415
+        from flightstack.app.replay import format_report, replay
 
         report = replay(args.log, selector=args.selector, model=args.model)
         print(json.dumps(report.to_dict(), indent=2) if args.json else format_report(report))
         return 0
     if args.command == "plot":
-        from flightstack.app.plots import plot_log  # noqa: PLC0415
+        from flightstack.app.plots import plot_log
 
         print(plot_log(args.log, args.out))
         return 0
     if args.command == "bench-mission":
-        from flightstack.app.bench_mission import run_bench  # noqa: PLC0415
+        from flightstack.app.bench_mission import run_bench
 
         return run_bench(args)
     raise FlightstackError(f"unknown command {args.command!r}")

@@ -14,16 +14,17 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display on a flight computer or in CI
 
-import matplotlib.pyplot as plt  # noqa: E402 (after choosing the backend)
-import numpy as np  # noqa: E402
-import numpy.typing as npt  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import numpy.typing as npt
+from matplotlib.colors import ListedColormap
+from matplotlib.patches import Circle
+from mcap.reader import make_reader
 
-from flightstack.app import schemas  # noqa: E402
-from flightstack.app.coverage import TrueWorld  # noqa: E402
-from flightstack.core.errors import InvalidInput  # noqa: E402
-from flightstack.core.types import GridSpec  # noqa: E402
+from flightstack.app import schemas
+from flightstack.app.coverage import TrueWorld
+from flightstack.core.errors import InvalidInput
+from flightstack.core.types import GridSpec
 
 _CMAP = ListedColormap(["#b0b0b0", "#ffffff", "#202020"])  # unknown, free, occupied
 
@@ -59,7 +60,9 @@ def save_map_png(
                   cmap=_CMAP, vmin=0, vmax=2, interpolation="nearest")  # fmt: skip
         if world is not None:
             for px, py in world.poles_xy:
-                ax.add_patch(plt.Circle((px, py), world.pole_radius_m, fill=False, color="tab:red", lw=0.8))
+                ax.add_patch(
+                    Circle((px, py), world.pole_radius_m, fill=False, color="tab:red", lw=0.8)
+                )
         if len(trajectory_xy) > 1:
             xy = np.asarray(trajectory_xy)
             ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.2, label="flown")
@@ -91,14 +94,18 @@ def plot_log(log: Path, out: Path | None = None) -> Path:
     trajectory: list[tuple[float, float]] = []
     goals: list[tuple[float, float]] = []
     with log.open("rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages(topics=["/decision", "/pose"]):
+        for _schema, channel, message in make_reader(f).iter_messages(
+            topics=["/decision", "/pose"]
+        ):
             data = json.loads(message.data)
             if channel.topic == "/pose":
                 p = data["pose"]["position"]
                 trajectory.append((p["x"], p["y"]))
             else:
                 s = data["spec"]
-                spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
+                spec = GridSpec(
+                    s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"]
+                )
                 states = schemas.unpack_states(data["states"], spec.rows, spec.cols)
                 goals.append((data["goal_xy"][0], data["goal_xy"][1]))
     if states is None or spec is None:

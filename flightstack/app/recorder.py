@@ -96,7 +96,9 @@ class FlightRecorder:
         self._stream: IO[bytes] = path.open("wb")
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="flightstack")
-        schema_ids = {n: self._writer.register_schema(n, "jsonschema", d) for n, d in schemas.SCHEMAS.items()}
+        schema_ids = {
+            n: self._writer.register_schema(n, "jsonschema", d) for n, d in schemas.SCHEMAS.items()
+        }
         self._channels = {
             topic: self._writer.register_channel(topic, "json", schema_ids[name])
             for topic, name in _TOPICS.items()
@@ -202,7 +204,7 @@ class FlightRecorder:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
         finally:
             self._stream.close()
 

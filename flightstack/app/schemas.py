@@ -200,7 +200,9 @@ def decision_scene(
 
 def pack_states(states: npt.NDArray[np.int8]) -> str:
     """Map states as base64 of zlib-compressed int8 bytes (row-major)."""
-    return base64.b64encode(zlib.compress(np.ascontiguousarray(states, np.int8).tobytes(), 6)).decode()
+    return base64.b64encode(
+        zlib.compress(np.ascontiguousarray(states, np.int8).tobytes(), 6)
+    ).decode()
 
 
 def unpack_states(text: str, rows: int, cols: int) -> npt.NDArray[np.int8]:

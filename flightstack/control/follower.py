@@ -134,23 +134,24 @@ class PathFollower:
         return point
 
     def _project(self, p: FloatArray) -> tuple[int, float, float]:
-        """Closest point on segments from the current one onward: (segment, s, distance)."""
+        """Closest point on the path at or ahead of the last projection: (segment, s, distance).
+
+        Each segment is searched only from the last projection on, so a vehicle drifting
+        backwards keeps its projection instead of jumping to a later segment.
+        """
         best = (self._segment, self._s, math.inf)
         for i in range(self._segment, self._seg_len.size):
             a, length = self._pts[i], self._seg_len[i]
-            if length == 0.0:
-                t = 0.0
+            t_min = 0.0 if length == 0.0 else max(0.0, (self._s - self._cum[i]) / length)
+            if length == 0.0 or t_min >= 1.0:
+                t = min(t_min, 1.0)
             else:
                 t = float(np.dot(p - a, self._pts[i + 1] - a)) / (length * length)
-                t = min(max(t, 0.0), 1.0)
-            s = float(self._cum[i] + t * length)
-            dist = (
-                float(np.hypot(*(a + t * (self._pts[i + 1] - a) - p)))
-                if length
-                else float(np.hypot(*(a - p)))
-            )
-            if s >= self._s - 1e-9 and dist < best[2] - 1e-9:
-                best = (i, s, dist)
+                t = min(max(t, t_min), 1.0)
+            point = a + t * (self._pts[i + 1] - a)
+            dist = float(np.hypot(*(point - p)))
+            if dist < best[2] - 1e-9:
+                best = (i, float(self._cum[i] + t * length), dist)
             # Segments far ahead of the lookahead cannot be closer in a sensible path.
             if self._cum[i] > self._s + 4.0 * self.config.lookahead_m + best[2]:
                 break

@@ -29,13 +29,13 @@ import hashlib
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec
+from flightstack.exploration.cover import SetSystem
 from flightstack.exploration.selectors import (
     UNKNOWN,
     NearestPathSelector,
@@ -95,53 +95,6 @@ class CoverageTour:
     fields: npt.NDArray[np.float32]
     length_m: float
     covered_fraction: float
-
-
-@numba.njit(cache=True)
-def _greedy_cover(
-    indptr: IntArray,
-    indices: IntArray,
-    n_cells: int,
-    covered0: BoolArray,
-    need: int,
-    min_gain: int,
-) -> tuple[IntArray, IntArray]:
-    """Greedy set cover; returns (chosen candidates, cover step of each cell or -1)."""
-    n = indptr.shape[0] - 1
-    counts = np.zeros(n_cells, dtype=np.int64)
-    for e in range(indices.shape[0]):
-        counts[indices[e]] += 1
-    cell_ptr = np.zeros(n_cells + 1, dtype=np.int64)
-    cell_ptr[1:] = np.cumsum(counts)
-    fill = cell_ptr[:-1].copy()
-    owners = np.empty(indices.shape[0], dtype=np.int64)
-    for k in range(n):
-        for e in range(indptr[k], indptr[k + 1]):
-            owners[fill[indices[e]]] = k
-            fill[indices[e]] += 1
-    step = np.full(n_cells, -1, dtype=np.int64)
-    gains = np.zeros(n, dtype=np.int64)
-    for k in range(n):
-        for e in range(indptr[k], indptr[k + 1]):
-            if not covered0[indices[e]]:
-                gains[k] += 1
-    covered = covered0.copy()
-    n_cov = 0
-    chosen = []
-    while n_cov < need:
-        best = int(np.argmax(gains))
-        if gains[best] < min_gain:
-            break
-        chosen.append(best)
-        for e in range(indptr[best], indptr[best + 1]):
-            cell = indices[e]
-            if not covered[cell]:
-                covered[cell] = True
-                step[cell] = len(chosen) - 1
-                n_cov += 1
-                for j in range(cell_ptr[cell], cell_ptr[cell + 1]):
-                    gains[owners[j]] -= 1
-    return np.array(chosen, dtype=np.int64), step
 
 
 def _targets(true_occupied: BoolArray, start_cell: tuple[int, int]) -> BoolArray:
@@ -211,8 +164,11 @@ def plan_coverage_tour(
     coverable[flat] = True
     covered0 &= coverable
     n_coverable = int(coverable.sum())
-    need = math.ceil(cfg.coverage_target * n_coverable) - int(covered0.sum())
-    chosen, step = _greedy_cover(indptr, flat, covered0.size, covered0, need, cfg.min_gain_cells)
+    need = math.ceil(cfg.coverage_target * n_coverable)
+    cover = SetSystem(indptr, flat, covered0.size).cover(
+        need=need, min_gain=cfg.min_gain_cells, covered0=covered0
+    )
+    chosen, step = cover.chosen, cover.step
     cells = cands[chosen]
     fields = [distance_field(trav, (int(r), int(c)), allow_corner_cutting=cut) for r, c in cells]
     nodes = np.vstack([np.array([start_cell], dtype=np.int64), cells])

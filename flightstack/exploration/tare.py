@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
+from flightstack.exploration.cover import SetSystem
 from flightstack.exploration.selectors import (
     OCCUPIED,
     UNKNOWN,
@@ -104,73 +105,62 @@ class TarePlan:
 
 
 @dataclass(frozen=True, eq=False)
-class _Coverage:
-    cells: IntArray  # (m, 2) candidate viewpoints
-    owner: IntArray  # candidate index of each visibility entry
-    ids: IntArray  # compact unseen-cell id of each entry
-    n_targets: int
+class _Local:
+    """The local window: its slices, traversable mask and the robot's field inside it."""
+
+    win: tuple[slice, slice]
+    origin: IntArray  # (2,) global (row, col) of the window's first cell
+    trav: BoolArray  # window traversable mask
+    robot_field: FloatArray  # window distance field from the robot, cells
+
+    def to_local(self, cells: IntArray) -> IntArray:
+        return cells - self.origin
+
+    def field_at(self, field: FloatArray, cells: IntArray) -> FloatArray:
+        """``field`` at global ``cells`` (inf outside the window)."""
+        loc = self.to_local(cells)
+        rows, cols = field.shape
+        inside = (loc[:, 0] >= 0) & (loc[:, 0] < rows) & (loc[:, 1] >= 0) & (loc[:, 1] < cols)
+        out = np.full(cells.shape[0], np.inf)
+        out[inside] = field[loc[inside, 0], loc[inside, 1]]
+        return out
 
 
-def _window(ctx: SelectionContext, half_m: float) -> tuple[slice, slice]:
+def _local(ctx: SelectionContext, half_m: float) -> _Local:
     h = math.ceil(half_m / ctx.spec.resolution_m)
     r, c = ctx.robot_cell
     rs = slice(max(r - h, 0), min(r + h + 1, ctx.spec.rows))
     cs = slice(max(c - h, 0), min(c + h + 1, ctx.spec.cols))
-    return rs, cs
+    origin = np.array([rs.start, cs.start], dtype=np.int64)
+    trav = np.ascontiguousarray(ctx.traversable_mask[rs, cs])
+    start = (r - rs.start, c - cs.start)
+    trav[start] = True
+    cut = ctx.planner_config.allow_corner_cutting
+    field = distance_field(trav, start, allow_corner_cutting=cut)
+    return _Local((rs, cs), origin, trav, field)
 
 
-def _candidates(ctx: SelectionContext, win: tuple[slice, slice], n: int) -> IntArray:
-    ok = np.zeros(ctx.spec.shape, dtype=np.bool_)
-    reach = np.isfinite(ctx.robot_distance_field) & ctx.traversable_mask & (ctx.states == 0)
-    ok[win] = reach[win]
-    goals = [
-        cell
-        for cell in map(tuple, ctx.goal_cells)
-        if ctx.spec.contains_cell(*cell)
-        and np.isfinite(ctx.robot_distance_field[cell])
-        and ok[cell]
-    ]
-    for cell in goals:
-        ok[cell] = False
+def _candidates(ctx: SelectionContext, loc: _Local, n: int) -> IntArray:
+    """Reachable frontier goals in the window, then ``n`` sampled reachable free cells."""
+    ok = np.isfinite(loc.robot_field) & loc.trav & (ctx.states[loc.win] == 0)
+    goals = ctx.goal_cells[np.isfinite(loc.field_at(loc.robot_field, ctx.goal_cells))]
+    goal_local = loc.to_local(goals)
+    ok[goal_local[:, 0], goal_local[:, 1]] = False
     flat = np.flatnonzero(ok)
     pick = ctx.rng.choice(flat, size=min(n, flat.size), replace=False) if flat.size else flat
-    sampled = np.stack(np.unravel_index(np.sort(pick), ctx.spec.shape), axis=1)
-    return np.concatenate([np.array(goals, dtype=np.int64).reshape(-1, 2), sampled]).astype(
-        np.int64
-    )
+    sampled = np.stack(np.unravel_index(np.sort(pick), ok.shape), axis=1) + loc.origin
+    return np.concatenate([goals.reshape(-1, 2), sampled.reshape(-1, 2)]).astype(np.int64)
 
 
-def _coverage(ctx: SelectionContext, win: tuple[slice, slice], cells: IntArray) -> _Coverage:
+def _sets(ctx: SelectionContext, loc: _Local, cells: IntArray) -> tuple[SetSystem, int]:
+    """Eq. 8 visibility sets of the window's unseen cells; and how many are coverable."""
     unseen = np.zeros(ctx.spec.shape, dtype=np.bool_)
-    unseen[win] = ctx.states[win] == UNKNOWN
+    unseen[loc.win] = ctx.states[loc.win] == UNKNOWN
     kernel = make_kernel(ctx.sensor_range_m, ctx.spec.resolution_m)
     indptr, flat = visible_sets(ctx.states == OCCUPIED, unseen, cells, kernel)
-    owner = np.repeat(np.arange(cells.shape[0], dtype=np.int64), np.diff(indptr))
-    uniq, ids = np.unique(flat, return_inverse=True)
-    return _Coverage(cells, owner, ids.astype(np.int64), int(uniq.size))
-
-
-def _construct(cov: _Coverage, cfg: TareConfig, rng: np.random.Generator, greedy: bool) -> IntArray:
-    covered = np.zeros(cov.n_targets, dtype=np.bool_)
-    chosen: list[int] = []
-    n_cand = cov.cells.shape[0]
-    while len(chosen) < cfg.max_viewpoints:
-        gains = np.bincount(cov.owner, weights=~covered[cov.ids], minlength=n_cand)
-        good = np.flatnonzero(gains >= cfg.min_gain_cells)
-        if good.size == 0:
-            break
-        rcl = good[np.argsort(-gains[good], kind="stable")[: cfg.rcl_size]]
-        pick = int(rcl[0]) if greedy else int(rng.choice(rcl))
-        chosen.append(pick)
-        covered[cov.ids[cov.owner == pick]] = True
-        if covered.sum() >= cfg.coverage_target * cov.n_targets:
-            break
-    return np.array(chosen, dtype=np.int64)
-
-
-def _coverage_of(cov: _Coverage, chosen: IntArray) -> float:
-    seen = np.unique(cov.ids[np.isin(cov.owner, chosen)])
-    return seen.size / cov.n_targets if cov.n_targets else 1.0
+    coverable = np.zeros(ctx.spec.rows * ctx.spec.cols, dtype=np.bool_)
+    coverable[flat] = True
+    return SetSystem(indptr, flat, coverable.size), int(coverable.sum())
 
 
 def _euclid_tour_cost(robot: tuple[int, int], cells: IntArray) -> float:
@@ -180,65 +170,89 @@ def _euclid_tour_cost(robot: tuple[int, int], cells: IntArray) -> float:
 
 
 def grasp(
-    cov: _Coverage, robot: tuple[int, int], cfg: TareConfig, rng: np.random.Generator
-) -> IntArray:
-    """Eq. 9: the candidate indices of the best of ``grasp_iterations`` constructions."""
+    sets: SetSystem,
+    n_coverable: int,
+    cells: IntArray,
+    robot: tuple[int, int],
+    cfg: TareConfig,
+    rng: np.random.Generator,
+) -> tuple[IntArray, float]:
+    """Eq. 9: the best of ``grasp_iterations`` constructions and its covered fraction.
+
+    A construction that reaches the coverage target beats one that does not; among those
+    that do, the shortest Euclidean tour wins; among those that do not, the best coverage.
+    """
+    need = math.ceil(cfg.coverage_target * n_coverable)
     best: IntArray = np.zeros(0, dtype=np.int64)
-    best_key = (math.inf, math.inf)
+    best_key, best_frac = (math.inf, math.inf), 0.0
     for it in range(cfg.grasp_iterations):
-        chosen = _construct(cov, cfg, rng, greedy=it == 0)
-        if chosen.size == 0:
+        draws = np.zeros(cfg.max_viewpoints) if it == 0 else rng.random(cfg.max_viewpoints)
+        cover = sets.cover(
+            need=need,
+            min_gain=cfg.min_gain_cells,
+            max_sets=cfg.max_viewpoints,
+            rcl_size=cfg.rcl_size,
+            draws=draws,
+        )
+        if cover.chosen.size == 0:
             continue
-        reached = _coverage_of(cov, chosen) >= cfg.coverage_target - 1e-9
-        cost = _euclid_tour_cost(robot, cov.cells[chosen])
-        key = (0.0 if reached else 1.0, cost if reached else -_coverage_of(cov, chosen))
+        frac = cover.covered / n_coverable
+        reached = cover.covered >= need
+        cost = _euclid_tour_cost(robot, cells[cover.chosen]) if reached else -frac
+        key = (0.0 if reached else 1.0, cost)
         if key < best_key:
-            best, best_key = chosen, key
-    return best
+            best, best_key, best_frac = cover.chosen, key, frac
+    return best, best_frac
 
 
-def _planner_matrix(ctx: SelectionContext, win: tuple[slice, slice], nodes: IntArray) -> FloatArray:
-    """Pairwise planner distances (m) between nodes, paths kept inside the window."""
-    trav = np.ascontiguousarray(ctx.traversable_mask[win])
-    local = nodes - np.array([win[0].start, win[1].start], dtype=np.int64)
+def _planner_matrix(ctx: SelectionContext, loc: _Local, nodes: IntArray) -> FloatArray:
+    """Pairwise planner distances (m) between nodes (the robot first), inside the window."""
     cut = ctx.planner_config.allow_corner_cutting
-    n = nodes.shape[0]
-    out = np.zeros((n, n))
-    for i in range(n):
-        field = distance_field(trav, (int(local[i, 0]), int(local[i, 1])), allow_corner_cutting=cut)
-        out[i] = field[local[:, 0], local[:, 1]] * ctx.spec.resolution_m
+    local = loc.to_local(nodes)
+    fields = [loc.robot_field] + [
+        distance_field(loc.trav, (int(r), int(c)), allow_corner_cutting=cut) for r, c in local[1:]
+    ]
+    out = np.stack([f[local[:, 0], local[:, 1]] for f in fields]) * ctx.spec.resolution_m
     return np.minimum(out, out.T)
 
 
 def plan_local_tour(ctx: SelectionContext, cfg: TareConfig) -> TarePlan | None:
     """Run steps 1-5 above; None when the window has nothing worth a viewpoint."""
     require_frontiers(ctx)
-    win = _window(ctx, cfg.window_half_m)
-    cells = _candidates(ctx, win, cfg.n_samples)
+    loc = _local(ctx, cfg.window_half_m)
+    cells = _candidates(ctx, loc, cfg.n_samples)
     if cells.shape[0] == 0:
         return None
-    cov = _coverage(ctx, win, cells)
-    chosen = grasp(cov, ctx.robot_cell, cfg, ctx.rng)
+    sets, n_coverable = _sets(ctx, loc, cells)
+    if n_coverable == 0:
+        return None
+    chosen, frac = grasp(sets, n_coverable, cells, ctx.robot_cell, cfg, ctx.rng)
     if chosen.size == 0:
         return None
-    nodes = np.vstack([np.array([ctx.robot_cell], dtype=np.int64), cov.cells[chosen]])
-    cost = _planner_matrix(ctx, win, nodes)
+    nodes = np.vstack([np.array([ctx.robot_cell], dtype=np.int64), cells[chosen]])
+    cost = _planner_matrix(ctx, loc, nodes)
     order = solve_open_tour(cost)
     tour = nodes[order]
-    first = tour[1]
+    first = (int(tour[1, 0]), int(tour[1, 1]))
     return TarePlan(
         viewpoints=tour[1:],
         tour_cells=tour,
         tour_length_m=tour_cost(cost, order),
-        covered_fraction=_coverage_of(cov, chosen),
-        frontier_index=_frontier_near(ctx, (int(first[0]), int(first[1]))),
+        covered_fraction=frac,
+        frontier_index=_frontier_near(ctx, loc, first),
     )
 
 
-def _frontier_near(ctx: SelectionContext, cell: tuple[int, int]) -> int:
+def _frontier_near(ctx: SelectionContext, loc: _Local, cell: tuple[int, int]) -> int:
+    """The frontier whose goal is nearest ``cell``, among the reachable ones.
+
+    Reachable inside the window if any frontier is, else anywhere.
+    """
     x, y = ctx.spec.center_of(*cell)
     d = np.hypot(ctx.goals_xy[:, 0] - x, ctx.goals_xy[:, 1] - y)
-    reachable = np.isfinite(path_distances_m(ctx))
+    reachable = np.isfinite(loc.field_at(loc.robot_field, ctx.goal_cells))
+    if not reachable.any():
+        reachable = np.isfinite(path_distances_m(ctx))
     if reachable.any():
         d = np.where(reachable, d, np.inf)
     return int(np.argmin(d))

@@ -48,16 +48,21 @@ class SpinConfig:
             closer than one cell at the mapping range).
         stop_threshold_rad: Done when the heading is this close to the goal, rad.
         timeout_s: Deadline, s.
+        skip_if_known_frac: Skip the spin when at least this fraction of the cells within the
+            mapping range is already known (the turn would show nothing new); 1.0 never skips.
     """
 
     angle_rad: float = REFERENCE_SPIN_RAD + REFERENCE_SPIN_THRESHOLD_RAD
     yaw_rate_rad_s: float = 0.35
     stop_threshold_rad: float = REFERENCE_SPIN_THRESHOLD_RAD
     timeout_s: float = 30.0
+    skip_if_known_frac: float = 1.0
 
     def __post_init__(self) -> None:
         """Validate."""
         _positive(self, "angle_rad", "yaw_rate_rad_s", "stop_threshold_rad", "timeout_s")
+        if not 0.0 < self.skip_if_known_frac <= 1.0:
+            raise ConfigError("SpinConfig.skip_if_known_frac must lie in (0, 1]")
         if self.stop_threshold_rad >= self.angle_rad:
             raise ConfigError("SpinConfig.stop_threshold_rad must be below angle_rad")
 
@@ -76,7 +81,7 @@ class BudgetConfig:
 
     max_flight_time_s: float = 1500.0
     max_distance_m: float = 1000.0
-    min_battery_frac: float = 0.2
+    min_battery_frac: float = 0.12
     plateau_decisions: int = 20
     plateau_min_gain: float = 0.0005
 
@@ -244,6 +249,8 @@ class MissionConfig:
         selection: Goal selection.
         cruise_height_m: Take-off and flight height, m.
         flight_yaw: ``path`` (face the look-ahead point) or ``keep`` (hold the heading).
+        obstacle_shadow_m: Unknown cells this close to a seen obstacle count as occupied for
+            flight paths (the unseen side of a pole), m; 0 disables.
         tick_rate_hz: Executive rate on the vehicle clock, Hz.
         height_tolerance_m: Take-off is complete within this of the cruise height, m.
         min_mapping_height_m: Ranges are fused only above this height, m.
@@ -271,6 +278,7 @@ class MissionConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     cruise_height_m: float = 1.0
     flight_yaw: str = "path"
+    obstacle_shadow_m: float = 0.5
     tick_rate_hz: float = 20.0
     height_tolerance_m: float = 0.15
     min_mapping_height_m: float = 0.5
@@ -285,10 +293,16 @@ class MissionConfig:
     def __post_init__(self) -> None:
         """Validate the scalar fields and their consistency."""
         check_profile(self.profile)
-        scalars = [f.name for f in fields(self) if f.type in ("float", float)]
+        scalars = [
+            f.name
+            for f in fields(self)
+            if f.type in ("float", float) and f.name != "obstacle_shadow_m"
+        ]
+        if not (math.isfinite(self.obstacle_shadow_m) and self.obstacle_shadow_m >= 0.0):
+            raise ConfigError("MissionConfig.obstacle_shadow_m must be finite and >= 0")
         _positive(self, *scalars)
         if self.flight_yaw not in ("path", "keep"):
-            raise ConfigError(f"MissionConfig.flight_yaw must be 'path' or 'keep', got {self.flight_yaw!r}")
+            raise ConfigError(f"MissionConfig.flight_yaw must be path or keep: {self.flight_yaw!r}")
         if self.min_mapping_height_m >= self.cruise_height_m:
             raise ConfigError("MissionConfig.min_mapping_height_m must be below the cruise height")
         if self.failsafe.geofence_margin_m * 2.0 >= self.map.side_m:
@@ -308,12 +322,16 @@ class MissionConfig:
         profile = check_profile(name)
         mapper = MapperConfig.for_profile(profile)
         side = 5.0 if profile == "arena" else 20.0
-        spin = SpinConfig()
+        # default: the 20 m simulated forest, a Crazyflie-sized battery; quick spins (the
+        # flight's own readings fill the gaps between rays), no spin where all is known.
+        spin = SpinConfig(yaw_rate_rad_s=0.7, skip_if_known_frac=0.95)
+        follower = FollowerConfig(speed_m_s=1.0)
         if profile == "paper":
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)
             base_yaw = "keep"
         else:
             base_yaw = "path"
+        base_shadow = 0.0 if profile == "paper" else 0.5
         base: dict[str, object] = {
             "profile": profile,
             "map": MapConfig(side_m=side),
@@ -321,11 +339,14 @@ class MissionConfig:
             "frontier": FrontierConfig.for_profile(profile),
             "planner": PlannerConfig.for_profile(profile),
             "spin": spin,
+            "follower": follower,
             "flight_yaw": base_yaw,
+            "obstacle_shadow_m": base_shadow,
             "sensor_range_m": mapper.max_range_m or 3.0,
         }
         if profile == "arena":
             base["follower"] = FollowerConfig(speed_m_s=0.5)
+            base["spin"] = SpinConfig(yaw_rate_rad_s=0.5)
             base["failsafe"] = FailsafeConfig(geofence_margin_m=0.2)
         base.update(overrides)
         try:

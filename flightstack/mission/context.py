@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from flightstack.control import FollowerConfig, Geofence, PathFollower, PositionController, Target
 from flightstack.core.errors import InvalidInput, LinkTimeout
@@ -23,7 +24,7 @@ from flightstack.exploration.selectors import make_selector
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
-from flightstack.mission.decision import FlightPath, Survey
+from flightstack.mission.decision import FlightPath, Survey, survey
 from flightstack.mission.events import MissionObserver, NullObserver
 from flightstack.mission.selection import Choice, GoalSelector, SelectorFactory
 from flightstack.transport.vehicle import BatteryState, LinkStatus, Vehicle, VehicleState
@@ -94,6 +95,13 @@ class MissionContext:
             m.center_x + fence_half,
             m.center_y - fence_half,
             m.center_y + fence_half,
+        )
+        xs, ys = self.spec.cell_to_world(
+            np.arange(self.spec.rows)[:, None], np.arange(self.spec.cols)[None, :]
+        )
+        g = self.geofence
+        self.fence_mask: npt.NDArray[np.bool_] = np.asarray(
+            (xs >= g.x_min) & (xs <= g.x_max) & (ys >= g.y_min) & (ys <= g.y_max)
         )
         sel = config.selection
         self.blacklist = FrontierBlacklist(
@@ -203,6 +211,19 @@ class MissionContext:
         self.path = path
         self.follower = PathFollower(path.waypoints, follower_cfg or self.config.follower)
         self.hold_position = None
+
+    def survey(self) -> Survey:
+        """The map as a decision sees it now (inside the geofence)."""
+        cfg = self.config
+        return survey(
+            self.grid,
+            self.pose,
+            cfg.frontier,
+            cfg.planner,
+            self.blacklist,
+            self.now_s,
+            self.fence_mask,
+        )
 
     def stop_offboard(self) -> None:
         """Stop the setpoint stream if it runs (the vehicle holds)."""

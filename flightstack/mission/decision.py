@@ -3,7 +3,8 @@
 The steps are those of the training env (``training.env_state.observe`` / ``plan_move``) on
 the same flight-stack functions, so a flight and a training episode decide alike:
 
-1. ``traversable_mask`` of the map with the robot's cell forced open;
+1. ``traversable_mask`` of the map with the robot's cell forced open (for flight: inside the
+   geofence, and keeping clear of the unseen side of seen obstacles, ``flight_mask``);
 2. ``detect_frontiers`` with the reachability filter, then the planner's own connectivity
    (4-connected without corner cutting) removes what A* could not reach;
 3. the blacklist removes goals that failed recently;
@@ -13,6 +14,8 @@ the same flight-stack functions, so a flight and a training episode decide alike
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -24,7 +27,7 @@ from scipy import ndimage
 from flightstack.core.errors import NoPathFound
 from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
-from flightstack.mapping import OccupancyGrid
+from flightstack.mapping import CellState, OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.planning import (
     PlannerConfig,
@@ -73,9 +76,11 @@ class Survey:
 
     @property
     def start_xy(self) -> tuple[float, float]:
-        """Where plans start: the robot's (clipped) cell centre, so a robot just outside the
-        grid (e.g. after a geofence breach) still gets a path; the flight starts at the
-        robot itself (``FlightPath.waypoints[0]``)."""
+        """Where plans start: the robot's (clipped) cell centre.
+
+        A robot just outside the grid (e.g. after a geofence breach) still gets a path; the
+        flight itself starts at the robot (``FlightPath.waypoints[0]``).
+        """
         return self.spec.center_of(*self.robot_cell)
 
 
@@ -102,6 +107,53 @@ def clipped_cell(spec: GridSpec, x: float, y: float) -> tuple[int, int]:
     return (min(max(r, 0), spec.rows - 1), min(max(c, 0), spec.cols - 1))
 
 
+@functools.lru_cache(maxsize=8)
+def _disc(radius_cells: int) -> BoolArray:
+    r = np.arange(-radius_cells, radius_cells + 1)
+    return np.asarray(r[:, None] ** 2 + r[None, :] ** 2 <= radius_cells**2)
+
+
+def with_shadows(
+    states: npt.NDArray[np.int8], spec: GridSpec, shadow_m: float
+) -> npt.NDArray[np.int8]:
+    """``states`` with the probable unseen rest of each seen obstacle marked occupied.
+
+    A range finder sees a pole's near face only; the unknown cells within ``shadow_m`` of an
+    occupied cell (a pole's diameter) may be the rest of it. Treating them as occupied keeps
+    paths from grazing the unseen side of an obstacle; once seen, they are what they are.
+    """
+    radius = round(shadow_m / spec.resolution_m)
+    occupied = states == CellState.OCCUPIED
+    if radius < 1 or not occupied.any():
+        return states
+    near = ndimage.binary_dilation(occupied, structure=_disc(radius))
+    out = states.copy()
+    out[near & (states == CellState.UNKNOWN)] = CellState.OCCUPIED
+    return out
+
+
+def flight_mask(
+    states: npt.NDArray[np.int8],
+    spec: GridSpec,
+    planner_cfg: PlannerConfig,
+    robot_cell: tuple[int, int],
+    fence: BoolArray | None = None,
+    shadow_m: float = 0.0,
+) -> BoolArray:
+    """The planner's traversable mask for flight: shadows of seen obstacles, inside the fence.
+
+    Paths and frontier goals must stay inside the fence: the fence clamps setpoints, so a
+    path outside it would be flown along the fence instead, next to whatever the planner
+    was keeping clear of. ``shadow_m`` > 0 applies ``with_shadows`` first. The robot's own
+    cell stays open so it can always leave.
+    """
+    trav = traversable_mask(with_shadows(states, spec, shadow_m), spec, planner_cfg, robot_cell)
+    if fence is not None:
+        trav &= fence
+        trav[robot_cell] = True
+    return trav
+
+
 def survey(
     grid: OccupancyGrid,
     pose: Pose,
@@ -109,13 +161,15 @@ def survey(
     planner_cfg: PlannerConfig,
     blacklist: FrontierBlacklist,
     now_s: float,
+    fence: BoolArray | None = None,
+    shadow_m: float = 0.0,
 ) -> Survey:
-    """Steps 1-3 of the module docstring."""
+    """Steps 1-3 of the module docstring (``fence`` and ``shadow_m``: see ``flight_mask``)."""
     t0 = time.perf_counter()
     states = grid.states()
     spec = grid.spec
     rc = clipped_cell(spec, pose.x, pose.y)
-    trav = traversable_mask(states, spec, planner_cfg, rc)
+    trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)
     reachable = _reachable(found, trav, rc, planner_cfg.allow_corner_cutting)
@@ -212,20 +266,23 @@ def expected_flight_s(length_m: float, speed_m_s: float) -> float:
 
 
 def warm_up(frontier_cfg: FrontierConfig, planner_cfg: PlannerConfig) -> None:
-    """Run every compiled kernel once on a tiny map, so the first decision in flight does not
-    pay numba's cache load (hundreds of ms: seconds of vehicle time in a fast SITL)."""
+    """Run every compiled kernel once on a tiny map.
+
+    The first decision in flight then does not pay numba's cache load (hundreds of ms, which
+    is seconds of vehicle time in a fast SITL).
+    """
     spec = GridSpec.centered(2.0, 0.1)
     grid = OccupancyGrid(spec)
     angles = np.linspace(-np.pi, np.pi, 16, endpoint=False)
     readings = np.where(np.arange(16) % 2 == 0, 0.6, np.inf)
     grid.integrate(RangeScan.from_readings(angles, readings, 1.0), Pose(0.0, 0.0, 1.0))
-    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, FrontierBlacklist(0.1, 1.0, 1), 0.0)
+    blacklist = FrontierBlacklist(0.1, 1.0, 1)
+    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0)
     free = np.argwhere(s.traversable)
     if len(free) > 1:
         goal = s.spec.center_of(int(free[-1][0]), int(free[-1][1]))
-        try:
+        with contextlib.suppress(NoPathFound):
             plan_path(s, goal, planner_cfg)
-        except NoPathFound:
-            pass
         path_is_clear(np.array([s.start_xy, goal]), s.spec, s.traversable)
-    distance_field(s.traversable, s.robot_cell, allow_corner_cutting=planner_cfg.allow_corner_cutting)
+    cut = planner_cfg.allow_corner_cutting
+    distance_field(s.traversable, s.robot_cell, allow_corner_cutting=cut)

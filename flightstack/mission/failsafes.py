@@ -10,7 +10,8 @@ Prio   Condition                              Outcome             Cause
 4      tracking stale (no accepted fix)       HOLD_REQUIRED       ``tracking``
 5      outside the geofence                   RETURN_REQUIRED     ``geofence``
 6      battery at the reserve the way home    RETURN_REQUIRED     ``battery_reserve``
-       needs (or the vehicle says "low")
+       needs (the vehicle's "low" flag only
+       while no state of charge is known)
 =====  =====================================  ==================  ==========================
 
 The first condition that holds wins, and the executive lets a failsafe outcome override the
@@ -172,10 +173,14 @@ class FailsafeMonitor:
         b = ctx.tel.battery
         if b is None:
             return None
-        if b.level is BatteryLevel.LOW:
-            return Verdict(Outcome.RETURN_REQUIRED, "battery_reserve", "battery low")
+        if b.remaining_frac is None or self.battery.rate_per_s() is None:
+            # Without a state of charge (or before its rate is known) the vehicle's own
+            # "low" flag is all there is; with one, the reserve the way home needs decides.
+            if b.level is BatteryLevel.LOW:
+                return Verdict(Outcome.RETURN_REQUIRED, "battery_reserve", "battery low")
+            return None
         needed = self.reserve_needed(ctx)
-        if needed is not None and b.remaining_frac is not None and b.remaining_frac <= needed:
+        if needed is not None and b.remaining_frac <= needed:
             return Verdict(
                 Outcome.RETURN_REQUIRED,
                 "battery_reserve",

@@ -17,10 +17,16 @@ cannot carry vcan), ``socketcan:can0``.
 using dronecan's ``PythonCAN`` driver, which has two snags with python-can 4.6: it calls
 ``flush_tx_buffer`` after every send (``VirtualBus`` raises NotImplementedError) and hands
 python-can its receive timeout in milliseconds where python-can expects seconds.
+
+Robustness: frames dronecan cannot decode are counted as ``bad_frames``; any other exception
+while serving one transfer (or publishing one message) is caught there, counted as
+``handler_error`` (``telemetry_error``) and logged; a poll spins the node a bounded number of
+times, so a handler that keeps failing cannot stall the loop.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 from dataclasses import dataclass
@@ -33,7 +39,7 @@ from dronecan.driver.common import AbstractDriver, CANFrame
 
 from flightstack.core.errors import ConfigError
 from sim_hil.autopilot import Autopilot, VehicleSnapshot
-from sim_hil.servers.common import FaultModel, count
+from sim_hil.servers.common import FaultModel, HandlerErrors, count
 
 INTERFACES = ("virtual", "serial", "slcan", "socketcan")
 PI_12 = math.pi / 12.0
@@ -49,6 +55,9 @@ DOWN_SENSOR_ID = 5
 DOWN_ORIENTATION = (0, -6, 0)
 _BUS_ERRORS = (can.CanError, OSError, ValueError)
 MAX_FRAMES_PER_POLL = 1024
+MAX_SPIN_ERRORS_PER_POLL = 64
+_DECODE_ERRORS = (dronecan.UAVCANException, ValueError, IndexError, KeyError, struct.error)
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -207,6 +216,7 @@ class CanRangeNode:
         self._last_reading_s: float | None = None
         self._next_measure_s = 0.0
         self._next_status_s = 0.0
+        self._errors = HandlerErrors(f"can {self.endpoint}", self.stats, logger)
         self._closed = False
 
     @property
@@ -235,20 +245,34 @@ class CanRangeNode:
             if self._faults is not None and self._faults.drop(self._rng):
                 count(self.stats, "fault_drop_tx")
                 return
-            for msg in self.measurements(snap):
-                self._broadcast(msg)
+            self._publish_measurements(snap)
+
+    def _publish_measurements(self, snap: VehicleSnapshot) -> None:
+        try:
+            msgs = self.measurements(snap)
+        except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+            self._errors.report("telemetry_error", "Measurement", e)
+            return
+        for msg in msgs:
+            self._broadcast(msg)
 
     def _serve_bus(self) -> None:
         """Handle what arrived (GetNodeInfo requests...), at most ``MAX_FRAMES_PER_POLL`` frames.
 
-        dronecan raises on a transfer of an unknown type and stops; count it and go on.
+        dronecan raises on a transfer of an unknown type and stops; count it and go on, at most
+        ``MAX_SPIN_ERRORS_PER_POLL`` times a poll.
         """
         self._driver.budget = MAX_FRAMES_PER_POLL
-        while self._driver.budget > 0:
+        for _ in range(MAX_SPIN_ERRORS_PER_POLL):
+            if self._driver.budget <= 0:
+                return
             try:
                 self._node.spin(0)
-            except (dronecan.UAVCANException, ValueError, IndexError, KeyError, struct.error):
+            except _DECODE_ERRORS:
                 count(self.stats, "bad_frames")
+                continue
+            except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+                self._errors.report("handler_error", "dronecan transfer", e)
                 continue
             return
 
@@ -257,6 +281,9 @@ class CanRangeNode:
             self._node.broadcast(msg)
         except (dronecan.UAVCANException, *_BUS_ERRORS):
             count(self.stats, "bus_errors")
+            return
+        except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+            self._errors.report("telemetry_error", type(msg).__name__, e)
             return
         count(self.stats, "tx_transfers")
 

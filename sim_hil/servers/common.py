@@ -3,12 +3,18 @@
 A server counts what it drops in a ``stats`` dict (``bad_crc``, ``unknown_id``, ...). Link
 faults are optional: a ``FaultModel`` (``sim_hil.faults.LinkFaults`` satisfies it) can drop a
 packet in either direction and delay outgoing packets on the vehicle clock.
+
+``HandlerErrors`` is what a server calls from the ``except Exception`` at its per-message
+boundary (one inbound message, one outgoing telemetry message): it counts the error in
+``stats`` and logs it, with the traceback for the first few, so one bad message never ends the
+simulator's loop.
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+import logging
 from collections.abc import Callable
 from typing import Protocol
 
@@ -30,6 +36,65 @@ class FaultModel(Protocol):
 def count(stats: dict[str, int], key: str, n: int = 1) -> None:
     """Add ``n`` to ``stats[key]``."""
     stats[key] = stats.get(key, 0) + n
+
+
+class HandlerErrors:
+    """Counts and logs the exceptions a server caught at a per-message boundary.
+
+    The first ``traceback_limit`` errors are logged with their traceback, later ones every
+    ``log_every``-th time without it (a client repeating a bad request must not flood the log).
+
+    Args:
+        server: Name of the server in log lines, e.g. ``mavlink udpin:127.0.0.1:14540``.
+        stats: The server's counters.
+        logger: Where to log.
+        traceback_limit: Errors logged with a traceback.
+        log_every: After that, log one error in this many.
+    """
+
+    def __init__(
+        self,
+        server: str,
+        stats: dict[str, int],
+        logger: logging.Logger,
+        traceback_limit: int = 5,
+        log_every: int = 1000,
+    ) -> None:
+        self.server = server
+        self._stats = stats
+        self._logger = logger
+        self._traceback_limit = traceback_limit
+        self._log_every = max(1, log_every)
+        self.total = 0
+
+    def report(self, key: str, what: str, exc: BaseException) -> None:
+        """Count ``exc`` under ``stats[key]`` and log it.
+
+        Args:
+            key: The counter, e.g. ``handler_error`` or ``telemetry_error``.
+            what: What was being handled, e.g. ``COMMAND_LONG:512``.
+            exc: The exception caught.
+        """
+        count(self._stats, key)
+        self.total += 1
+        if self.total <= self._traceback_limit:
+            self._logger.error(
+                "%s: %s while handling %s (counted in stats[%r])",
+                self.server,
+                type(exc).__name__,
+                what,
+                key,
+                exc_info=exc,
+            )
+        elif self.total % self._log_every == 0:
+            self._logger.error(
+                "%s: %d handler errors so far, latest %s while handling %s: %s",
+                self.server,
+                self.total,
+                type(exc).__name__,
+                what,
+                exc,
+            )
 
 
 class FaultyLink:

@@ -14,11 +14,14 @@ retransmits over UDP, so every request below is answered:
   ``crtp_commander``.
 
 Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
-counted in ``stats`` and dropped; ``poll`` never blocks.
+counted in ``stats`` and dropped; ``poll`` never blocks. Any other exception raised while
+handling one datagram (or building one log-data packet) is caught there, counted as
+``handler_error`` (``telemetry_error``) and logged; the loop goes on.
 """
 
 from __future__ import annotations
 
+import logging
 import socket
 import struct
 from collections import Counter
@@ -26,7 +29,7 @@ from collections import Counter
 import numpy as np
 
 from sim_hil.autopilot import Autopilot, VehicleSnapshot
-from sim_hil.servers.common import FaultModel, FaultyLink, count
+from sim_hil.servers.common import FaultModel, FaultyLink, HandlerErrors, count
 from sim_hil.servers.crtp_commander import BadSetpointError, CrtpCommander
 from sim_hil.servers.crtp_log import CrtpLog
 from sim_hil.servers.crtp_params import CrtpParams
@@ -40,6 +43,7 @@ MAX_READS_PER_POLL = 512
 P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC = 0, 2, 3, 4, 5, 6
 P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
 NULL_HEADER = 0xFF
+logger = logging.getLogger(__name__)
 # (port, channel) pairs whose first payload byte is a command (for the ``received`` tally).
 _COMMAND_CHANNELS = frozenset(
     {
@@ -95,6 +99,7 @@ class CrtpServer:
         self._log = CrtpLog()
         self._params = CrtpParams(autopilot.params, self.stats)
         self._commander = CrtpCommander(autopilot, self.stats)
+        self._errors = HandlerErrors(f"crtp {self.endpoint}", self.stats, logger)
         self._closed = False
 
     @property
@@ -139,9 +144,11 @@ class CrtpServer:
             self._handle_datagram(data, (str(addr[0]), int(addr[1])), snap, now_s)
         self._commander.check_watchdog(now_s)
         if self._log.any_due(now_s):  # the snapshot only when log data goes out
-            snap = self._ap.snapshot()
-            for payload in self._log.due_data(snap, self._log_context()):
-                self._reply(P_LOG, 2, payload)
+            try:
+                for payload in self._log.due_data(self._ap.snapshot(), self._log_context()):
+                    self._reply(P_LOG, 2, payload)
+            except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+                self._errors.report("telemetry_error", "log data", e)
 
     def _log_context(self) -> LogContext:
         store = self._ap.params
@@ -175,6 +182,8 @@ class CrtpServer:
             self._dispatch(port, channel, payload, snap, now_s)
         except (BadSetpointError, struct.error, IndexError):
             count(self.stats, "bad_packet")
+        except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+            self._errors.report("handler_error", key, e)
 
     def _dispatch(
         self, port: int, channel: int, payload: bytes, snap: VehicleSnapshot, now_s: float

@@ -1,7 +1,10 @@
 """The Crazyflie log and param tables of contents (TOCs) the emulated firmware offers.
 
 Log variables are computed from a ``VehicleSnapshot`` with the firmware's names, types and
-units: ``stateEstimate.*`` (m, m/s, degrees; pitch positive nose-down as in the firmware),
+units: ``stateEstimate.*`` and ``stabilizer.*`` (m, m/s, degrees; pitch positive *nose-up*,
+the sign the firmware's estimators externalize: ``kalman_core.c`` negates the right-handed
+pitch, so it is minus our ENU/FLU pitch, which is positive nose-down; roll and yaw are not
+negated; ``gyro.*`` is the raw body rate, not negated),
 ``range.*`` (uint16 mm, 32767 when nothing is in range, as the Multi-ranger deck reports it),
 ``pm.*``, ``supervisor.info`` (the supervisor bitfield). The param TOC is the autopilot's
 ``ParamStore`` (``group.name`` entries). Each TOC carries a CRC32 of its contents, so cflib's TOC
@@ -144,6 +147,11 @@ def _deg(value: float) -> float:
     return math.degrees(value)
 
 
+def _firmware_pitch_deg(s: VehicleSnapshot, c: LogContext) -> float:
+    """Pitch as the Crazyflie firmware logs it: degrees, positive nose-up (minus FLU pitch)."""
+    return -math.degrees(s.pose.pitch)
+
+
 F = LOG_FLOAT
 LOG_VARIABLES: tuple[LogVar, ...] = (
     LogVar("stateEstimate", "x", F, lambda s, c: s.pose.x),
@@ -153,10 +161,10 @@ LOG_VARIABLES: tuple[LogVar, ...] = (
     LogVar("stateEstimate", "vy", F, lambda s, c: s.twist.vy),
     LogVar("stateEstimate", "vz", F, lambda s, c: s.twist.vz),
     LogVar("stateEstimate", "roll", F, lambda s, c: _deg(s.pose.roll)),
-    LogVar("stateEstimate", "pitch", F, lambda s, c: _deg(s.pose.pitch)),
+    LogVar("stateEstimate", "pitch", F, _firmware_pitch_deg),
     LogVar("stateEstimate", "yaw", F, lambda s, c: _deg(s.pose.yaw)),
     LogVar("stabilizer", "roll", F, lambda s, c: _deg(s.pose.roll)),
-    LogVar("stabilizer", "pitch", F, lambda s, c: _deg(s.pose.pitch)),
+    LogVar("stabilizer", "pitch", F, _firmware_pitch_deg),
     LogVar("stabilizer", "yaw", F, lambda s, c: _deg(s.pose.yaw)),
     LogVar("gyro", "x", F, lambda s, c: _deg(s.angular_rate_rad_s[0])),
     LogVar("gyro", "y", F, lambda s, c: _deg(s.angular_rate_rad_s[1])),

@@ -4,6 +4,12 @@ Each handler returns a MAV_RESULT plus any messages to send after the COMMAND_AC
 REQUEST_MESSAGE and friends). Refusals by the autopilot return MAV_RESULT_FAILED and hand the
 reason back, so the server can make sure a STATUSTEXT carries it. Unknown commands are
 MAV_RESULT_UNSUPPORTED; known commands with invalid parameters are MAV_RESULT_DENIED.
+
+REQUEST_MESSAGE (512) answers AUTOPILOT_VERSION and every message the telemetry module can
+build (HOME_POSITION, ATTITUDE, ...); an id we cannot produce is DENIED. PROTOCOL_VERSION
+(id 300) is answered with MAVLink version 200 only when the dialect in use defines it (recent
+pymavlink ``ardupilotmega`` and ``common`` do not), else REQUEST_MESSAGE(300) and
+REQUEST_PROTOCOL_VERSION (519) are UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -23,6 +29,10 @@ from sim_hil.servers import mavlink_telemetry as tm
 M = mavlink2
 FORCE_DISARM_MAGIC = 21196
 DEFAULT_TAKEOFF_HEIGHT_M = 1.0
+# PROTOCOL_VERSION's id (MAVLink's ``common.xml`` / ``standard.xml``); many pymavlink builds of
+# the ardupilotmega dialect leave the message out, so its constant is not looked up there.
+MSG_ID_PROTOCOL_VERSION = 300
+MAVLINK_VERSION = 200  # MAVLink 2, as PROTOCOL_VERSION spells it (100 = MAVLink 1)
 
 # flight_sw_version: major.minor.patch + FIRMWARE_VERSION_TYPE_OFFICIAL (255).
 _SW_VERSION = {AutopilotKind.PX4: (1, 14, 0), AutopilotKind.ARDUCOPTER: (4, 5, 7)}
@@ -205,7 +215,7 @@ class MavlinkCommands:
             return CommandOutcome(M.MAV_RESULT_DENIED)
         if int(msg_id) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._capabilities(cmd, snap)
-        if int(msg_id) == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+        if int(msg_id) == MSG_ID_PROTOCOL_VERSION:
             return self._protocol_version(cmd, snap)
         found = tm.builder_for_id(int(msg_id))
         if found is None:
@@ -218,7 +228,11 @@ class MavlinkCommands:
         )
 
     def _protocol_version(self, cmd: CommandIn, snap: VehicleSnapshot) -> CommandOutcome:
-        msg = self._mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
+        encode = getattr(self._mav, "protocol_version_encode", None)
+        if encode is None:
+            return CommandOutcome(M.MAV_RESULT_UNSUPPORTED, "")
+        # version, min_version, max_version, spec_version_hash, library_version_hash
+        msg = encode(MAVLINK_VERSION, 100, MAVLINK_VERSION, [0] * 8, [0] * 8)
         return CommandOutcome(M.MAV_RESULT_ACCEPTED, "", [msg])
 
     def _home(self, cmd: CommandIn, snap: VehicleSnapshot) -> CommandOutcome:

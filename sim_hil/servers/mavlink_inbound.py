@@ -123,7 +123,12 @@ class MavlinkInbound:
         )
 
     def _run_command(self, msg: Any, cmd: CommandIn, snap: VehicleSnapshot) -> None:
-        outcome = self._cmds.handle(cmd, snap)
+        try:
+            outcome = self._cmds.handle(cmd, snap)
+        except Exception:
+            # The sender still gets its ACK; the server's per-message boundary logs the error.
+            self._ack(msg, cmd.command, M.MAV_RESULT_FAILED, "")
+            raise
         if outcome.result == M.MAV_RESULT_UNSUPPORTED:
             count(self._stats, "unsupported_command")
         reason = outcome.reason if outcome.result != M.MAV_RESULT_ACCEPTED else ""

@@ -13,11 +13,17 @@ autopilot queues it; replies to commands, parameters, missions, TIMESYNC and FTP
 
 Robustness: random bytes, truncated frames (a UDP datagram that ends inside a packet), bad CRCs
 or signatures, unknown message ids and invalid values are counted in ``stats`` and dropped;
-``poll`` never blocks and reads a bounded amount per call.
+``poll`` never blocks and reads a bounded amount per call. Any other exception raised while
+handling one inbound message (or building one telemetry message) is caught at that message,
+counted as ``handler_error`` (``telemetry_error``) and logged; the loop goes on.
+
+STATUSTEXT: each endpoint reads the autopilot's text ring with its own cursor
+(``Autopilot.statustext_since``), so with several endpoints every one sends every text.
 """
 
 from __future__ import annotations
 
+import logging
 import struct
 import time
 from collections import Counter
@@ -29,7 +35,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from flightstack.core.errors import ConfigError
 from sim_hil.autopilot import Autopilot, AutopilotKind, VehicleSnapshot
 from sim_hil.servers import mavlink_telemetry as tm
-from sim_hil.servers.common import FaultModel, FaultyLink, count
+from sim_hil.servers.common import FaultModel, FaultyLink, HandlerErrors, count
 from sim_hil.servers.mavlink_commands import MavlinkCommands
 from sim_hil.servers.mavlink_config import MavlinkServerConfig
 from sim_hil.servers.mavlink_inbound import MavlinkInbound
@@ -39,7 +45,9 @@ from sim_hil.servers.mavlink_transport import MavlinkTransport, Peer
 STATUSTEXT_CHUNK = 50
 # MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_S = 1_420_070_400
-_HANDLER_ERRORS = (ValueError, TypeError, ArithmeticError, KeyError, IndexError, struct.error)
+# What pymavlink's parser raises on garbage it does not catch itself.
+_PARSE_ERRORS = (mavlink2.MAVError, struct.error, ValueError, IndexError)
+logger = logging.getLogger(__name__)
 
 
 class _Writer:
@@ -123,6 +131,8 @@ class MavlinkServer:
             self.stats,
         )
         self._statustext_id = 0
+        self._statustext_cursor = 0
+        self._errors = HandlerErrors(f"mavlink {self.endpoint}", self.stats, logger)
         self._closed = False
 
     @property
@@ -159,17 +169,37 @@ class MavlinkServer:
                     continue
                 for msg in self._parse(data, peer, is_stream):
                     self._dispatch(msg, peer, snap)
-        self._flush_statustext("")
-        for msg in self._params.pending_batch(self._mav, self._cfg.params_per_poll):
-            self._send(msg)
+        self._outgoing("STATUSTEXT", None)
+        self._outgoing("PARAM_VALUE", None)
         due = self._sched.due(now_s)
         if due:
             # The snapshot is built only when something is sent: polls come every tick.
             snap = self._ap.snapshot()
             for name in due:
-                for msg in tm.BUILDERS[name](self._mav, snap, self._ctx):
-                    self._send(msg)
+                self._outgoing(name, snap)
         self.stats["socket_errors"] = self._transport.errors
+
+    def _outgoing(self, name: str, snap: VehicleSnapshot | None) -> None:
+        """Send queued texts, a parameter batch or one due stream; never raises.
+
+        Args:
+            name: ``STATUSTEXT``, ``PARAM_VALUE`` (with ``snap`` None) or a stream's name.
+            snap: The snapshot a stream is built from.
+
+        An exception is counted as ``telemetry_error`` and logged.
+        """
+        try:
+            if name == "STATUSTEXT":
+                self._flush_statustext("")
+                return
+            if snap is None:
+                msgs = self._params.pending_batch(self._mav, self._cfg.params_per_poll)
+            else:
+                msgs = tm.BUILDERS[name](self._mav, snap, self._ctx)
+            for msg in msgs:
+                self._send(msg)
+        except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+            self._errors.report("telemetry_error", name, e)
 
     def _parse(self, data: bytes, peer: Peer, is_stream: bool) -> list[Any]:
         parser = self._stream_parsers.get(peer) if is_stream else self._udp_parser
@@ -177,8 +207,12 @@ class MavlinkServer:
             parser = self._stream_parsers[peer] = self._new_parser()
         try:
             msgs = parser.parse_buffer(data) or []
-        except (mavlink2.MAVError, struct.error, ValueError, IndexError):
+        except _PARSE_ERRORS:
             count(self.stats, "malformed")
+            msgs = []
+            parser = self._reset_parser(peer, is_stream)
+        except Exception as e:  # noqa: BLE001 - a parser bug must not end the loop
+            self._errors.report("handler_error", "parse", e)
             msgs = []
             parser = self._reset_parser(peer, is_stream)
         if not is_stream and parser.buf_len() > 0:
@@ -213,12 +247,13 @@ class MavlinkServer:
         mtype = msg.get_type()
         self.received[mtype] += 1
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            self.received[f"{mtype}:{msg.command}"] += 1
+            mtype = f"{mtype}:{msg.command}"
+            self.received[mtype] += 1
         count(self.stats, "rx_messages")
         try:
             self._inbound.handle(msg, snap)
-        except _HANDLER_ERRORS:
-            count(self.stats, "handler_error")
+        except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
+            self._errors.report("handler_error", mtype, e)
 
     def _send(self, msg: Any) -> None:
         self._mav.send(msg)
@@ -226,7 +261,7 @@ class MavlinkServer:
 
     def _flush_statustext(self, reason: str) -> None:
         """Send what the autopilot queued; make sure ``reason`` (a refusal) is among it."""
-        texts = self._ap.statustext_drain()
+        self._statustext_cursor, texts = self._ap.statustext_since(self._statustext_cursor)
         if reason and all(reason != text for _, text in texts):
             texts.append((mavlink2.MAV_SEVERITY_CRITICAL, reason))
         for severity, text in texts:

@@ -85,6 +85,8 @@ def test_summary_ratios_and_markdown() -> None:
     assert no_base["low"]["random"]["ratio_to_nearest"] is None
     md = summary_markdown(s, {}, profile="paper")
     assert "128.33 ± 11.32" in md  # the paper's Nearest, low density
+    with_ref = summary_markdown(summarise([*rows, _row("ig_ref", 0, 200.0)]), {}, profile="paper")
+    assert "211.58 ± 25.47" in with_ref  # the reference-code variant sits beside IG's row
     assert "Random" in md
     assert "paper" not in summary_markdown(s, {}, profile="default").split("\n")[4]
 
@@ -100,7 +102,7 @@ def test_two_episode_evaluation_writes_every_file(tmp_path: Path) -> None:
     lines: list[str] = []
     argv = [
         "--methods",
-        "nearest,random,tare",
+        "nearest,random,tare,omniscient,ig_ref",
         "--profile",
         "paper",
         "--densities",
@@ -126,12 +128,12 @@ def test_two_episode_evaluation_writes_every_file(tmp_path: Path) -> None:
         reader = csv.DictReader(fh)
         assert tuple(reader.fieldnames or ()) == CSV_COLUMNS
         records = list(reader)
-    assert len(records) == 6
+    assert len(records) == 10
     for k in ("0", "1"):
         assert len({r["seed"] for r in records if r["episode"] == k}) == 1  # paired
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"low"}
-    assert set(summary["low"]) == {"nearest", "random", "tare"}
+    assert set(summary["low"]) == {"nearest", "random", "tare", "omniscient", "ig_ref"}
     for entry in summary["low"].values():
         assert set(entry) == {"mean", "std", "n", "ci95", "ratio_to_nearest", "p_vs_nearest"}
         assert entry["n"] == 2
@@ -139,7 +141,7 @@ def test_two_episode_evaluation_writes_every_file(tmp_path: Path) -> None:
         assert entry["ci95"][0] <= entry["mean"] <= entry["ci95"][1]
         assert math.isfinite(entry["ratio_to_nearest"])
     traj = json.loads((out / "trajectories.json").read_text())
-    assert set(traj["low"]["paths"]) == {"nearest", "random", "tare"}
+    assert set(traj["low"]["paths"]) == {"nearest", "random", "tare", "omniscient", "ig_ref"}
 
 
 def test_process_pool_gives_the_same_episodes_as_in_process() -> None:

@@ -136,7 +136,7 @@ def test_parity_check_detects_a_broken_graph(exported, tmp_path):
         random_batches(policy, 4, np.random.default_rng(3)),
     )
     assert not report.passed
-    assert report.max_abs_logit_delta > 1e-4
+    assert max(report.max_abs_logit_delta, report.max_abs_value_delta) > 1e-4
 
 
 def test_cli_exit_status(exported, tmp_path):

@@ -5,20 +5,23 @@ from __future__ import annotations
 import logging
 import math
 
+import numpy as np
+
 from flightstack.control import Target
 from flightstack.core.errors import NoPathFound
 from flightstack.core.frames import wrap_angle
 from flightstack.core.types import Frontier
+from flightstack.mapping import CellState
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
 from flightstack.mission.decision import (
     FlightPath,
     Survey,
+    clipped_cell,
     expected_flight_s,
     plan_home,
     plan_path,
-    survey,
 )
 from flightstack.mission.events import DecisionRecord
 from flightstack.mission.selection import Choice
@@ -40,19 +43,27 @@ class SpinScanBehavior(BaseBehavior):
     def __init__(self) -> None:
         self._start_s = 0.0
         self._yaw0 = 0.0
+        self._skip = False
 
     def timeout_s(self, ctx: MissionContext) -> float:
         """``spin.timeout_s``."""
         return ctx.config.spin.timeout_s
 
     def on_enter(self, ctx: MissionContext) -> None:
-        """Hold here; remember the starting heading."""
+        """Hold here; remember the starting heading; decide whether the turn is worth it."""
         self._yaw0 = ctx.capture_hold()[3]
         self._start_s = ctx.now_s
+        spin = ctx.config.spin
+        self._skip = spin.skip_if_known_frac < 1.0 and (
+            known_around(ctx, ctx.config.sensor_range_m) >= spin.skip_if_known_frac
+        )
 
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED once the heading is within the threshold of the goal."""
         spin = ctx.config.spin
+        if self._skip:
+            ctx.hover()
+            return Outcome.SUCCEEDED
         goal = self._yaw0 + spin.angle_rad
         if abs(wrap_angle(ctx.pose.yaw - goal)) <= spin.stop_threshold_rad:
             ctx.capture_hold(yaw=wrap_angle(goal))
@@ -64,6 +75,21 @@ class SpinScanBehavior(BaseBehavior):
         rate = spin.yaw_rate_rad_s if ramping else 0.0
         ctx.track(Target(x, y, z, wrap_angle(self._yaw0 + turned), yaw_rate=rate))
         return None
+
+
+def known_around(ctx: MissionContext, radius_m: float) -> float:
+    """Fraction of the map cells within ``radius_m`` of the vehicle that are known."""
+    spec = ctx.spec
+    pose = ctx.pose
+    r = max(1, int(radius_m / spec.resolution_m))
+    row, col = clipped_cell(spec, pose.x, pose.y)
+    r0, r1 = max(0, row - r), min(spec.rows, row + r + 1)
+    c0, c1 = max(0, col - r), min(spec.cols, col + r + 1)
+    rr, cc = np.ogrid[r0:r1, c0:c1]
+    disc = (rr - row) ** 2 + (cc - col) ** 2 <= r * r
+    window = ctx.grid.states()[r0:r1, c0:c1]
+    total = int(disc.sum())
+    return float(np.count_nonzero((window != CellState.UNKNOWN) & disc)) / total if total else 1.0
 
 
 class SelectBehavior(BaseBehavior):
@@ -101,8 +127,7 @@ class SelectBehavior(BaseBehavior):
 
 
 def _survey(ctx: MissionContext) -> Survey:
-    cfg = ctx.config
-    return survey(ctx.grid, ctx.pose, cfg.frontier, cfg.planner, ctx.blacklist, ctx.now_s)
+    return ctx.survey()
 
 
 class PlanBehavior(BaseBehavior):

@@ -26,9 +26,8 @@ from flightstack.core.errors import NoPathFound
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
-from flightstack.mission.decision import clipped_cell, path_is_clear, plan_home, survey
+from flightstack.mission.decision import clipped_cell, flight_mask, path_is_clear, plan_home
 from flightstack.mission.states import Outcome
-from flightstack.planning import traversable_mask
 
 _MOTION_COS = 0.3
 _FACE_MIN_M = 0.2
@@ -118,7 +117,10 @@ class PathTracker:
         states = ctx.grid.states()
         pose = ctx.pose
         start = clipped_cell(ctx.spec, pose.x, pose.y)
-        trav = traversable_mask(states, ctx.spec, ctx.config.planner, start)
+        cfg = ctx.config
+        trav = flight_mask(
+            states, ctx.spec, cfg.planner, start, ctx.fence_mask, cfg.obstacle_shadow_m
+        )
         clear, segment = path_is_clear(follower.remaining_waypoints(), ctx.spec, trav)
         if not clear:
             self.detail = f"the map now blocks the path (segment {segment})"
@@ -188,7 +190,7 @@ class ReturnHomeBehavior(BaseBehavior):
             self._failed = "home unknown"
             return
         cfg = ctx.config
-        s = survey(ctx.grid, ctx.pose, cfg.frontier, cfg.planner, ctx.blacklist, ctx.now_s)
+        s = ctx.survey()
         try:
             path = plan_home(s, home.xy, cfg.planner)
         except NoPathFound as e:

@@ -66,6 +66,18 @@ def test_projection_does_not_jump_to_a_later_segment_that_passes_close() -> None
     assert cmd.remaining_m > 7.0
 
 
+def test_drifting_backwards_keeps_the_projection_on_its_segment() -> None:
+    # Regression: a vehicle a hair behind its last projection made the follower jump to the
+    # next segment's start (1 m ahead), so the PID pulled it off the path.
+    path = np.array([[0.0, 0.0], [0.0, 1.1], [-0.4, 1.4], [-1.0, 1.4]])
+    follower = PathFollower(path)
+    first = follower.update(0.01, 0.004)
+    again = follower.update(0.01, -0.004)
+    assert again.segment == 0
+    assert again.reference_xy[1] == pytest.approx(first.reference_xy[1], abs=1e-9)
+    assert again.remaining_m == pytest.approx(first.remaining_m, abs=1e-9)
+
+
 def test_single_waypoint_is_a_go_to_and_carrot_is_never_past_the_end() -> None:
     follower = PathFollower([[1.0, 1.0]])
     cmd = follower.update(0.0, 0.0)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.cover import SetSystem
 from flightstack.exploration.omniscient import (
     OmniscientConfig,
     OmniscientSelector,
@@ -137,6 +138,21 @@ def test_open_tour_is_a_permutation_no_worse_than_nearest_neighbour(seed: int, n
     assert order[0] == 0
     assert sorted(order.tolist()) == list(range(n))
     assert tour_cost(cost, order) <= tour_cost(cost, solve_open_tour(cost, max_rounds=0)) + 1e-9
+
+
+def test_greedy_cover_takes_the_biggest_gain_until_enough_is_covered() -> None:
+    sets = [[0, 1, 2, 3], [3, 4], [4, 5], [5]]
+    indptr = np.cumsum([0] + [len(x) for x in sets])
+    system = SetSystem(indptr, np.concatenate(sets).astype(np.int64), 6)
+    cover = system.cover(need=6)
+    assert cover.chosen.tolist() == [0, 2]
+    assert cover.step.tolist() == [0, 0, 0, 0, 1, 1]
+    assert cover.covered == 6
+    pre = np.array([True, True, True, False, False, False])
+    assert system.cover(need=6, covered0=pre).chosen.tolist()[0] == 1  # ties: lowest index
+    second = system.cover(need=6, rcl_size=2, draws=np.full(4, 0.99))
+    assert second.chosen.tolist()[0] == 1  # the runner-up of the restricted list
+    assert system.cover(need=6, min_gain=3).chosen.tolist() == [0]
 
 
 # ----------------------------------------------------------------------------- selectors
