@@ -373,9 +373,13 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
-    cfg = parse_args(argv)
     start = time.perf_counter()
-    summary = train(cfg)
+    try:
+        cfg = parse_args(argv)
+        summary = train(cfg)
+    except ConfigError as e:
+        say(f"training.train: {e}")
+        return 2
     say(
         f"{int(summary['steps'])} steps in {summary['wall_s']:.1f} s: "
         f"{summary['steps_per_s']:.2f} env steps/s including PPO updates "

@@ -25,6 +25,8 @@ from flightstack.core.errors import ConfigError, InvalidInput
 
 FloatArray = npt.NDArray[np.float64]
 
+_MIN_SEGMENT_M = 1e-9
+
 
 @dataclass(frozen=True, slots=True)
 class FollowerConfig:
@@ -129,7 +131,8 @@ class PathFollower:
         s = min(max(s, 0.0), float(self._cum[-1]))
         i = int(np.searchsorted(self._cum, s, side="right")) - 1
         i = min(max(i, 0), self._seg_len.size - 1)
-        frac = 0.0 if self._seg_len[i] == 0.0 else (s - self._cum[i]) / self._seg_len[i]
+        seg = self._seg_len[i]
+        frac = 0.0 if seg < _MIN_SEGMENT_M else (s - self._cum[i]) / seg
         point: FloatArray = self._pts[i] + frac * (self._pts[i + 1] - self._pts[i])
         return point
 
@@ -142,6 +145,8 @@ class PathFollower:
         best = (self._segment, self._s, math.inf)
         for i in range(self._segment, self._seg_len.size):
             a, length = self._pts[i], self._seg_len[i]
+            if length < _MIN_SEGMENT_M:
+                length = 0.0
             t_min = 0.0 if length == 0.0 else max(0.0, (self._s - self._cum[i]) / length)
             if length == 0.0 or t_min >= 1.0:
                 t = min(t_min, 1.0)

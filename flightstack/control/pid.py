@@ -10,12 +10,18 @@ with the three guards a flight loop needs:
   and skipped on the first update so a step does not kick;
 * an output clamp ``output_limit``.
 
-``PositionController`` runs one PID per axis (x, y share gains) and one on yaw, adds the path
-follower's feed-forward velocity and clamps the horizontal speed as a vector (so a limit never
-bends the direction of flight). Its output is a ``VELOCITY`` setpoint: the vehicle's own
-controller tracks (vx, vy, yaw_rate) and holds the height ``z``. The reference gains
-(reference_spec.md 9.3: position kp 1.0, ki 0.01, kd 0, anti-windup 0.5; yaw kp 1.0, kd 0.001)
-are the defaults.
+``PositionController`` has two outputs (``PositionControllerConfig.output``):
+
+* ``velocity``: one PID per axis (x, y share gains) and one on yaw, plus the path follower's
+  feed-forward velocity, the horizontal speed clamped as a vector (so a limit never bends the
+  direction of flight); the vehicle tracks (vx, vy, yaw_rate) and holds the height ``z``.
+  The reference gains (reference_spec.md 9.3: position kp 1.0, ki 0.01, kd 0, anti-windup
+  0.5; yaw kp 1.0, kd 0.001) are the defaults.
+* ``position`` (default): the target itself as a ``POSITION`` setpoint (with a fraction
+  ``velocity_ff_gain`` of the feed-forward), for the vehicle's own position loop. It is the
+  stall-safe choice: if the flight computer stops sending (a long decision, an overloaded
+  host), a velocity setpoint keeps the vehicle moving, a position setpoint on the planned
+  path makes it stop there.
 """
 
 from __future__ import annotations
@@ -127,6 +133,9 @@ class PositionControllerConfig:
         max_speed_xy_m_s: Horizontal speed limit (vector norm), m/s.
         max_speed_z_m_s: Vertical speed limit, m/s.
         max_yaw_rate_rad_s: Yaw-rate limit, rad/s.
+        output: ``position`` or ``velocity`` setpoints (module docstring).
+        velocity_ff_gain: Fraction of the feed-forward velocity sent with position setpoints
+            (0: a stalled stream leaves the vehicle at the last target, not past it).
     """
 
     xy: PidGains = field(default_factory=lambda: PidGains(1.0, 0.01, 0.0, 0.5, 1.0))
@@ -135,9 +144,15 @@ class PositionControllerConfig:
     max_speed_xy_m_s: float = 1.0
     max_speed_z_m_s: float = 0.5
     max_yaw_rate_rad_s: float = 1.0
+    output: str = "position"
+    velocity_ff_gain: float = 0.0
 
     def __post_init__(self) -> None:
-        """Limits must be finite and > 0."""
+        """Limits must be finite and > 0; the output a known kind."""
+        if self.output not in ("position", "velocity"):
+            raise ConfigError(f"PositionControllerConfig.output must be position or velocity: {self.output!r}")
+        if not 0.0 <= self.velocity_ff_gain <= 1.0:
+            raise ConfigError("PositionControllerConfig.velocity_ff_gain must lie in [0, 1]")
         for name in ("max_speed_xy_m_s", "max_speed_z_m_s", "max_yaw_rate_rad_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -198,6 +213,8 @@ class PositionController:
             target heading, vz the height loop's output, for vehicles that take them.
         """
         cfg = self.config
+        if cfg.output == "position":
+            return self._position(target, now_s)
         vx = target.vx + self._x.update(target.x - pose.x, dt_s)
         vy = target.vy + self._y.update(target.y - pose.y, dt_s)
         speed = math.hypot(vx, vy)
@@ -218,5 +235,18 @@ class PositionController:
             vz=vz,
             yaw_rate=yaw_rate,
             kind=SetpointKind.VELOCITY,
+            timestamp_s=now_s,
+        )
+
+    def _position(self, target: Target, now_s: float) -> Setpoint:
+        gain = self.config.velocity_ff_gain
+        return Setpoint(
+            x=target.x,
+            y=target.y,
+            z=target.z,
+            yaw=wrap_angle(target.yaw),
+            vx=gain * target.vx,
+            vy=gain * target.vy,
+            kind=SetpointKind.POSITION,
             timestamp_s=now_s,
         )

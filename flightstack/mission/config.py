@@ -249,6 +249,7 @@ class MissionConfig:
         selection: Goal selection.
         cruise_height_m: Take-off and flight height, m.
         flight_yaw: ``path`` (face the look-ahead point) or ``keep`` (hold the heading).
+        flight_yaw_rate_rad_s: Slew rate of the heading target in flight, rad/s.
         obstacle_shadow_m: Unknown cells this close to a seen obstacle count as occupied for
             flight paths (the unseen side of a pole), m; 0 disables.
         tick_rate_hz: Executive rate on the vehicle clock, Hz.
@@ -278,6 +279,7 @@ class MissionConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     cruise_height_m: float = 1.0
     flight_yaw: str = "path"
+    flight_yaw_rate_rad_s: float = 0.6
     obstacle_shadow_m: float = 0.5
     tick_rate_hz: float = 20.0
     height_tolerance_m: float = 0.15

@@ -149,9 +149,25 @@ def flight_mask(
     """
     trav = traversable_mask(with_shadows(states, spec, shadow_m), spec, planner_cfg, robot_cell)
     if fence is not None:
-        trav &= fence
+        trav &= _fence_with_way_in(fence, robot_cell)
         trav[robot_cell] = True
     return trav
+
+
+def _fence_with_way_in(fence: BoolArray, cell: tuple[int, int]) -> BoolArray:
+    """The (box-shaped) fence mask, plus the straight way in from ``cell`` when it is outside."""
+    if fence[cell]:
+        return fence
+    rows = np.flatnonzero(fence.any(axis=1))
+    cols = np.flatnonzero(fence.any(axis=0))
+    if rows.size == 0 or cols.size == 0:
+        return fence
+    r, c = cell
+    rr = min(max(r, int(rows[0])), int(rows[-1]))
+    cc = min(max(c, int(cols[0])), int(cols[-1]))
+    out = fence.copy()
+    out[min(r, rr) : max(r, rr) + 1, min(c, cc) : max(c, cc) + 1] = True
+    return out
 
 
 def survey(

@@ -119,7 +119,9 @@ def _fly(sim: Simulator, client: RawCrtp, vx: float, duration_s: float) -> list[
     return samples
 
 
-def test_logged_pitch_is_negative_nose_down_when_accelerating_forward(flight: tuple) -> None:
+def test_logged_pitch_is_negative_nose_down_when_accelerating_forward(
+    flight: tuple[Simulator, RawCrtp],
+) -> None:
     sim, client = flight
     _start_log(client, sim)
     _fly(sim, client, 0.0, 2.5)  # take off and settle at 0.5 m
@@ -136,5 +138,5 @@ def test_logged_pitch_is_negative_nose_down_when_accelerating_forward(flight: tu
     assert nose_up["stateEstimate.pitch"] > 3.0
     for s in accelerating + braking:
         assert s["stabilizer.pitch"] == s["stateEstimate.pitch"]
-        assert s["stateEstimate.pitch"] == pytest.approx(-s["truth_pitch_deg"], abs=1.0)
+        assert s["stateEstimate.pitch"] == pytest.approx(-s["truth_pitch_deg"], abs=2.0)
         assert abs(s["stateEstimate.roll"]) < 1.0

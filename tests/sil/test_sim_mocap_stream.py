@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import socket
 import struct
+import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
-from firmware_bridge.mocap.sim_source import decode_datagram
+from firmware_bridge.mocap.sim_source import SimMocapSource, decode_datagram
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import Pose
 from sim_hil.servers.mocap_stream import MocapStream, encode_frame
@@ -109,10 +110,11 @@ def test_the_client_decoder_reads_the_same_pose(listener: socket.socket) -> None
                                                                    -1.25)  # fmt: skip
 
 
-@pytest.mark.parametrize(
-    "url", ["udp://127.0.0.1", "tcp://127.0.0.1:5000", "udp://:5000", "udp://127.0.0.1:0",
+BAD_URLS = ["udp://127.0.0.1", "tcp://127.0.0.1:5000", "udp://:5000", "udp://127.0.0.1:0",
             "127.0.0.1:5000", "udp://127.0.0.1:99999"]  # fmt: skip
-)
+
+
+@pytest.mark.parametrize("url", BAD_URLS)
 def test_bad_urls_are_config_errors(url: str) -> None:
     with pytest.raises(ConfigError):
         MocapStream(url)
@@ -126,3 +128,24 @@ def test_a_closed_stream_sends_nothing(listener: socket.socket) -> None:
     stream.poll(1.0)
     assert stream.sent == 0
     assert not _drain(listener)
+
+
+def test_the_flight_stack_source_receives_the_stream() -> None:
+    source = SimMocapSource("udp://127.0.0.1:0")
+    try:
+        world = World(20.0, np.zeros((0, 2)), 0.1, START, "default", "low")
+        sim = Simulator(world, SimConfig(internal_mocap=False), np.random.default_rng(9))
+        stream = MocapStream(f"udp://127.0.0.1:{source.address[1]}")
+        sim.add_server(stream)
+        sim.add_mocap_listener(stream.publish)
+        sim.step(0.5)
+        deadline = time.monotonic() + 2.0
+        while source.latest() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        pose = source.latest()
+        assert pose is not None
+        assert (pose.x, pose.y, pose.yaw) == pytest.approx((START.x, START.y, START.yaw), abs=0.01)
+        assert source.dropped == 0
+        sim.close()
+    finally:
+        source.close()

@@ -193,11 +193,13 @@ def test_signing_key_file_signs_every_endpoint_and_ignores_a_wrong_key(
     good, bad = _gcs(endpoint, KEY), _gcs(endpoint, bytes(32))
     try:
         hb = _wait(good, lambda m: m.get_type() == "HEARTBEAT")
-        assert hb is not None and hb.get_signed()
-        good.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
-                                   M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)  # fmt: skip
+        assert hb is not None
+        assert hb.get_signed()
+        version_id = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        good.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, version_id, 0, 0, 0, 0, 0, 0)
         ack = _wait(good, lambda m: m.get_type() == "COMMAND_ACK")
-        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        assert ack is not None
+        assert ack.result == M.MAV_RESULT_ACCEPTED
         for _ in range(3):
             bad.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
         assert _wait(bad, lambda m: m.get_type() == "COMMAND_ACK", timeout_s=1.0) is None

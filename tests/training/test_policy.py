@@ -287,3 +287,18 @@ def test_training_wrapper_resets_with_training_seeds():
     again = TrainingSeedWrapper(NearestFrontierToyEnv(size=64), run_seed=0, env_index=0)
     assert again.reset(seed=0)[1]["episode_seed"] == info_a["episode_seed"]
     assert env.action_masks().dtype == bool
+
+
+def test_concat_ablation_masks_and_ignores_padding():
+    policy = build_policy(size=48, max_frontiers=8, variant="concat")
+    grid, feats, mask = _batch(np.random.default_rng(10), 3, 8, size=48)
+    mask[2] = False
+    noisy = feats.clone()
+    noisy[~mask] = 7.0
+    with torch.no_grad():
+        logits, value = policy.logits_and_value(grid, feats, mask)
+        n_logits, n_value = policy.logits_and_value(grid, noisy, mask)
+    assert torch.equal(torch.isneginf(logits), ~mask)
+    assert torch.allclose(n_logits[mask], logits[mask], atol=1e-5)
+    assert torch.allclose(n_value, value, atol=1e-5)
+    assert torch.isfinite(value).all()

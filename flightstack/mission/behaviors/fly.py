@@ -8,8 +8,8 @@ Each tick the tracker runs the path follower and the PID and checks, in this ord
 3. the map: every ``replan_check_period_s``, if the map changed, the rest of the path is
    tested against the current traversable mask; a blocked segment asks for a replan.
 
-Heading (``MissionConfig.flight_yaw``): ``path`` turns the vehicle to face the look-ahead
-point, so the front beam always looks where the vehicle goes (it sees an obstacle hidden in
+Heading (``MissionConfig.flight_yaw``): ``path`` turns the vehicle (slewed at
+``flight_yaw_rate_rad_s``) to face the look-ahead point, so the front beam always looks where the vehicle goes (it sees an obstacle hidden in
 unknown space 3 m ahead, which is then mapped and makes the path check replan) while the side
 beams paint strips; ``keep`` holds the heading of the start of the path (the reference's
 ``follow_path_with_keep_yaw``). Readings are fused either way.
@@ -23,6 +23,7 @@ import math
 
 from flightstack.control import Target
 from flightstack.core.errors import NoPathFound
+from flightstack.core.frames import wrap_angle
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
@@ -78,12 +79,19 @@ class PathTracker:
             ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
             return Track.BLOCKED
-        rx, ry = cmd.reference_xy
+        # Velocity output: the PID pulls towards the projection while the feed-forward carries
+        # the vehicle along. Position output: the vehicle's own loop flies to the look-ahead
+        # point on the path (where it stops if the setpoint stream stalls).
+        velocity_out = ctx.config.controller.output == "velocity"
+        rx, ry = cmd.reference_xy if velocity_out else cmd.carrot_xy
         vx, vy = cmd.velocity_xy
         if ctx.config.flight_yaw == "path":
             dx, dy = cmd.carrot_xy[0] - pose.x, cmd.carrot_xy[1] - pose.y
             if math.hypot(dx, dy) > _FACE_MIN_M:
-                self._yaw = math.atan2(dy, dx)
+                # Slew, never step: a fast yaw shakes a multirotor off its path.
+                step = ctx.config.flight_yaw_rate_rad_s * ctx.dt_s
+                error = wrap_angle(math.atan2(dy, dx) - self._yaw)
+                self._yaw = wrap_angle(self._yaw + max(-step, min(step, error)))
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
         return Track.RUNNING
 

@@ -14,6 +14,7 @@ from flightstack.control import (
     Geofence,
     PathFollower,
     PositionController,
+    PositionControllerConfig,
     Target,
 )
 from flightstack.core.errors import ConfigError, InvalidInput
@@ -24,7 +25,7 @@ L_PATH = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 2.0]])
 
 def _fly(follower: PathFollower, start: tuple[float, float], steps: int = 2000, dt: float = 0.05):
     """Close the loop follower -> PID -> kinematic vehicle; returns the track and commands."""
-    ctl = PositionController()
+    ctl = PositionController(PositionControllerConfig(output="velocity"))
     x, y = start
     track = [(x, y)]
     cmds = []

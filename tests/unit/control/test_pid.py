@@ -83,7 +83,7 @@ def test_gain_validation() -> None:
 
 
 def test_position_controller_limits_speed_as_a_vector_and_wraps_yaw() -> None:
-    ctl = PositionController(PositionControllerConfig(max_speed_xy_m_s=0.5))
+    ctl = PositionController(PositionControllerConfig(max_speed_xy_m_s=0.5, output="velocity"))
     pose = Pose(0.0, 0.0, 1.0, yaw=3.0)
     # target yaw -3.0 is 0.28 rad away through +-pi, not 6 rad
     sp = ctl.update(pose, Target(10.0, 10.0, 1.0, -3.0), 0.05, now_s=1.0)
@@ -94,8 +94,21 @@ def test_position_controller_limits_speed_as_a_vector_and_wraps_yaw() -> None:
     assert (sp.x, sp.y, sp.z, sp.timestamp_s) == (0.0, 0.0, 1.0, 1.0)
 
 
+def test_position_output_is_the_target_itself_and_stall_safe() -> None:
+    ctl = PositionController()  # default: position setpoints
+    sp = ctl.update(Pose(0.0, 0.0, 1.0), Target(2.0, 1.0, 1.0, 3.5, vx=0.8, vy=0.0), 0.05)
+    assert sp.kind is SetpointKind.POSITION
+    assert (sp.x, sp.y, sp.z) == (2.0, 1.0, 1.0)
+    assert sp.yaw == pytest.approx(3.5 - 2 * math.pi)
+    assert (sp.vx, sp.vy) == (0.0, 0.0)  # no feed-forward: a stalled stream stops at the target
+    half = PositionController(PositionControllerConfig(velocity_ff_gain=0.5))
+    assert half.update(Pose(0, 0, 1), Target(1, 0, 1, 0, vx=0.8), 0.05).vx == pytest.approx(0.4)
+    with pytest.raises(ConfigError):
+        PositionControllerConfig(output="thrust")
+
+
 def test_position_controller_converges_on_a_kinematic_vehicle() -> None:
-    ctl = PositionController()
+    ctl = PositionController(PositionControllerConfig(output="velocity"))
     x = y = yaw = 0.0
     z = 0.5
     dt = 0.05

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from flightstack.core.errors import CommandRejected
-from flightstack.mission import MissionState, RunLimits, run_mission
+from flightstack.estimation import PoseFilterConfig
+from flightstack.mission import MissionState, Outcome, RunLimits, run_mission
 from flightstack.mission.config import BudgetConfig, FailsafeConfig, SelectionConfig
 from flightstack.transport.fake_model import FakeConfig
 from flightstack.transport.vehicle import FlightPhase
@@ -135,11 +136,12 @@ def test_critical_battery_lands_at_once_even_outside_the_geofence(make_harness: 
 def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Callable) -> None:
     from tests.unit.mission.conftest import mission_config  # noqa: PLC0415
 
-    # A fence well inside the room and a slow vehicle, so a pushed vehicle stays outside
-    # long enough for the pose filter to accept the jump it first gates out.
+    # A fence well inside the room and a slow vehicle, so a pushed vehicle stays outside; the
+    # pose gate is opened so that the filter (and the map) follow the push at once.
     fence = FailsafeConfig(geofence_margin_m=0.8, geofence_breach_m=0.3, geofence_land_m=0.6)
     slow = FakeConfig(start_x=-1.0, start_y=-1.0, max_speed_m_s=0.1)
-    h = make_harness(mission_config(failsafe=fence), slow)
+    ungated = PoseFilterConfig(gate_chi2=1e12, yaw_gate_chi2=1e12)
+    h = make_harness(mission_config(failsafe=fence, pose_filter=ungated), slow)
     h.run_to(S.FLY)
     # pushed out south, over ground the first spin has mapped
     h.fake.model.y = h.ctx.geofence.y_min - 0.45
@@ -149,11 +151,13 @@ def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Calla
     assert h.rec.path()[-3:] == [S.RETURN_HOME, S.LAND, S.DONE]
     assert h.ctx.geofence.contains(h.fake.model.x, h.fake.model.y)
     # far outside: land at once
-    h2 = make_harness(mission_config(failsafe=fence), slow)
+    h2 = make_harness(mission_config(failsafe=fence, pose_filter=ungated), slow)
     h2.run_to(S.FLY)
     h2.fake.model.y = h2.ctx.geofence.y_min - 0.75
     h2.run(max_s=60)
-    assert h2.rec.path()[-3:] == [S.FLY, S.LAND, S.DONE]
+    assert h2.rec.path()[-2:] == [S.LAND, S.DONE]
+    landing = next(s for s in h2.rec.states if s[2] is S.LAND)
+    assert landing[3] is Outcome.LAND_NOW and "outside the geofence" in landing[4]
 
 
 def test_low_battery_returns_home_and_lands(make_harness: Callable) -> None:
