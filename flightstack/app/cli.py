@@ -141,9 +141,11 @@ def _run_sitl(args: argparse.Namespace) -> int:
     finally:
         line.end()
     s = result.summary
-    print(f"{'LANDED' if result.landed else 'NOT LANDED'}: {s['termination_reason']}; "
-          f"coverage {s['coverage']:.1%}, path {s['path_length_m']} m, flight {s['flight_time_s']} s, "
-          f"collisions {s['collisions']}, wall {s['wall_time_s']} s")  # fmt: skip
+    print(
+        f"{'LANDED' if result.landed else 'NOT LANDED'}: {s['termination_reason']}; "
+        f"coverage {s['coverage']:.1%}, path {s['path_length_m']} m, "
+        f"flight {s['flight_time_s']} s, collisions {s['collisions']}, wall {s['wall_time_s']} s"
+    )
     if s.get("selector_note"):
         print(f"note: {s['selector_note']}")
     print(f"run folder: {result.run_dir}")

@@ -15,6 +15,7 @@ topic              schema                    content
 ``/setpoint``      flightstack.Setpoint      setpoints sent
 ``/log``           foxglove.Log              messages
 ``/summary``       flightstack.Summary       the run's summary, last
+``/config``        flightstack.Config        the mission configuration, first
 =================  ========================  ==============================================
 
 The recorder also keeps what the summary and the PNG need (trajectory, decision timings,
@@ -23,6 +24,7 @@ last map) in memory. ``close()`` finishes the file; it is idempotent and safe in
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -38,6 +40,7 @@ from flightstack.app import schemas
 from flightstack.core.types import GridSpec, Pose, RangeScan, Setpoint
 from flightstack.estimation import FilteredPose
 from flightstack.mapping import OccupancyGrid
+from flightstack.mission.config import MissionConfig
 from flightstack.mission.events import DecisionRecord
 from flightstack.mission.states import MissionState, Outcome
 
@@ -54,6 +57,7 @@ _TOPICS = {
     "/setpoint": "flightstack.Setpoint",
     "/log": "foxglove.Log",
     "/summary": "flightstack.Summary",
+    "/config": "flightstack.Config",
 }
 
 
@@ -194,6 +198,10 @@ class FlightRecorder:
                                   "level": schemas.LOG_LEVELS.get(level, 2), "message": text,
                                   "name": "mission", "file": "", "line": 0})  # fmt: skip
 
+    def write_config(self, config: MissionConfig) -> None:
+        """Log the mission configuration (first message; replay reads the planner set-up)."""
+        self._write("/config", 0.0, _plain(dataclasses.asdict(config)))
+
     def write_summary(self, t_s: float, summary: dict[str, Any]) -> None:
         """Log the run's summary (last message)."""
         self._write("/summary", t_s, summary)
@@ -207,6 +215,19 @@ class FlightRecorder:
             self._writer.finish()  # type: ignore[no-untyped-call]
         finally:
             self._stream.close()
+
+
+def _plain(value: Any) -> Any:
+    """Dataclass dicts with paths and infinities made JSON-safe."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _finite_or_none(values: tuple[float, ...] | None) -> list[float | None] | None:

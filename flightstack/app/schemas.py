@@ -89,6 +89,7 @@ SCHEMAS: Final[dict[str, bytes]] = {
     "flightstack.Decision": _schema("flightstack.Decision", {"t": {"type": "number"}}),
     "flightstack.Setpoint": _schema("flightstack.Setpoint", {"t": {"type": "number"}}),
     "flightstack.Summary": _schema("flightstack.Summary", {"coverage": {"type": "number"}}),
+    "flightstack.Config": _schema("flightstack.Config", {"profile": {"type": "string"}}),
 }
 
 
@@ -96,7 +97,7 @@ def stamp(t_s: float) -> JsonObject:
     """A foxglove time from seconds (vehicle clock)."""
     t = max(0.0, t_s)
     sec = math.floor(t)
-    return {"sec": int(sec), "nsec": min(999_999_999, int(round((t - sec) * 1e9)))}
+    return {"sec": int(sec), "nsec": min(999_999_999, round((t - sec) * 1e9))}
 
 
 def pose_json(x: float, y: float, z: float, yaw: float) -> JsonObject:
@@ -186,8 +187,9 @@ def decision_scene(
         w = 0.0 if hi <= lo else (s - lo) / (hi - lo)
         color = _color(1.0, 0.1, 0.1) if i == chosen else _color(0.1, 0.3 + 0.7 * w, 1.0 - w, 0.8)
         size = 0.25 if i == chosen else 0.15
-        entity["spheres"].append({"pose": pose_json(*f.goal_xy, z, 0.0),
-                                  "size": {"x": size, "y": size, "z": size}, "color": color})  # fmt: skip
+        sphere = {"pose": pose_json(*f.goal_xy, z, 0.0), "color": color,
+                  "size": {"x": size, "y": size, "z": size}}  # fmt: skip
+        entity["spheres"].append(sphere)
     if path_xy is not None and len(path_xy) > 1:
         entity["lines"].append({
             "type": _LINE_STRIP, "pose": pose_json(0.0, 0.0, 0.0, 0.0), "thickness": 0.04,

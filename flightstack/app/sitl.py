@@ -19,8 +19,10 @@ nothing of it.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import logging
+import os
 import signal
 import socket
 import subprocess
@@ -78,6 +80,7 @@ class SitlOptions:
         connect_timeout_s: Link connect timeout, s.
         vehicle: Emulated airframe (``crazyflie``: 0.05 m radius; ``generic``: a 1.5 kg quad
             of 0.30 m radius); the emulator's default for the link when None.
+        pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
     """
 
@@ -92,6 +95,7 @@ class SitlOptions:
     wall_timeout_s: float = 300.0
     connect_timeout_s: float = 30.0
     vehicle: str | None = None
+    pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -193,6 +197,24 @@ class Emulator:
         self.stop()
 
 
+def settle_gc() -> None:
+    """Collect once and freeze what start-up allocated, so the flight's GC passes stay short."""
+    gc.collect()
+    gc.freeze()
+
+
+def pin_to_cpu(cpu: int) -> None:
+    """Run this process (and numba) on one CPU, so latencies mean "one core"."""
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cpu})
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        logger.info("numba thread count left as is")
+
+
 def write_world(opts: SitlOptions, path: Path, timeout_s: float = 60.0) -> TrueWorld:
     """Have the emulator write the seed's world file and read it back."""
     cmd = [sys.executable, "-m", "sim_hil", "world", "--profile", opts.profile,
@@ -231,7 +253,8 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
 def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[list[str], str]:
     port = free_udp_port()
     args = ["--world", str(world_path), "--seed", str(opts.seed), "--speedup", str(opts.speedup),
-            "--ground-truth", str(run_dir / "ground_truth.json"), "--vehicle", opts.airframe]  # fmt: skip
+            "--ground-truth", str(run_dir / "ground_truth.json"),
+            "--vehicle", opts.airframe]  # fmt: skip
     if opts.link == "mavlink":
         return [*args, "--mavlink", f"udpout:127.0.0.1:{port}"], f"mavlink:udpin:127.0.0.1:{port}"
     return [*args, "--crtp", f"udp://127.0.0.1:{port}"], f"crazyflie:udp://127.0.0.1:{port}"
@@ -249,9 +272,12 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         world = write_world(opts, run_dir / "world.json")
         config = mission_config(opts, world)
         warm_up(config.frontier, config.planner)
+        settle_gc()
         args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
         with Emulator(args, run_dir / "emulator.log") as emulator:
             emulator.start()
+            if opts.pin_cpu is not None:
+                pin_to_cpu(opts.pin_cpu)
             executive, recorder = _fly(opts, config, uri, run_dir, progress)
         gt = _read_json(run_dir / "ground_truth.json")
         summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
@@ -276,6 +302,7 @@ def _fly(
     try:
         vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
         try:
+            recorder.write_config(config)
             ctx = MissionContext(config, vehicle, observer=recorder)
             executive = MissionExecutive(ctx)
             if ctx.selector.load_note:
@@ -314,8 +341,10 @@ def _finish(
         recorder.close()
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     traj = [(x, y) for _, x, y, _ in recorder.memory.trajectory]
-    title = (f"{summary['link']} seed {summary['seed']}: {summary['termination_reason']}, "
-             f"coverage {summary['coverage']:.1%}, path {summary['path_length_m']:.1f} m")  # fmt: skip
+    title = (
+        f"{summary['link']} seed {summary['seed']}: {summary['termination_reason']}, "
+        f"coverage {summary['coverage']:.1%}, path {summary['path_length_m']:.1f} m"
+    )
     save_map_png(run_dir / "map.png", ctx.grid.states(), ctx.spec, traj, world, title,
                  recorder.memory.goals)  # fmt: skip
 

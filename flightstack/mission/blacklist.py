@@ -1,12 +1,15 @@
 """Frontier blacklist: goals that failed, with the reason, a retry time and an attempt count.
 
 A goal is blacklisted when it turned out ``UNREACHABLE`` (no path), ``TIMEOUT`` (the flight
-to it took far too long) or ``BLOCKED`` (replanned too often). An entry blocks every frontier
-goal within ``radius_m`` until its retry time; each further failure at the same place doubles
-the delay, and after ``max_attempts`` failures the place is given up for good. When nothing
-else is left the mission retries every entry that is not given up (``release_retryable``)
-before it declares the exploration complete. This is what stops the reference's endless
-retry loop between two unreachable frontiers (reference_spec.md 10.2, items 2 and 3).
+to it took far too long), ``BLOCKED`` (replanned too often) or ``UNOBSERVABLE`` (reached and
+scanned, yet its frontier is still there: the sensor cannot see what it borders).
+
+An entry blocks every frontier goal within ``radius_m`` until its retry time; each further
+failure at the same place doubles the delay, and after ``max_attempts`` failures the place is
+given up for good. When nothing else is left the mission retries every entry that is not
+given up (``release_retryable``) before it declares the exploration complete. This is what
+stops the reference's endless retry loop between two unreachable frontiers
+(reference_spec.md 10.2, items 2 and 3).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ class BlacklistReason(enum.Enum):
     UNREACHABLE = "unreachable"
     TIMEOUT = "timeout"
     BLOCKED = "blocked"
+    UNOBSERVABLE = "unobservable"
 
 
 @dataclass(frozen=True, slots=True)

@@ -257,6 +257,7 @@ class MissionConfig:
         min_mapping_height_m: Ranges are fused only above this height, m.
         sensor_range_m: Mapping range for selectors (IG radius), m.
         replan_check_period_s: How often the flown path is re-checked against the map, s.
+        path_check_margin_m: That check uses the planner radius less this margin, m.
         preflight_timeout_s: Deadline for the preflight checks, s.
         arm_timeout_s: Deadline for arming, s.
         takeoff_timeout_s: Deadline for take-off, s.
@@ -286,6 +287,7 @@ class MissionConfig:
     min_mapping_height_m: float = 0.5
     sensor_range_m: float = 3.0
     replan_check_period_s: float = 0.25
+    path_check_margin_m: float = 0.1
     preflight_timeout_s: float = 30.0
     arm_timeout_s: float = 10.0
     takeoff_timeout_s: float = 20.0

@@ -124,6 +124,7 @@ class MissionContext:
         self.takeoff_s: float | None = None
         self.goal: Frontier | None = None
         self.committed_xy: tuple[float, float] | None = None
+        self.reached_xy: tuple[float, float] | None = None
         self.path: FlightPath | None = None
         self.follower: PathFollower | None = None
         self.replans = 0

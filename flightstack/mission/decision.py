@@ -276,6 +276,45 @@ def path_is_clear(
     return True, -1
 
 
+def path_stays_clear(
+    states: npt.NDArray[np.int8],
+    spec: GridSpec,
+    planner_cfg: PlannerConfig,
+    waypoints: FloatArray,
+    fence: BoolArray | None = None,
+    shadow_m: float = 0.0,
+) -> tuple[bool, int]:
+    """``path_is_clear`` of the rest of a flight path on the current map, computed locally.
+
+    The flight mask is built only over the path's bounding box grown by the inflation and
+    shadow reach (what can influence a cell), so re-checking a path a few times a second
+    costs a fraction of a full-map mask.
+
+    Args:
+        states: int8 (rows, cols) map states.
+        spec: Map geometry.
+        planner_cfg: Planner set-up (robot radius).
+        waypoints: (k, 2) remaining path, m; the first point is the robot.
+        fence: Cells inside the geofence, (rows, cols).
+        shadow_m: Shadow reach of seen obstacles, m (``with_shadows``).
+
+    Returns:
+        (clear, index of the first blocked segment or -1).
+    """
+    rows, cols = spec.world_to_cell(waypoints[:, 0], waypoints[:, 1])
+    if not bool(np.all(spec.contains_cell(rows, cols))):
+        return False, 0
+    reach = int(np.ceil((planner_cfg.robot_radius_m + shadow_m) / spec.resolution_m)) + 2
+    r0, r1 = max(0, int(rows.min()) - reach), min(spec.rows, int(rows.max()) + reach + 1)
+    c0, c1 = max(0, int(cols.min()) - reach), min(spec.cols, int(cols.max()) + reach + 1)
+    sub = GridSpec(spec.origin_x + c0 * spec.resolution_m, spec.origin_y + r0 * spec.resolution_m,
+                   spec.resolution_m, r1 - r0, c1 - c0)  # fmt: skip
+    start = (int(rows[0]) - r0, int(cols[0]) - c0)
+    sub_fence = None if fence is None else fence[r0:r1, c0:c1]
+    trav = flight_mask(states[r0:r1, c0:c1], sub, planner_cfg, start, sub_fence, shadow_m)
+    return path_is_clear(waypoints, sub, trav)
+
+
 def expected_flight_s(length_m: float, speed_m_s: float) -> float:
     """Nominal time to fly a path of ``length_m`` at ``speed_m_s``, s."""
     return length_m / speed_m_s if speed_m_s > 0.0 else math.inf

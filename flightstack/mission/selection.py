@@ -209,12 +209,24 @@ class GoalSelector:
     def _run(
         self, selector: FrontierSelector, ctx: SelectionContext
     ) -> tuple[int, tuple[float, ...] | None]:
-        if isinstance(selector, ScoringPolicy):
-            return _run_policy(selector, ctx)
-        index = selector.select(ctx)
-        if not 0 <= index < len(ctx.frontiers):
-            raise InvalidInput(f"selector {selector.name!r} returned index {index}")
-        return index, heuristic_scores(selector.name, ctx)
+        return run_selector(selector, ctx)
+
+
+def run_selector(
+    selector: FrontierSelector, ctx: SelectionContext
+) -> tuple[int, tuple[float, ...] | None]:
+    """Run one selector: (index into ``ctx.frontiers``, per-frontier scores or None).
+
+    Raises:
+        InvalidInput: The selector returned an index outside the frontier list.
+        PolicyError: The policy failed.
+    """
+    if isinstance(selector, ScoringPolicy):
+        return _run_policy(selector, ctx)
+    index = selector.select(ctx)
+    if not 0 <= index < len(ctx.frontiers):
+        raise InvalidInput(f"selector {selector.name!r} returned index {index}")
+    return index, heuristic_scores(selector.name, ctx)
 
 
 def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tuple[float, ...]]:

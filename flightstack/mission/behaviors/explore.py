@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -103,7 +104,7 @@ class SelectBehavior(BaseBehavior):
         ctx.hover()
         if ctx.termination_reason:
             return Outcome.EXPLORED
-        s = _survey(ctx)
+        s = _drop_unobservable(ctx, _survey(ctx))
         reason = self.termination.check(ctx, ctx.grid.known_fraction())
         if not reason and not s.frontiers and s.blacklisted:
             released = ctx.blacklist.release_retryable(ctx.now_s)
@@ -124,6 +125,22 @@ class SelectBehavior(BaseBehavior):
         ctx.pending = (s, choice)
         ctx.replans = 0
         return Outcome.SUCCEEDED
+
+
+def _drop_unobservable(ctx: MissionContext, s: Survey) -> Survey:
+    """Blacklist the frontier of the goal just reached and scanned if it is still there."""
+    reached, ctx.reached_xy = ctx.reached_xy, None
+    if reached is None:
+        return s
+    radius = ctx.config.selection.oscillation_radius_m
+    stuck = [f for f in s.frontiers if math.dist(f.goal_xy, reached) <= radius]
+    if not stuck:
+        return s
+    for f in stuck:
+        ctx.blacklist.add(f.goal_xy, BlacklistReason.UNOBSERVABLE, ctx.now_s)
+    ctx.message(logging.INFO, f"frontier at {reached} stays after a scan there: blacklisted")
+    kept = [f for f in s.frontiers if f not in stuck]
+    return dataclasses.replace(s, frontiers=kept, blacklisted=[*s.blacklisted, *stuck])
 
 
 def _survey(ctx: MissionContext) -> Survey:

@@ -4,34 +4,42 @@ Each tick the tracker runs the path follower and the PID and checks, in this ord
 
 1. arrival (within the follower's tolerance of the last waypoint);
 2. proximity: a range reading below ``safety_distance_m`` on a beam pointing along the
-   commanded motion stops the vehicle (it holds where it is) and asks for a replan;
+   commanded motion, or a mapped obstacle that close ahead (the 4 beams do not see
+   diagonals), stops the vehicle (it holds where it is) and asks for a replan;
 3. the map: every ``replan_check_period_s``, if the map changed, the rest of the path is
-   tested against the current traversable mask; a blocked segment asks for a replan.
+   tested against the current flight mask (planner radius less ``path_check_margin_m``); a
+   blocked segment asks for a replan.
 
 Heading (``MissionConfig.flight_yaw``): ``path`` turns the vehicle (slewed at
-``flight_yaw_rate_rad_s``) to face the look-ahead point, so the front beam always looks where the vehicle goes (it sees an obstacle hidden in
-unknown space 3 m ahead, which is then mapped and makes the path check replan) while the side
-beams paint strips; ``keep`` holds the heading of the start of the path (the reference's
-``follow_path_with_keep_yaw``). Readings are fused either way.
+``flight_yaw_rate_rad_s``) to face the look-ahead point, so the front beam looks where the
+vehicle goes (it sees an obstacle hidden in unknown space 3 m ahead, which is then mapped and
+makes the path check replan) while the side beams paint strips; ``keep`` holds the heading of
+the start of the path (the reference's ``follow_path_with_keep_yaw``). Readings are fused
+either way.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
 
+import numpy as np
+
 from flightstack.control import Target
 from flightstack.core.errors import NoPathFound
 from flightstack.core.frames import wrap_angle
+from flightstack.mapping import CellState
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
-from flightstack.mission.decision import clipped_cell, flight_mask, path_is_clear, plan_home
+from flightstack.mission.decision import path_stays_clear, plan_home
 from flightstack.mission.states import Outcome
 
 _MOTION_COS = 0.3
 _FACE_MIN_M = 0.2
+_MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
 
 
@@ -96,6 +104,34 @@ class PathTracker:
         return Track.RUNNING
 
     def _too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+        return self._beam_too_close(ctx, velocity_xy) or self._map_too_close(ctx, velocity_xy)
+
+    def _map_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+        """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals)."""
+        speed = math.hypot(*velocity_xy)
+        if speed < _MOVING_M_S:
+            return False
+        spec = ctx.spec
+        safety = ctx.config.failsafe.safety_distance_m
+        pose = ctx.pose
+        r = int(math.ceil(safety / spec.resolution_m))
+        row, col = spec.cell_of(pose.x, pose.y)
+        r0, c0 = max(0, row - r), max(0, col - r)
+        window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
+        rows, cols = np.nonzero(window == CellState.OCCUPIED)
+        if rows.size == 0:
+            return False
+        x, y = spec.cell_to_world(rows + r0, cols + c0)
+        dx, dy = x - pose.x, y - pose.y
+        dist = np.hypot(dx, dy)
+        ahead = (dx * velocity_xy[0] + dy * velocity_xy[1]) / (speed * np.maximum(dist, 1e-6))
+        near = (dist < safety) & (ahead > _MOTION_COS)
+        if np.any(near):
+            self.detail = f"mapped obstacle {float(dist[near].min()):.2f} m away along the motion"
+            return True
+        return False
+
+    def _beam_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
         scan = ctx.tel.scan
         safety = ctx.config.failsafe.safety_distance_m
         if scan is None or ctx.tel.min_range_m >= safety:
@@ -122,14 +158,18 @@ class PathTracker:
         follower = ctx.follower
         if follower is None:
             return False
-        states = ctx.grid.states()
-        pose = ctx.pose
-        start = clipped_cell(ctx.spec, pose.x, pose.y)
         cfg = ctx.config
-        trav = flight_mask(
-            states, ctx.spec, cfg.planner, start, ctx.fence_mask, cfg.obstacle_shadow_m
+        # Checked with the planner's radius less a margin: a vehicle that starts inside the
+        # full inflation ring (escaping it) must not read its own way out as blocked.
+        radius = max(0.0, cfg.planner.robot_radius_m - cfg.path_check_margin_m)
+        clear, segment = path_stays_clear(
+            ctx.grid.states(),
+            ctx.spec,
+            dataclasses.replace(cfg.planner, robot_radius_m=radius),
+            follower.remaining_waypoints(),
+            ctx.fence_mask,
+            cfg.obstacle_shadow_m,
         )
-        clear, segment = path_is_clear(follower.remaining_waypoints(), ctx.spec, trav)
         if not clear:
             self.detail = f"the map now blocks the path (segment {segment})"
         return not clear
@@ -153,6 +193,7 @@ class FlyBehavior(BaseBehavior):
         track = self._tracker.step(ctx)
         if track is Track.ARRIVED:
             ctx.blacklist.forget(goal.goal_xy)
+            ctx.reached_xy = goal.goal_xy
             ctx.goal = ctx.committed_xy = None
             return Outcome.SUCCEEDED
         if track in (Track.PROXIMITY, Track.BLOCKED):

@@ -1,0 +1,58 @@
+"""``flightstack bench-mission``: per-decision latency of a SITL mission, flight stack on one core.
+
+It flies one SITL mission (``flightstack.app.sitl``) with the flight stack pinned to one CPU
+(the emulator runs on the others) and prints, for each stage of a decision, the p50 / p99 /
+max wall time over the mission's decisions: map update (one range-scan fusion), frontiers
+(flight mask + detection + reachability + blacklist), selection, plan (A* + shortcut), and
+their total. The target is a p99 total of at most ``TARGET_P99_MS`` at 200x200 cells.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from flightstack.app.sitl import SitlOptions, run_sitl
+
+TARGET_P99_MS = 30.0
+STAGES = ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms")
+
+
+def _last_cpu() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return max(os.sched_getaffinity(0))
+    return 0
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    """Fly the benchmark mission and print the table; 0 when the p99 target is met."""
+    out = Path("runs") / time.strftime(f"bench-mission-{args.link}-%Y%m%d-%H%M%S")
+    opts = SitlOptions(link=args.link, seed=args.seed, selector=args.selector, model=args.model,
+                       speedup=args.speedup, out=out, pin_cpu=_last_cpu())  # fmt: skip
+    result = run_sitl(opts)
+    table = result.summary.get("latency_ms", {})
+    rows = {stage: table.get(stage) for stage in STAGES}
+    total = rows.get("total_ms") or {}
+    ok = bool(total) and total["p99"] <= TARGET_P99_MS
+    if args.json:
+        print(json.dumps({"decisions": result.summary.get("decisions"), "latency_ms": rows,
+                          "target_p99_ms": TARGET_P99_MS, "ok": ok, "run": str(out)}))  # fmt: skip
+        return 0 if ok else 1
+    print(
+        f"bench-mission: {result.summary.get('decisions')} decisions, {args.link}, seed "
+        f"{args.seed}, selector {result.summary.get('selector_used')}, 200x200 map, one core"
+    )
+    print(f"{'stage':<14}{'p50 ms':>10}{'p99 ms':>10}{'max ms':>10}")
+    for stage, row in rows.items():
+        if row:
+            print(f"{stage:<14}{row['p50']:>10.2f}{row['p99']:>10.2f}{row['max']:>10.2f}")
+    verdict = "meets" if ok else "misses"
+    print(
+        f"p99 total {total.get('p99', float('nan')):.2f} ms {verdict} the "
+        f"{TARGET_P99_MS:.0f} ms target"
+    )
+    print(f"run folder: {out}")
+    return 0 if ok else 1

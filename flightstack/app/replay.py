@@ -1,0 +1,183 @@
+"""``flightstack replay LOG``: re-run a flight log's decisions through another selector or model.
+
+Each ``/decision`` message of the log holds the map, the pose and the candidate frontiers the
+mission chose from. Replay rebuilds the same ``SelectionContext`` (traversable mask from the
+logged planner set-up, the ``/config`` channel) and asks the other selector; the report lists
+where the choices differ and how far apart the two goals are. The replayed selector sees the
+logged maps, not the maps its own choices would have produced: it answers "what would it have
+chosen here", not "how would it have flown".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+
+from flightstack.app import schemas
+from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.types import GridSpec, Pose
+from flightstack.exploration.observation import ObservationSpec
+from flightstack.exploration.selectors import FrontierSelector, SelectionContext, make_selector
+from flightstack.mission.decision import clipped_cell, flight_mask
+from flightstack.mission.selection import run_selector
+from flightstack.planning import PlannerConfig
+
+
+@dataclass(frozen=True)
+class ReplayedDecision:
+    """One decision, logged and replayed.
+
+    Attributes:
+        index: Decision number in the log.
+        t_s: Vehicle time of the decision, s.
+        frontiers: Number of candidates.
+        logged: Index the flight chose.
+        logged_selector: Selector that chose it in flight.
+        replayed: Index the replayed selector chooses.
+        goal_distance_m: Distance between the two chosen goals, m.
+    """
+
+    index: int
+    t_s: float
+    frontiers: int
+    logged: int
+    logged_selector: str
+    replayed: int
+    goal_distance_m: float
+
+    @property
+    def same(self) -> bool:
+        """True when both chose the same frontier."""
+        return self.logged == self.replayed
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    """The comparison.
+
+    Attributes:
+        log: The flight log.
+        selector: Name of the replayed selector (or the model path).
+        decisions: Every replayed decision.
+    """
+
+    log: Path
+    selector: str
+    decisions: list[ReplayedDecision] = field(default_factory=list)
+
+    @property
+    def agreement(self) -> float:
+        """Fraction of decisions where both chose the same frontier (1.0 without decisions)."""
+        if not self.decisions:
+            return 1.0
+        return sum(d.same for d in self.decisions) / len(self.decisions)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready view."""
+        return {
+            "log": str(self.log),
+            "selector": self.selector,
+            "decisions": len(self.decisions),
+            "agreement": self.agreement,
+            "differences": [d.__dict__ for d in self.decisions if not d.same],
+        }
+
+
+def _read(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    config: dict[str, Any] = {}
+    decisions: list[dict[str, Any]] = []
+    try:
+        with log.open("rb") as f:
+            for _s, channel, message in make_reader(f).iter_messages(
+                topics=["/config", "/decision"]
+            ):
+                data = json.loads(message.data)
+                if channel.topic == "/config":
+                    config = data
+                else:
+                    decisions.append(data)
+    except OSError as e:
+        raise ConfigError(f"cannot read the flight log {log}: {e}") from e
+    return config, decisions
+
+
+def _planner(config: dict[str, Any]) -> PlannerConfig:
+    table = config.get("planner")
+    return PlannerConfig(**table) if isinstance(table, dict) else PlannerConfig()
+
+
+def _context(
+    d: dict[str, Any], config: dict[str, Any], rng: np.random.Generator
+) -> SelectionContext:
+    s = d["spec"]
+    spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
+    states = schemas.unpack_states(d["states"], spec.rows, spec.cols)
+    p = d["pose"]
+    pose = Pose(p["x"], p["y"], p["z"], p["yaw"])
+    planner = _planner(config)
+    shadow = float(config.get("obstacle_shadow_m", 0.0))
+    trav = flight_mask(states, spec, planner, clipped_cell(spec, pose.x, pose.y), None, shadow)
+    frontiers = [schemas.frontier_from_json(f) for f in d["frontiers"]]
+    return SelectionContext(
+        states=states, spec=spec, frontiers=frontiers, pose=pose, rng=rng, traversable=trav,
+        sensor_range_m=float(config.get("sensor_range_m", 3.0)), planner=planner,
+    )  # fmt: skip
+
+
+def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> FrontierSelector:
+    if model is not None:
+        spec_json = config.get("observation")
+        obs = ObservationSpec(**spec_json) if isinstance(spec_json, dict) else ObservationSpec()
+        return make_selector("policy", model_path=model, obs_spec=obs)
+    if selector is None:
+        raise ConfigError("replay needs --selector NAME or --model PATH")
+    return make_selector(selector)
+
+
+def replay(log: Path, selector: str | None = None, model: Path | None = None) -> ReplayReport:
+    """Replay every decision of ``log`` (see the module docstring).
+
+    Raises:
+        ConfigError: Unreadable log, or no selector / model given.
+        PolicyError: The model cannot be loaded.
+        InvalidInput: The log holds no decision.
+    """
+    config, decisions = _read(log)
+    if not decisions:
+        raise InvalidInput(f"{log} holds no decision to replay")
+    other = _build(selector, model, config)
+    rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))
+    out: list[ReplayedDecision] = []
+    for d in decisions:
+        if not d["frontiers"] or d.get("selector") == "committed":
+            continue
+        ctx = _context(d, config, rng)
+        index, _scores = run_selector(other, ctx)
+        a = ctx.frontiers[int(d["chosen"])].goal_xy
+        b = ctx.frontiers[index].goal_xy
+        out.append(ReplayedDecision(int(d["index"]), float(d["t"]), len(ctx.frontiers),
+                                    int(d["chosen"]), str(d["selector"]), index,
+                                    math.dist(a, b)))  # fmt: skip
+    name = str(model) if model is not None else other.name
+    return ReplayReport(log, name, out)
+
+
+def format_report(report: ReplayReport) -> str:
+    """The report as text, one line per differing decision."""
+    lines = [f"{report.log}: {len(report.decisions)} decisions replayed with {report.selector}; "
+             f"same choice in {report.agreement:.0%}"]  # fmt: skip
+    for d in report.decisions:
+        if not d.same:
+            lines.append(f"  decision {d.index:3d} at t={d.t_s:7.1f} s: flight chose #{d.logged} "
+                         f"({d.logged_selector}), replay #{d.replayed} of {d.frontiers}; goals "
+                         f"{d.goal_distance_m:.2f} m apart")  # fmt: skip
+    return "\n".join(lines)
+
+
+__all__ = ["ReplayReport", "ReplayedDecision", "format_report", "replay"]
