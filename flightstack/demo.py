@@ -141,6 +141,7 @@ def save_png(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
 
     spec = grid.spec
     states = grid.states()
@@ -156,9 +157,7 @@ def save_png(
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.imshow(image, origin="lower", extent=extent, interpolation="nearest")
     for px, py in world.poles_xy:
-        ax.add_patch(
-            plt.Circle((px, py), world.pole_radius_m, fill=False, color="tab:green", lw=0.8)
-        )
+        ax.add_patch(Circle((px, py), world.pole_radius_m, fill=False, color="tab:green", lw=0.8))
     traj = np.asarray(result.trajectory)
     ax.plot(traj[:, 0], traj[:, 1], "-o", color="tab:red", ms=3, lw=1.2, label="trajectory")
     if frontiers:

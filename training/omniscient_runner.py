@@ -6,9 +6,10 @@ and stops at its own viewpoints (a greedy set cover of the reachable free space,
 nearest neighbour + 2-opt, ``flightstack.exploration.omniscient.plan_coverage_tour``). It
 uses the same mapper, scans and termination rule as every other method (no reachable
 frontier left in the robot's map), so its path length is a near-lower bound on theirs.
-Viewpoints whose cells are already mostly known when their turn comes are skipped; if
-frontiers remain after the tour (cells the tour deemed covered at a slightly different
-resolution, or the map's noise), it finishes with ``nearest_path``.
+Viewpoints whose cells are already mostly known when their turn comes are skipped. When the
+tour is flown and frontiers remain (the mapper saw less than the visibility model
+predicted), a new tour of the still-unknown free cells is planned from there (up to 8
+tours); whatever is left after that is finished with ``nearest_path``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,17 @@ from flightstack.planning import traversable_mask
 from training.env import FrontierSelectionEnv
 from training.env_state import robot_cell
 
-DEFAULT_CONFIG = OmniscientConfig(coverage_target=1.0, done_fraction=0.9, min_gain_cells=100)
+
+def config_for(env: FrontierSelectionEnv) -> OmniscientConfig:
+    """The tour set-up for ``env``.
+
+    A viewpoint must reveal at least as many cells as the smallest frontier the profile
+    detects: a smaller pocket cannot keep the episode going anyway (this was the best of the
+    settings tried on both profiles, see docs/reproduction.md).
+    """
+    return OmniscientConfig(
+        coverage_target=1.0, done_fraction=0.9, min_gain_cells=env.config.frontier.min_cells
+    )
 
 
 def _fly(env: FrontierSelectionEnv, tour: CoverageTour, cfg: OmniscientConfig) -> tuple[bool, bool]:
@@ -47,14 +58,15 @@ def _fly(env: FrontierSelectionEnv, tour: CoverageTour, cfg: OmniscientConfig) -
 def run_omniscient(
     env: FrontierSelectionEnv,
     rng: np.random.Generator,
-    cfg: OmniscientConfig = DEFAULT_CONFIG,
-    max_plans: int = 4,
+    cfg: OmniscientConfig | None = None,
+    max_plans: int = 8,
 ) -> tuple[bool, bool]:
     """Finish the current episode of ``env`` with the reference; returns (terminated, truncated).
 
     The tour is planned from what the map already knows; when it is flown and frontiers
     remain, a new tour of the still-unknown free cells is planned (at most ``max_plans``).
     """
+    cfg = cfg if cfg is not None else config_for(env)
     terminated, truncated = not env.has_reachable_frontier, False
     for _ in range(max_plans):
         if terminated or truncated:

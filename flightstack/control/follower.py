@@ -5,7 +5,9 @@ The planner's shortcut path (line-of-sight waypoints, world frame) is followed l
 
 1. project the vehicle onto the polyline, searching only forward from the last projection
    so progress is monotone (a path that doubles back cannot make it jump ahead or back);
-2. the *carrot* is the point ``lookahead_m`` further along the path (the end, at most);
+2. the *carrot* is the point ``lookahead_m`` further along the path (the end, at most), but
+   never more than ``corner_m`` past the end of the current segment, so a long look-ahead
+   speeds the straights without cutting corners;
 3. the feed-forward velocity points from the vehicle to the carrot, at a speed limited by
    ``speed_m_s`` and by a braking profile ``sqrt(2 a d)`` towards the last waypoint;
 4. the *reference* handed to the PID is the projection itself, so the PID pulls the
@@ -38,6 +40,8 @@ class FollowerConfig:
         min_speed_m_s: Speed floor until arrival (so the braking profile never stalls), m/s.
         decel_m_s2: Braking deceleration towards the last waypoint, m/s^2.
         arrival_tolerance_m: Arrived within this distance of the last waypoint, m.
+        corner_m: The carrot passes the end of the current segment by at most this much,
+            m (so a long look-ahead never cuts a corner by more than about this).
     """
 
     lookahead_m: float = 0.5
@@ -45,6 +49,7 @@ class FollowerConfig:
     min_speed_m_s: float = 0.1
     decel_m_s2: float = 0.6
     arrival_tolerance_m: float = 0.15
+    corner_m: float = 0.25
 
     def __post_init__(self) -> None:
         """Every field must be finite and > 0; the floor below the cruise speed."""
@@ -171,7 +176,8 @@ class PathFollower:
         else:
             cross = float(np.hypot(*(self._pts[0] - p)))
         ref = self._point_at(self._s)
-        carrot = self._point_at(self._s + cfg.lookahead_m)
+        corner = float(self._cum[min(self._segment + 1, self._cum.size - 1)]) + cfg.corner_m
+        carrot = self._point_at(min(self._s + cfg.lookahead_m, max(corner, self._s)))
         goal = self._pts[-1]
         to_goal = float(np.hypot(*(goal - p)))
         remaining = float(self._cum[-1] - self._s)

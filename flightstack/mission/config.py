@@ -279,7 +279,7 @@ class MissionConfig:
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     cruise_height_m: float = 1.0
-    flight_yaw: str = "path"
+    flight_yaw: str = "keep"
     flight_yaw_rate_rad_s: float = 0.6
     obstacle_shadow_m: float = 0.5
     tick_rate_hz: float = 20.0
@@ -329,12 +329,12 @@ class MissionConfig:
         # default: the 20 m simulated forest, a Crazyflie-sized battery; quick spins (the
         # flight's own readings fill the gaps between rays), no spin where all is known.
         spin = SpinConfig(yaw_rate_rad_s=0.7, skip_if_known_frac=0.95)
-        follower = FollowerConfig(speed_m_s=1.0)
+        follower = FollowerConfig(speed_m_s=1.0, lookahead_m=1.0)
         if profile == "paper":
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)
             base_yaw = "keep"
         else:
-            base_yaw = "path"
+            base_yaw = "keep"
         base_shadow = 0.0 if profile == "paper" else 0.5
         base: dict[str, object] = {
             "profile": profile,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from flightstack.core.clock import Clock, MonotonicClock
 from flightstack.core.errors import ConfigError, FlightstackError
@@ -47,22 +47,57 @@ class RunLimits:
             raise ConfigError("RunLimits values must be > 0")
 
 
+@dataclass
+class TickStats:
+    """Wall-clock health of the tick loop (a late tick is a late setpoint).
+
+    Attributes:
+        ticks: Ticks run.
+        max_tick_s: Longest tick, s (wall).
+        max_gap_s: Longest wall time between the end of one tick and the start of the next, s.
+        slow: (wall duration, state) of ticks longer than ``slow_tick_s``, the latest 50.
+        slow_tick_s: Threshold of a slow tick, s.
+    """
+
+    ticks: int = 0
+    max_tick_s: float = 0.0
+    max_gap_s: float = 0.0
+    slow: list[tuple[float, str]] = field(default_factory=list)
+    slow_tick_s: float = 0.05
+
+    def record(self, tick_s: float, gap_s: float, state: str) -> None:
+        """Account for one tick."""
+        self.ticks += 1
+        self.max_tick_s = max(self.max_tick_s, tick_s)
+        self.max_gap_s = max(self.max_gap_s, gap_s)
+        if tick_s > self.slow_tick_s:
+            self.slow = [*self.slow[-49:], (tick_s, state)]
+            logger.warning("slow tick: %.0f ms in %s", tick_s * 1e3, state)
+
+
 def run_mission(
     executive: MissionExecutive,
     clock: VehicleClock,
     limits: RunLimits,
     on_tick: Callable[[MissionExecutive], None] | None = None,
     wall: Clock | None = None,
+    stats: TickStats | None = None,
 ) -> MissionState:
     """Tick until DONE (see the module docstring); returns the final state."""
     wall_clock = wall if wall is not None else MonotonicClock()
+    stats = stats if stats is not None else TickStats()
     start = wall_clock.now_s()
     failed_ticks = 0
     timed_out = False
+    last_wall = wall_clock.now_s()
     while not executive.is_done:
         try:
             now = clock.now_s()
+            t0 = wall_clock.now_s()
             executive.tick(now)
+            t1 = wall_clock.now_s()
+            stats.record(t1 - t0, t0 - last_wall, executive.state.value)
+            last_wall = t1
             failed_ticks = 0
             if on_tick is not None:
                 on_tick(executive)

@@ -30,20 +30,24 @@ from flightstack.mission.states import Outcome
 from flightstack.mission.termination import COMPLETE, TerminationMonitor
 
 _HOME_PATH_EVERY = 5
+SPIN_LEAD_S = 0.5
+"""How far ahead of the measured heading the spin's target runs, s (at the spin rate)."""
 
 
 class SpinScanBehavior(BaseBehavior):
     """Turn in place by ``spin.angle_rad`` at ``spin.yaw_rate_rad_s`` while mapping runs.
 
-    The yaw reference ramps at the configured rate (feed-forward + PID), so readings are
-    spread evenly over the turn; the spin ends when the heading is within
-    ``stop_threshold_rad`` of the goal. Every reading taken meanwhile is fused by
+    The heading target leads the *measured* heading by at most ``yaw_rate * SPIN_LEAD_S``
+    (with the rate as feed-forward), so readings spread evenly over the turn and a late tick
+    never asks for a yaw jump (a large yaw demand can saturate a multirotor's motors). The
+    turn is measured as the accumulated heading change; it ends within
+    ``stop_threshold_rad`` of the commanded angle. Every reading taken meanwhile is fused by
     ``Perception`` with the pose at its own timestamp.
     """
 
     def __init__(self) -> None:
-        self._start_s = 0.0
-        self._yaw0 = 0.0
+        self._last_yaw = 0.0
+        self._turned = 0.0
         self._skip = False
 
     def timeout_s(self, ctx: MissionContext) -> float:
@@ -52,29 +56,35 @@ class SpinScanBehavior(BaseBehavior):
 
     def on_enter(self, ctx: MissionContext) -> None:
         """Hold here; remember the starting heading; decide whether the turn is worth it."""
-        self._yaw0 = ctx.capture_hold()[3]
-        self._start_s = ctx.now_s
+        self._last_yaw = ctx.capture_hold()[3]
+        self._turned = 0.0
         spin = ctx.config.spin
         self._skip = spin.skip_if_known_frac < 1.0 and (
             known_around(ctx, ctx.config.sensor_range_m) >= spin.skip_if_known_frac
         )
 
+    @property
+    def turned_rad(self) -> float:
+        """Heading change accumulated since the spin began, rad."""
+        return self._turned
+
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
-        """SUCCEEDED once the heading is within the threshold of the goal."""
+        """SUCCEEDED once the accumulated turn is within the threshold of the angle."""
         spin = ctx.config.spin
         if self._skip:
             ctx.hover()
             return Outcome.SUCCEEDED
-        goal = self._yaw0 + spin.angle_rad
-        if abs(wrap_angle(ctx.pose.yaw - goal)) <= spin.stop_threshold_rad:
-            ctx.capture_hold(yaw=wrap_angle(goal))
+        yaw = ctx.pose.yaw
+        self._turned += wrap_angle(yaw - self._last_yaw)
+        self._last_yaw = yaw
+        remaining = spin.angle_rad - self._turned
+        x, y, z, _ = ctx.hold_position or ctx.capture_hold()
+        if remaining <= spin.stop_threshold_rad:
+            ctx.capture_hold(yaw=wrap_angle(yaw + max(0.0, remaining)))
             ctx.hover()
             return Outcome.SUCCEEDED
-        turned = min(spin.angle_rad, spin.yaw_rate_rad_s * (ctx.now_s - self._start_s))
-        ramping = turned < spin.angle_rad
-        x, y, z, _ = ctx.hold_position or ctx.capture_hold()
-        rate = spin.yaw_rate_rad_s if ramping else 0.0
-        ctx.track(Target(x, y, z, wrap_angle(self._yaw0 + turned), yaw_rate=rate))
+        lead = min(remaining, spin.yaw_rate_rad_s * SPIN_LEAD_S)
+        ctx.track(Target(x, y, z, wrap_angle(yaw + lead), yaw_rate=spin.yaw_rate_rad_s))
         return None
 
 

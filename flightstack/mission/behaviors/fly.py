@@ -39,6 +39,7 @@ from flightstack.mission.states import Outcome
 
 _MOTION_COS = 0.3
 _FACE_MIN_M = 0.2
+_YAW_LEAD_S = 0.5
 _MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
 
@@ -94,12 +95,16 @@ class PathTracker:
         rx, ry = cmd.reference_xy if velocity_out else cmd.carrot_xy
         vx, vy = cmd.velocity_xy
         if ctx.config.flight_yaw == "path":
-            dx, dy = cmd.carrot_xy[0] - pose.x, cmd.carrot_xy[1] - pose.y
+            # Face along the path (projection -> carrot), not at the carrot from the vehicle:
+            # near the goal the latter swings around and would spin the vehicle.
+            dx = cmd.carrot_xy[0] - cmd.reference_xy[0]
+            dy = cmd.carrot_xy[1] - cmd.reference_xy[1]
             if math.hypot(dx, dy) > _FACE_MIN_M:
-                # Slew, never step: a fast yaw shakes a multirotor off its path.
-                step = ctx.config.flight_yaw_rate_rad_s * ctx.dt_s
-                error = wrap_angle(math.atan2(dy, dx) - self._yaw)
-                self._yaw = wrap_angle(self._yaw + max(-step, min(step, error)))
+                # Lead the measured heading by a bounded step, never jump: a fast yaw shakes
+                # a multirotor off its path (and a late tick must not ask for one).
+                lead = ctx.config.flight_yaw_rate_rad_s * _YAW_LEAD_S
+                error = wrap_angle(math.atan2(dy, dx) - pose.yaw)
+                self._yaw = wrap_angle(pose.yaw + max(-lead, min(lead, error)))
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
         return Track.RUNNING
 
@@ -114,7 +119,7 @@ class PathTracker:
         spec = ctx.spec
         safety = ctx.config.failsafe.safety_distance_m
         pose = ctx.pose
-        r = int(math.ceil(safety / spec.resolution_m))
+        r = math.ceil(safety / spec.resolution_m)
         row, col = spec.cell_of(pose.x, pose.y)
         r0, c0 = max(0, row - r), max(0, col - r)
         window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
