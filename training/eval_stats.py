@@ -249,14 +249,30 @@ def summary_markdown(
     """
     densities = density_order(summary)
     methods = method_order({m for d in densities for m in summary[d]})
-    with_paper = profile == "paper"
+    lines = [f"## {title}", "", f"Profile `{profile}`; mean ± sample std (n).", ""]
+    lines += _means_table(summary, densities, methods, with_paper=profile == "paper")
+    lines += ["", "## Against Nearest", ""]
+    lines += _stats_table(summary, paired_stats, densities, methods)
+    return "\n".join(lines) + "\n"
+
+
+def _row_md(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _means_table(
+    summary: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    densities: Sequence[str],
+    methods: Sequence[str],
+    *,
+    with_paper: bool,
+) -> list[str]:
     head = ["Method"]
     for d in densities:
         poles = DENSITY_POLES.get(d)
         label = f"{poles} poles" if poles else d
         head += [f"{label} ours", f"{label} paper", "ours/paper"] if with_paper else [label]
-    lines = [f"## {title}", "", f"Profile `{profile}`; mean ± sample std (n).", ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [_row_md(head), "|" + "---|" * len(head)]
     for m in methods:
         cells = [PAPER_LABELS.get(m, m)]
         for d in densities:
@@ -266,12 +282,19 @@ def summary_markdown(
                 ref = paper_reference(m, d)
                 cells.append(f"{ref[0]:.2f} ± {ref[1]:.2f}" if ref else "-")
                 cells.append(f"{e['mean'] / ref[0]:.3f}" if e and ref else "-")
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "## Against Nearest", ""]
-    head2 = ["Method"] + [
-        f"{d}: {k}" for d in densities for k in ("ratio", "Welch p", "paired Δ m", "paired p")
-    ]
-    lines += ["| " + " | ".join(head2) + " |", "|" + "---|" * len(head2)]
+        lines.append(_row_md(cells))
+    return lines
+
+
+def _stats_table(
+    summary: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    paired_stats: Mapping[str, Mapping[str, tuple[float, float | None]]],
+    densities: Sequence[str],
+    methods: Sequence[str],
+) -> list[str]:
+    keys = ("ratio", "Welch p", "paired Δ m", "paired p")
+    head = ["Method"] + [f"{d}: {k}" for d in densities for k in keys]
+    lines = [_row_md(head), "|" + "---|" * len(head)]
     for m in methods:
         cells = [PAPER_LABELS.get(m, m)]
         for d in densities:
@@ -284,5 +307,5 @@ def summary_markdown(
                 f"{diff:+.2f}" if math.isfinite(diff) else "-",
                 _fmt_p(pp),
             ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        lines.append(_row_md(cells))
+    return lines

@@ -181,7 +181,22 @@ def run_ray(
         raise ConfigError(
             "--ray needs the optional 'ray' extra: pip install 'forest-explorer[ray]'"
         ) from e
-    ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
+    connected = ray.is_initialized()
+    if not connected:
+        if address == "local":
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        return _gather_ray(ray, tasks, timeout_s, progress)
+    finally:
+        if not connected:
+            ray.shutdown()
+
+
+def _gather_ray(
+    ray: Any, tasks: Sequence[EvalTask], timeout_s: float, progress: bool
+) -> list[EpisodeOutcome]:
     remote = ray.remote(run_task)
     pending = [remote.remote(t) for t in tasks]
     out: list[EpisodeOutcome] = []

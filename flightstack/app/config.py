@@ -127,10 +127,21 @@ def mission_from_table(table: dict[str, Any]) -> MissionConfig:
         current = getattr(base, key)
         if isinstance(value, dict) and dataclasses.is_dataclass(current):
             merged = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
-            overrides[key] = build(type(current), {**_plain(merged), **value}, f"mission.{key}")
+            overrides[key] = build(type(current), _merge(_plain(merged), value), f"mission.{key}")
         else:
             overrides[key] = _convert(value, hints[key], f"mission.{key}")
     return dataclasses.replace(base, **overrides)
+
+
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``update`` applied, tables merged recursively (a key at a time)."""
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def _plain(values: dict[str, Any]) -> dict[str, Any]:

@@ -57,7 +57,7 @@ DEFAULT_MODEL = Path("models/frontier_policy.onnx")
 LINKS = ("mavlink", "crazyflie")
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
-CLEARANCE_M = 0.15
+CLEARANCE_M = 0.25
 """Planner inflation beyond the airframe radius (tracking error, pole quantisation), m."""
 SAFETY_MARGIN_M = 0.12
 """Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""

@@ -150,7 +150,9 @@ class PositionControllerConfig:
     def __post_init__(self) -> None:
         """Limits must be finite and > 0; the output a known kind."""
         if self.output not in ("position", "velocity"):
-            raise ConfigError(f"PositionControllerConfig.output must be position or velocity: {self.output!r}")
+            raise ConfigError(
+                f"PositionControllerConfig.output must be position or velocity: {self.output!r}"
+            )
         if not 0.0 <= self.velocity_ff_gain <= 1.0:
             raise ConfigError("PositionControllerConfig.velocity_ff_gain must lie in [0, 1]")
         for name in ("max_speed_xy_m_s", "max_speed_z_m_s", "max_yaw_rate_rad_s"):

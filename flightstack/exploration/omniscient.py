@@ -35,7 +35,7 @@ from scipy import ndimage
 
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec
-from flightstack.exploration.cover import SetSystem
+from flightstack.exploration.cover import Cover, SetSystem
 from flightstack.exploration.selectors import (
     UNKNOWN,
     NearestPathSelector,
@@ -150,9 +150,40 @@ def plan_coverage_tour(
     trav = traversable_mask(states, spec, planner, start_cell)
     cut = planner.allow_corner_cutting
     start_field = distance_field(trav, start_cell, allow_corner_cutting=cut)
-    targets = _targets(true_occupied, start_cell)
     pitch = max(1, round(cfg.viewpoint_spacing_m / spec.resolution_m))
     cands = _lattice(np.isfinite(start_field), pitch, start_cell)
+    cover, covered0, n_coverable = _cover(
+        true_occupied, spec, start_cell, cands, sensor_range_m, cfg, seen
+    )
+    cells = cands[cover.chosen]
+    fields = [distance_field(trav, (int(r), int(c)), allow_corner_cutting=cut) for r, c in cells]
+    nodes = np.vstack([np.array([start_cell], dtype=np.int64), cells])
+    order, length = _ordered(fields, start_field, nodes, spec.resolution_m)
+    visit = order[1:] - 1
+    stack = np.zeros((len(visit), *spec.shape), dtype=np.float32)
+    for i, k in enumerate(visit):
+        stack[i] = fields[k]
+    seen_now = int((covered0 | (cover.step >= 0)).sum())
+    return CoverageTour(
+        viewpoints=cells[visit],
+        assigned=[np.flatnonzero(cover.step == k) for k in visit],
+        fields=stack,
+        length_m=length,
+        covered_fraction=seen_now / n_coverable if n_coverable else 1.0,
+    )
+
+
+def _cover(
+    true_occupied: BoolArray,
+    spec: GridSpec,
+    start_cell: tuple[int, int],
+    cands: IntArray,
+    sensor_range_m: float,
+    cfg: OmniscientConfig,
+    seen: BoolArray | None,
+) -> tuple[Cover, BoolArray, int]:
+    """Greedy cover of the coverable target cells; also the initially seen ones and their count."""
+    targets = _targets(true_occupied, start_cell)
     kernel = make_kernel(sensor_range_m, spec.resolution_m)
     indptr, flat = visible_sets(true_occupied, targets, cands, kernel)
     covered0 = np.zeros(spec.rows * spec.cols, dtype=np.bool_)
@@ -164,31 +195,12 @@ def plan_coverage_tour(
     coverable[flat] = True
     covered0 &= coverable
     n_coverable = int(coverable.sum())
-    need = math.ceil(cfg.coverage_target * n_coverable)
     cover = SetSystem(indptr, flat, covered0.size).cover(
-        need=need, min_gain=cfg.min_gain_cells, covered0=covered0
+        need=math.ceil(cfg.coverage_target * n_coverable),
+        min_gain=cfg.min_gain_cells,
+        covered0=covered0,
     )
-    chosen, step = cover.chosen, cover.step
-    cells = cands[chosen]
-    fields = [distance_field(trav, (int(r), int(c)), allow_corner_cutting=cut) for r, c in cells]
-    nodes = np.vstack([np.array([start_cell], dtype=np.int64), cells])
-    order, length = _ordered(fields, start_field, nodes, spec.resolution_m)
-    visit = order[1:] - 1
-    assigned = [np.flatnonzero(step == k) for k in visit]
-    shape = (len(visit), *spec.shape)
-    stack = (
-        np.stack([fields[k] for k in visit]).astype(np.float32)
-        if len(visit)
-        else np.zeros(shape, dtype=np.float32)
-    )
-    seen_now = int((covered0 | (step >= 0)).sum())
-    return CoverageTour(
-        viewpoints=cells[visit],
-        assigned=assigned,
-        fields=stack,
-        length_m=length,
-        covered_fraction=seen_now / n_coverable if n_coverable else 1.0,
-    )
+    return cover, covered0, n_coverable
 
 
 @dataclass

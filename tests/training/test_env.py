@@ -224,7 +224,9 @@ def test_true_occupancy_matches_the_poles() -> None:
 def test_works_in_subproc_vec_env() -> None:
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    venv = SubprocVecEnv([lambda: FrontierSelectionEnv(density="low") for _ in range(2)], "spawn")
+    venv = SubprocVecEnv(
+        [lambda: FrontierSelectionEnv(density="low") for _ in range(2)], "forkserver"
+    )
     try:
         venv.seed(3)
         obs = venv.reset()

@@ -37,9 +37,10 @@ SPIN_LEAD_S = 0.5
 class SpinScanBehavior(BaseBehavior):
     """Turn in place by ``spin.angle_rad`` at ``spin.yaw_rate_rad_s`` while mapping runs.
 
-    The heading target leads the *measured* heading by at most ``yaw_rate * SPIN_LEAD_S``
-    (with the rate as feed-forward), so readings spread evenly over the turn and a late tick
-    never asks for a yaw jump (a large yaw demand can saturate a multirotor's motors). The
+    The heading target advances at the spin rate (the rate also as feed-forward) but never
+    more than ``yaw_rate * SPIN_LEAD_S`` ahead of the *measured* turn, so readings spread
+    evenly over the turn and a late tick never asks for a yaw jump (a large yaw demand can
+    saturate a multirotor's motors). The
     turn is measured as the accumulated heading change; it ends within
     ``stop_threshold_rad`` of the commanded angle. Every reading taken meanwhile is fused by
     ``Perception`` with the pose at its own timestamp.
@@ -47,6 +48,7 @@ class SpinScanBehavior(BaseBehavior):
 
     def __init__(self) -> None:
         self._last_yaw = 0.0
+        self._target = 0.0
         self._turned = 0.0
         self._skip = False
 
@@ -57,6 +59,7 @@ class SpinScanBehavior(BaseBehavior):
     def on_enter(self, ctx: MissionContext) -> None:
         """Hold here; remember the starting heading; decide whether the turn is worth it."""
         self._last_yaw = ctx.capture_hold()[3]
+        self._target = 0.0
         self._turned = 0.0
         spin = ctx.config.spin
         self._skip = spin.skip_if_known_frac < 1.0 and (
@@ -83,8 +86,13 @@ class SpinScanBehavior(BaseBehavior):
             ctx.capture_hold(yaw=wrap_angle(yaw + max(0.0, remaining)))
             ctx.hover()
             return Outcome.SUCCEEDED
-        lead = min(remaining, spin.yaw_rate_rad_s * SPIN_LEAD_S)
-        ctx.track(Target(x, y, z, wrap_angle(yaw + lead), yaw_rate=spin.yaw_rate_rad_s))
+        # The turn target advances at the spin rate, but never more than a bounded lead
+        # ahead of the measured turn (nor beyond the angle).
+        lead = spin.yaw_rate_rad_s * SPIN_LEAD_S
+        advanced = self._target + spin.yaw_rate_rad_s * dt_s
+        self._target = min(spin.angle_rad, advanced, self._turned + lead)
+        target_yaw = wrap_angle(yaw + self._target - self._turned)
+        ctx.track(Target(x, y, z, target_yaw, yaw_rate=spin.yaw_rate_rad_s))
         return None
 
 

@@ -60,6 +60,7 @@ class PathTracker:
         self._next_check_s = 0.0
         self._checked_version = -1
         self._yaw = 0.0
+        self._obstacle: tuple[float, float, float] | None = None
         self.detail = ""
 
     def start(self, ctx: MissionContext) -> None:
@@ -81,7 +82,7 @@ class PathTracker:
             ctx.hover()
             return Track.ARRIVED
         if self._too_close(ctx, cmd.velocity_xy):
-            ctx.capture_hold(yaw=self._yaw)
+            self._back_off(ctx)
             ctx.hover()
             return Track.PROXIMITY
         if self._map_blocks(ctx):
@@ -100,16 +101,33 @@ class PathTracker:
             dx = cmd.carrot_xy[0] - cmd.reference_xy[0]
             dy = cmd.carrot_xy[1] - cmd.reference_xy[1]
             if math.hypot(dx, dy) > _FACE_MIN_M:
-                # Lead the measured heading by a bounded step, never jump: a fast yaw shakes
-                # a multirotor off its path (and a late tick must not ask for one).
-                lead = ctx.config.flight_yaw_rate_rad_s * _YAW_LEAD_S
-                error = wrap_angle(math.atan2(dy, dx) - pose.yaw)
-                self._yaw = wrap_angle(pose.yaw + max(-lead, min(lead, error)))
+                # Slew the heading target at the flight yaw rate, and keep it within a bounded
+                # lead of the measured heading: a fast yaw shakes a multirotor off its path.
+                rate = ctx.config.flight_yaw_rate_rad_s
+                step = max(
+                    -rate * ctx.dt_s,
+                    min(rate * ctx.dt_s, wrap_angle(math.atan2(dy, dx) - self._yaw)),
+                )
+                ahead = wrap_angle(self._yaw + step - pose.yaw)
+                lead = rate * _YAW_LEAD_S
+                self._yaw = wrap_angle(pose.yaw + max(-lead, min(lead, ahead)))
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
         return Track.RUNNING
 
     def _too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+        self._obstacle = None
         return self._beam_too_close(ctx, velocity_xy) or self._map_too_close(ctx, velocity_xy)
+
+    def _back_off(self, ctx: MissionContext) -> None:
+        """Hold at the safety distance from the obstacle that stopped us (not at it)."""
+        pose = ctx.pose
+        x, y = pose.x, pose.y
+        if self._obstacle is not None:
+            ox, oy, dist = self._obstacle
+            gap = ctx.config.failsafe.safety_distance_m - dist
+            if gap > 0.0 and dist > 1e-6:
+                x, y = x - ox / dist * gap, y - oy / dist * gap
+        ctx.hold_position = (x, y, ctx.cruise_z, self._yaw)
 
     def _map_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
         """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals)."""
@@ -132,6 +150,8 @@ class PathTracker:
         ahead = (dx * velocity_xy[0] + dy * velocity_xy[1]) / (speed * np.maximum(dist, 1e-6))
         near = (dist < safety) & (ahead > _MOTION_COS)
         if np.any(near):
+            k = int(np.argmin(np.where(near, dist, np.inf)))
+            self._obstacle = (float(dx[k]), float(dy[k]), float(dist[k]))
             self.detail = f"mapped obstacle {float(dist[near].min()):.2f} m away along the motion"
             return True
         return False
@@ -151,6 +171,7 @@ class PathTracker:
             d = (math.cos(yaw + angle), math.sin(yaw + angle))
             along = (d[0] * velocity_xy[0] + d[1] * velocity_xy[1]) / speed if speed > 1e-6 else 1.0
             if along > _MOTION_COS:
+                self._obstacle = (d[0] * float(rng), d[1] * float(rng), float(rng))
                 self.detail = f"obstacle {rng:.2f} m away along the motion"
                 return True
         return False

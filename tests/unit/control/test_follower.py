@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_follows_an_l_path_to_arrival_within_tolerance_and_speed_limit() -> None
     assert max(dist_to_path) < cfg.lookahead_m
     # progress (remaining length) never increases
     remaining = [c.remaining_m for c in cmds]
-    assert all(b <= a + 1e-9 for a, b in zip(remaining, remaining[1:], strict=False))
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(remaining))
 
 
 def test_projection_does_not_jump_to_a_later_segment_that_passes_close() -> None:

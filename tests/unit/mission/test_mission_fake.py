@@ -38,13 +38,15 @@ def test_full_mission_explores_the_room_and_lands_at_home(make_harness: Callable
     path = h.rec.path()
     assert path[:5] == [S.PREFLIGHT, S.ARM, S.TAKEOFF, S.SPIN_SCAN, S.SELECT]
     assert path[-3:] == [S.RETURN_HOME, S.LAND, S.DONE]
-    assert S.EMERGENCY_LAND not in path and S.HOLD not in path
+    assert S.EMERGENCY_LAND not in path
+    assert S.HOLD not in path
     # readings are fused while spinning and while flying
     assert h.rec.scans_by_state.get("spin_scan", 0) > 20
     assert h.rec.scans_by_state.get("fly", 0) > 10
     assert len(h.rec.decisions) >= 2
     d = h.rec.decisions[0]
-    assert d.path is not None and d.choice.selector == "nearest"
+    assert d.path is not None
+    assert d.choice.selector == "nearest"
     assert d.total_ms > 0.0
 
 
@@ -87,8 +89,10 @@ def test_short_link_loss_holds_then_resumes(make_harness: Callable) -> None:
     h.fake.restore_link()
     h.run(max_s=400)
     path = h.rec.path()
-    assert S.HOLD in path and path[path.index(S.HOLD) + 1] is S.SELECT
-    assert path[-1] is S.DONE and S.EMERGENCY_LAND not in path
+    assert S.HOLD in path
+    assert path[path.index(S.HOLD) + 1] is S.SELECT
+    assert path[-1] is S.DONE
+    assert S.EMERGENCY_LAND not in path
     assert h.ctx.termination_reason == "complete"
     assert _on_ground(h)
 
@@ -134,7 +138,7 @@ def test_critical_battery_lands_at_once_even_outside_the_geofence(make_harness: 
 
 
 def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Callable) -> None:
-    from tests.unit.mission.conftest import mission_config  # noqa: PLC0415
+    from tests.unit.mission.conftest import mission_config
 
     # A fence well inside the room and a slow vehicle, so a pushed vehicle stays outside; the
     # pose gate is opened so that the filter (and the map) follow the push at once.
@@ -157,7 +161,8 @@ def test_geofence_breach_returns_inside_and_far_breach_lands(make_harness: Calla
     h2.run(max_s=60)
     assert h2.rec.path()[-2:] == [S.LAND, S.DONE]
     landing = next(s for s in h2.rec.states if s[2] is S.LAND)
-    assert landing[3] is Outcome.LAND_NOW and "outside the geofence" in landing[4]
+    assert landing[3] is Outcome.LAND_NOW
+    assert "outside the geofence" in landing[4]
 
 
 def test_low_battery_returns_home_and_lands(make_harness: Callable) -> None:
@@ -192,13 +197,14 @@ def test_refused_landing_escalates_to_an_emergency_landing(
     h.ex.abort("test")
     h.run(max_s=120)
     assert h.rec.path()[-4:] == [S.FLY, S.LAND, S.EMERGENCY_LAND, S.DONE]
-    assert h.fake.model.z < 0.2 and not h.fake.model.armed
+    assert h.fake.model.z < 0.2
+    assert not h.fake.model.armed
 
 
 def test_missing_model_flies_with_nearest_and_says_so(
     make_harness: Callable, tmp_path: Path
 ) -> None:
-    from tests.unit.mission.conftest import mission_config  # noqa: PLC0415
+    from tests.unit.mission.conftest import mission_config
 
     cfg = mission_config(selection=SelectionConfig(model_path=tmp_path / "missing.onnx"))
     h = make_harness(cfg)
@@ -209,7 +215,7 @@ def test_missing_model_flies_with_nearest_and_says_so(
 
 
 def test_time_budget_ends_exploration_with_its_reason(make_harness: Callable) -> None:
-    from tests.unit.mission.conftest import mission_config  # noqa: PLC0415
+    from tests.unit.mission.conftest import mission_config
 
     h = make_harness(mission_config(budget=BudgetConfig(max_flight_time_s=15.0)))
     h.run(max_s=200)

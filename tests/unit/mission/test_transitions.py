@@ -20,7 +20,7 @@ from flightstack.mission.states import (
     transition_table_rows,
 )
 
-S, O = MissionState, Outcome
+S, O = MissionState, Outcome  # noqa: E741 (table names)
 
 
 def test_table_is_total_over_states_and_outcomes() -> None:

@@ -1,0 +1,155 @@
+# ruff: noqa: T201 (a command-line script: it prints its table)
+"""SITL acceptance (issue 7, point 9): N seeds per link, default profile, medium density.
+
+    python scripts/sitl_acceptance.py [--seeds 0-9] [--links mavlink crazyflie]
+        [--vehicle generic] [--selector policy] [--model models/frontier_policy.onnx]
+        [--speedup 10] [--out runs/acceptance]
+
+Every (link, seed) is one ``flightstack sitl`` run in its own process (so a crash of one
+cannot hide in another). A row passes when the mission ended landed, with termination reason
+``complete``, at least 95 % of the reachable free area known, no collision, a flown path
+within 15 % of the training env's planned path for the same seed and selector, and at most
+90 s of wall time. The training env's path comes from ``training.env.FrontierSelectionEnv``
+run with the same selector (skipped, and reported as such, when the training extra is not
+installed). Prints the table, writes ``acceptance.json`` and exits 0 only if every row passes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+COVERAGE_MIN = 0.95
+PATH_TOLERANCE = 0.15
+WALL_MAX_S = 90.0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-9`` or ``1,4,7``."""
+    if "-" in text:
+        lo, hi = text.split("-", 1)
+        return list(range(int(lo), int(hi) + 1))
+    return [int(s) for s in text.split(",") if s]
+
+
+def env_path_m(seed: int, selector: str, model: Path | None) -> float | None:
+    """Total planned path of the training env's episode for ``seed`` with ``selector``, m."""
+    try:
+        import numpy as np
+
+        from flightstack.exploration.selectors import make_selector
+        from training.env import FrontierSelectionEnv
+    except ImportError:
+        return None
+    kwargs: dict[str, Any] = {}
+    name = selector
+    if selector == "policy":
+        if model is None or not model.exists():
+            name = "nearest"  # the flight falls back the same way
+        else:
+            kwargs["model_path"] = model
+    sel = make_selector(name, **kwargs)
+    env = FrontierSelectionEnv(profile="default", density="medium")
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    info: dict[str, Any] = {}
+    for _ in range(env.config.max_steps):
+        _obs, _r, terminated, truncated, info = env.run_selector(sel, rng)
+        if terminated or truncated:
+            break
+    value = info.get("total_path_m")
+    return float(value) if value is not None else None
+
+
+def run_one(link: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+    """One SITL mission in a child process; its summary plus the wall time."""
+    out = args.out / f"{link}-{seed}"
+    cmd = [sys.executable, "-m", "flightstack", "sitl", "--link", link, "--seed", str(seed),
+           "--profile", "default", "--density", "medium", "--selector", args.selector,
+           "--model", str(args.model), "--speedup", str(args.speedup), "--out", str(out),
+           "--timeout", str(args.timeout)]  # fmt: skip
+    if args.vehicle:
+        cmd += ["--vehicle", args.vehicle]
+    t0 = time.monotonic()
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout + 120)
+        status = done.returncode
+    except subprocess.TimeoutExpired:
+        status = -1
+    wall = time.monotonic() - t0
+    try:
+        summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        summary = {"termination_reason": f"no summary (exit {status})"}
+    summary["process_wall_s"] = wall
+    summary["exit_status"] = status
+    return summary
+
+
+def verdict(row: dict[str, Any]) -> list[str]:
+    """What fails in a row (empty when it passes)."""
+    fails = []
+    if not row.get("landed"):
+        fails.append("not landed")
+    if row.get("termination_reason") != "complete":
+        fails.append(f"reason {row.get('termination_reason')!r}")
+    if (row.get("coverage") or 0.0) < COVERAGE_MIN:
+        fails.append(f"coverage {row.get('coverage') or 0.0:.1%}")
+    if row.get("collisions") != 0:
+        fails.append(f"collisions {row.get('collisions')}")
+    ratio = row.get("path_ratio")
+    if ratio is not None and abs(ratio - 1.0) > PATH_TOLERANCE:
+        fails.append(f"path {ratio:.2f}x env")
+    if (row.get("wall_time_s") or 1e9) > WALL_MAX_S:
+        fails.append(f"wall {row.get('wall_time_s')} s")
+    return fails
+
+
+def main() -> int:
+    """Run the table; 0 only when every row passes."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", default="0-9")
+    p.add_argument("--links", nargs="+", default=["mavlink", "crazyflie"])
+    p.add_argument("--vehicle", default="generic", help="emulated airframe ('' = link default)")
+    p.add_argument("--selector", default="policy")
+    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
+    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--timeout", type=float, default=150.0)
+    p.add_argument("--out", type=Path, default=Path("runs/acceptance"))
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    header = (f"{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<26}{'cover':>7}{'coll':>5}"
+              f"{'path m':>8}{'env m':>8}{'ratio':>7}{'wall s':>8}  verdict")  # fmt: skip
+    print(header)
+    for seed in parse_seeds(args.seeds):
+        env_m = env_path_m(seed, args.selector, args.model)
+        for link in args.links:
+            row = run_one(link, seed, args)
+            row["env_path_m"] = env_m
+            flown = row.get("path_length_m")
+            row["path_ratio"] = flown / env_m if flown and env_m else None
+            fails = verdict(row)
+            row["pass"] = not fails
+            rows.append(row)
+            ratio = "-" if row["path_ratio"] is None else f"{row['path_ratio']:.2f}"
+            env_txt = "-" if env_m is None else f"{env_m:.1f}"
+            reason = str(row.get("termination_reason"))[:25]
+            result = "PASS" if not fails else "; ".join(fails)
+            print(f"{link:<10}{seed:>5}  {bool(row.get('landed'))!s:<7}{reason:<26}"
+                  f"{(row.get('coverage') or 0):>7.1%}{row.get('collisions')!s:>5}"
+                  f"{(flown or 0):>8.1f}{env_txt:>8}{ratio:>7}"
+                  f"{(row.get('wall_time_s') or 0):>8.1f}  {result}", flush=True)  # fmt: skip
+    passed = sum(r["pass"] for r in rows)
+    print(f"{passed}/{len(rows)} rows pass")
+    (args.out / "acceptance.json").write_text(json.dumps(rows, indent=2, default=str) + "\n")
+    return 0 if passed == len(rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""TOML flight files -> frozen configs; unknown keys and bad values are refused."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from flightstack.app.config import flight_from_dict, load_flight_config, mission_from_table
+from flightstack.core.errors import ConfigError
+
+FLIGHT = """
+[link]
+uri = "crazyflie:radio://0/80/2M/E7E7E7E7E7"
+
+[mocap]
+uri = "motioncapture:optitrack:192.168.0.135:cf1"
+rate_hz = 120
+
+[mission]
+profile = "arena"
+cruise_height_m = 0.8
+
+[mission.selection]
+selector = "nearest_path"
+
+[mission.spin]
+yaw_rate_rad_s = 0.4
+
+[mission.controller.xy]
+kp = 1.2
+"""
+
+
+def test_flight_file_is_read_onto_the_profile_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "flight.toml"
+    path.write_text(FLIGHT)
+    cfg = load_flight_config(path)
+    assert cfg.link_uri.startswith("crazyflie:radio://")
+    assert cfg.mocap_rate_hz == 120.0
+    m = cfg.mission
+    assert m.profile == "arena"
+    assert m.map.side_m == 5.0  # from the arena profile
+    assert m.cruise_height_m == 0.8
+    assert m.selection.selector == "nearest_path"
+    assert m.spin.yaw_rate_rad_s == 0.4
+    assert m.spin.stop_threshold_rad == pytest.approx(0.15)  # untouched default
+    assert m.controller.xy.kp == 1.2
+    assert m.controller.xy.ki == pytest.approx(0.01)
+    assert m.mapper.max_range_m == 1.0  # the arena's 1 m clip
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"nonsense": 1}, "unknown"),
+        ({"spin": {"yaw_rate": 1.0}}, "unknown key"),
+        ({"spin": {"yaw_rate_rad_s": "fast"}}, "number"),
+        ({"spin": {"yaw_rate_rad_s": -1.0}}, "> 0"),
+        ({"selection": {"selector": "magic"}}, "selector"),
+        ({"profile": "moon"}, "profile"),
+    ],
+)
+def test_bad_mission_tables_are_refused(table: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        mission_from_table(table)
+
+
+def test_bad_files_and_tables(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_flight_config(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[link\nuri=")
+    with pytest.raises(ConfigError, match="TOML"):
+        load_flight_config(bad)
+    with pytest.raises(ConfigError, match="unknown table"):
+        flight_from_dict({"vehicle": {}})
+    with pytest.raises(ConfigError):
+        flight_from_dict({"mocap": {"rate_hz": math.inf}})

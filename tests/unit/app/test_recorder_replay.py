@@ -1,0 +1,153 @@
+"""Flight log round trip on a FakeVehicle mission: MCAP channels, replay, plot, summary, CLI."""
+
+from __future__ import annotations
+
+import json
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from flightstack.app import cli
+from flightstack.app.coverage import TrueWorld, reachable_coverage, reachable_free
+from flightstack.app.plots import plot_log
+from flightstack.app.recorder import FlightRecorder
+from flightstack.app.replay import format_report, replay
+from flightstack.app.summary import build_summary
+from flightstack.core.clock import ManualClock
+from flightstack.core.types import GridSpec
+from flightstack.mapping import MapperConfig, OccupancyGrid
+from flightstack.mission import (
+    MissionConfig,
+    MissionContext,
+    MissionExecutive,
+    RunLimits,
+    run_mission,
+)
+from flightstack.mission.config import MapConfig, SelectionConfig
+from flightstack.transport.fake import FakeVehicle
+from flightstack.transport.fake_model import FakeConfig
+from flightstack.transport.fake_world import RoomWorld
+
+WORLD = RoomWorld(-2.0, 2.0, -2.0, 2.0, poles=((0.6, 0.7, 0.12), (-0.7, -0.3, 0.12)))
+
+
+@pytest.fixture(scope="module")
+def flown(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[Path, MissionExecutive, FlightRecorder]:
+    out = tmp_path_factory.mktemp("flight")
+    cfg = MissionConfig.for_profile(
+        "default", map=MapConfig(side_m=4.0), mapper=MapperConfig(max_range_m=1.5),
+        sensor_range_m=1.5, selection=SelectionConfig(selector="nearest", model_path=None),
+    )  # fmt: skip
+    clock = ManualClock()
+    fake = FakeVehicle(clock, FakeConfig(start_x=-1.3, start_y=-1.3), WORLD)
+    fake.connect()
+    recorder = FlightRecorder(out / "flight.mcap", cfg.map_snapshot_period_s)
+    recorder.write_config(cfg)
+    executive = MissionExecutive(MissionContext(cfg, fake, observer=recorder))
+    run_mission(executive, fake.clock, RunLimits(wall_timeout_s=60))
+    summary = build_summary({"link": "fake:"}, executive, recorder, None, None, 1.0)
+    recorder.write_summary(executive.ctx.now_s, summary)
+    recorder.close()
+    recorder.close()  # idempotent
+    return out / "flight.mcap", executive, recorder
+
+
+def test_log_has_every_channel_json_encoded(
+    flown: tuple[Path, MissionExecutive, FlightRecorder],
+) -> None:
+    log, executive, _ = flown
+    seen: dict[str, int] = {}
+    with log.open("rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding == "json"
+            json.loads(message.data)
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.topic in ("/pose", "/scan", "/map", "/decision/scene", "/log"):
+                assert schema.name.startswith("foxglove.")
+    for topic in ("/pose", "/vehicle_pose", "/scan", "/map", "/decision", "/decision/scene",
+                  "/state", "/setpoint", "/log", "/summary", "/config"):  # fmt: skip
+        assert seen.get(topic, 0) > 0, topic
+    assert seen["/decision"] == executive.ctx.decisions
+
+
+def test_summary_reports_the_mission(flown: tuple[Path, MissionExecutive, FlightRecorder]) -> None:
+    _, executive, recorder = flown
+    s = build_summary({}, executive, recorder, None, None, 2.0)
+    assert s["landed"] is True
+    assert s["termination_reason"] == "complete"
+    assert s["decisions"] == executive.ctx.decisions > 0
+    assert set(s["latency_ms"]) == {"map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms"}
+    assert s["latency_ms"]["total_ms"]["p99"] >= s["latency_ms"]["total_ms"]["p50"]
+    json.dumps(s)  # serialisable
+
+
+def test_replay_with_the_same_selector_agrees_and_another_may_not(
+    flown: tuple[Path, MissionExecutive, FlightRecorder],
+) -> None:
+    log, _executive, _ = flown
+    same = replay(log, selector="nearest")
+    assert same.decisions
+    assert same.agreement == 1.0
+    other = replay(log, selector="ig")
+    assert len(other.decisions) == len(same.decisions)
+    text = format_report(other)
+    assert "replayed with ig" in text
+    assert all(d.goal_distance_m > 0 for d in other.decisions if not d.same)
+    assert other.to_dict()["agreement"] == other.agreement
+
+
+def test_replay_of_a_missing_model_says_why(
+    flown: tuple[Path, MissionExecutive, FlightRecorder], tmp_path: Path
+) -> None:
+    from flightstack.core.errors import PolicyError
+
+    log, _, _ = flown
+    with pytest.raises(PolicyError):
+        replay(log, model=tmp_path / "nope.onnx")
+
+
+def test_plot_and_cli(flown: tuple[Path, MissionExecutive, FlightRecorder], tmp_path: Path,
+                      capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    log, _, _ = flown
+    png = plot_log(log, tmp_path / "map.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli.main(["replay", str(log), "--selector", "nearest", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["agreement"] == 1.0
+    assert cli.main(["plot", str(log), "--out", str(tmp_path / "again.png")]) == 0
+    assert cli.main(["replay", str(tmp_path / "missing.mcap"), "--selector", "nearest"]) == 2
+
+
+def test_cli_delegates_linktest_bench_and_demo(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[str, list[str]]] = []
+
+    def fake_import(name: str) -> types.SimpleNamespace:
+        return types.SimpleNamespace(main=lambda argv: calls.append((name, argv)) or 3)
+
+    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
+    assert cli.main(["linktest", "--link", "fake:"]) == 3
+    assert cli.main(["bench", "--json"]) == 3
+    assert cli.main(["demo"]) == 3
+    assert calls == [("flightstack.app.linktest", ["--link", "fake:"]),
+                     ("flightstack.bench", ["--json"]), ("flightstack.demo", [])]  # fmt: skip
+
+
+def test_reachable_coverage_counts_known_cells_of_the_free_area(tmp_path: Path) -> None:
+    spec = GridSpec.centered(4.0, 0.1)
+    world = TrueWorld(4.0, np.array([[1.0, 1.0]]), 0.3, (-1.5, -1.5))
+    area = reachable_free(world, spec)
+    assert not area[spec.cell_of(1.0, 1.0)]  # inside the pole
+    assert area.sum() == spec.rows * spec.cols - world.occupied(spec).sum()
+    grid = OccupancyGrid(spec)
+    assert reachable_coverage(grid, world) == 0.0
+    path = tmp_path / "world.json"
+    path.write_text(json.dumps({"arena_side_m": 4.0, "poles_xy": [[1.0, 1.0]], "pole_radius_m": 0.3,
+                                "start": {"x": -1.5, "y": -1.5}, "seed": 3}))  # fmt: skip
+    loaded = TrueWorld.load(path)
+    assert loaded.seed == 3
+    assert loaded.min_clearance_m(1.0, 0.0) == pytest.approx(0.7)

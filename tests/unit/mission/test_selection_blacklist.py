@@ -1,0 +1,187 @@
+"""Blacklist (reasons, retry, give-up), goal selection (fallback, commitment, oscillation guard)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flightstack.core.errors import ConfigError, PolicyError
+from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.observation import ObservationSpec
+from flightstack.exploration.selectors import SelectionContext, make_selector
+from flightstack.mission.blacklist import BlacklistReason, FrontierBlacklist
+from flightstack.mission.config import SelectionConfig
+from flightstack.mission.decision import (
+    Survey,
+    flight_mask,
+    path_is_clear,
+    path_stays_clear,
+    with_shadows,
+)
+from flightstack.mission.selection import GoalSelector, load_selector
+from flightstack.planning import PlannerConfig
+
+SPEC = GridSpec.centered(4.0, 0.1)
+
+
+def _frontier(x: float, y: float) -> Frontier:
+    return Frontier(SPEC.cell_of(x, y), SPEC.center_of(*SPEC.cell_of(x, y)), (x, y), 12)
+
+
+ORIGIN = Pose(0.0, 0.0, 1.0)
+
+
+def _survey(frontiers: list[Frontier], pose: Pose = ORIGIN) -> Survey:
+    states = np.zeros(SPEC.shape, dtype=np.int8)
+    trav = np.ones(SPEC.shape, dtype=bool)
+    return Survey(
+        0.0, pose, states, SPEC, trav, SPEC.cell_of(0, 0), frontiers, [], len(frontiers), 1.0
+    )
+
+
+def test_blacklist_blocks_then_retries_with_doubling_delay_then_gives_up() -> None:
+    bl = FrontierBlacklist(radius_m=0.3, retry_s=10.0, max_attempts=3)
+    e1 = bl.add((1.0, 1.0), BlacklistReason.UNREACHABLE, now_s=0.0)
+    assert e1.attempts == 1
+    assert e1.retry_at_s == 10.0
+    assert e1.reason is BlacklistReason.UNREACHABLE
+    assert bl.blocking((1.1, 1.0), 5.0) is not None  # within the radius
+    assert bl.blocking((1.5, 1.0), 5.0) is None
+    assert bl.blocking((1.0, 1.0), 10.0) is None  # retry time reached
+    e2 = bl.add((1.05, 1.0), BlacklistReason.TIMEOUT, now_s=20.0)
+    assert e2.attempts == 2
+    assert e2.retry_at_s == 40.0
+    assert len(bl.entries) == 1
+    e3 = bl.add((1.0, 1.0), BlacklistReason.BLOCKED, now_s=50.0)
+    assert e3.is_permanent
+    assert bl.blocking((1.0, 1.0), 1e9) is not None
+    assert e3.to_dict()["retry_at_s"] is None
+    assert e3.to_dict()["reason"] == "blocked"
+
+
+def test_release_retryable_and_forget() -> None:
+    bl = FrontierBlacklist(0.3, 10.0, 2)
+    bl.add((0.0, 0.0), BlacklistReason.UNREACHABLE, 0.0)
+    bl.add((2.0, 0.0), BlacklistReason.UNREACHABLE, 0.0)
+    bl.add((2.0, 0.0), BlacklistReason.UNREACHABLE, 1.0)  # second failure: given up
+    frontiers = [_frontier(0.0, 0.0), _frontier(2.0 - 0.05, 0.0), _frontier(1.0, 1.0)]
+    allowed, blocked = bl.split(frontiers, 2.0)
+    assert allowed == [frontiers[2]]
+    assert len(blocked) == 2
+    assert bl.release_retryable(2.0) == 1  # the permanent one stays
+    allowed, blocked = bl.split(frontiers, 2.0)
+    assert len(allowed) == 2
+    assert len(blocked) == 1
+    assert bl.forget((0.05, 0.0))
+    assert not bl.forget((5.0, 5.0))
+    with pytest.raises(ConfigError):
+        FrontierBlacklist(0.0, 1.0, 1)
+
+
+@dataclass
+class Scripted:
+    """A selector that answers a fixed sequence of goal positions."""
+
+    answers: list[tuple[float, float]]
+    name: str = "scripted"
+    calls: list[int] = field(default_factory=list)
+
+    def select(self, ctx: SelectionContext) -> int:
+        xy = self.answers[len(self.calls) % len(self.answers)]
+        self.calls.append(1)
+        return int(np.argmin([math.dist(f.goal_xy, xy) for f in ctx.frontiers]))
+
+
+def _selector(
+    primary: Scripted, cfg: SelectionConfig | None = None
+) -> tuple[GoalSelector, list[str]]:
+    made: list[str] = []
+
+    def factory(name: str, **kw: object):
+        made.append(name)
+        return primary if name == "scripted_primary" else make_selector(name)
+
+    cfg = cfg or SelectionConfig(selector="nearest", model_path=None)
+    sel = GoalSelector(
+        cfg, ObservationSpec(), PlannerConfig(), 3.0, np.random.default_rng(0), factory
+    )
+    sel.primary = primary
+    return sel, made
+
+
+def test_oscillation_guard_falls_back_to_nearest_by_path() -> None:
+    a, b, near = _frontier(1.5, 0.0), _frontier(-1.5, 0.0), _frontier(0.3, 0.3)
+    s = _survey([a, b, near])
+    sel, _ = _selector(Scripted([a.goal_xy, b.goal_xy]))
+    names = [sel.choose(s).selector for _ in range(7)]
+    # A, B, A, B detected after the 4th choice: the next three go to nearest_path
+    assert names[:4] == ["scripted"] * 4
+    assert names[4:7] == ["nearest_path"] * 3
+    guarded = sel.choose(s)
+    assert guarded.selector == "scripted"
+
+
+def test_commitment_keeps_the_goal_while_its_frontier_lasts() -> None:
+    a, b = _frontier(1.5, 0.0), _frontier(-1.5, 0.0)
+    sel, _ = _selector(Scripted([b.goal_xy]))
+    kept = sel.choose(_survey([a, b]), committed_xy=(1.45, 0.05))
+    assert kept.frontier == a
+    assert kept.selector == "committed"
+    fresh = sel.choose(_survey([b]), committed_xy=(1.45, 0.05))
+    assert fresh.frontier == b
+    assert fresh.selector == "scripted"
+
+
+def test_missing_damaged_or_mismatched_model_falls_back_to_nearest(tmp_path: Path) -> None:
+    damaged = tmp_path / "damaged.onnx"
+    damaged.write_bytes(b"not an onnx model")
+    for path in (tmp_path / "missing.onnx", damaged, None):
+        sel, note = load_selector(SelectionConfig(model_path=path), ObservationSpec())
+        assert sel.name == "nearest"
+        assert "policy unavailable" in note
+        assert "flying with 'nearest'" in note
+
+
+def test_policy_failing_in_flight_switches_to_the_fallback_for_good() -> None:
+    class Broken:
+        name = "policy"
+
+        def select(self, ctx: SelectionContext) -> int:
+            raise PolicyError("inference failed")
+
+    a, b = _frontier(1.5, 0.0), _frontier(0.2, 0.0)
+    sel, _ = _selector(Scripted([a.goal_xy]))
+    sel.primary = Broken()  # type: ignore[assignment]
+    choice = sel.choose(_survey([a, b]))
+    assert choice.selector == "nearest"
+    assert choice.frontier == b
+    assert "policy failed in flight" in choice.note
+    assert sel.choose(_survey([a, b])).selector == "nearest"
+
+
+def test_shadows_fence_and_local_path_check() -> None:
+    states = np.full(SPEC.shape, -1, dtype=np.int8)
+    states[:, :20] = 0  # west half known free
+    states[20, 19] = 1  # one seen hit at the boundary
+    shadowed = with_shadows(states, SPEC, 0.3)
+    assert shadowed[20, 21] == 1
+    assert shadowed[20, 25] == -1
+    assert shadowed[20, 10] == 0  # known cells keep their state
+    cfg = PlannerConfig(robot_radius_m=0.1)
+    fence = np.zeros(SPEC.shape, dtype=bool)
+    fence[5:35, 5:35] = True
+    robot = (2, 10)  # outside the fence: a way in is opened
+    trav = flight_mask(states, SPEC, cfg, robot, fence, 0.3)
+    assert trav[robot]
+    assert trav[4, 10]
+    assert not trav[2, 12]
+    wp = np.array([SPEC.center_of(10, 5), SPEC.center_of(30, 15)])
+    assert path_stays_clear(states, SPEC, cfg, wp, fence, 0.3) == path_is_clear(
+        wp, SPEC, flight_mask(states, SPEC, cfg, SPEC.cell_of(*wp[0]), fence, 0.3)
+    )
+    blocked = np.array([SPEC.center_of(20, 5), SPEC.center_of(20, 19)])
+    assert path_stays_clear(states, SPEC, cfg, blocked, fence, 0.3)[0] is False
