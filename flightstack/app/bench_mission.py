@@ -31,7 +31,8 @@ def run_bench(args: argparse.Namespace) -> int:
     """Fly the benchmark mission and print the table; 0 when the p99 target is met."""
     out = Path("runs") / time.strftime(f"bench-mission-{args.link}-%Y%m%d-%H%M%S")
     opts = SitlOptions(link=args.link, seed=args.seed, selector=args.selector, model=args.model,
-                       speedup=args.speedup, out=out, pin_cpu=_last_cpu())  # fmt: skip
+                       speedup=args.speedup, out=out, pin_cpu=_last_cpu(),
+                       vehicle=args.vehicle)  # fmt: skip
     result = run_sitl(opts)
     table = result.summary.get("latency_ms", {})
     rows = {stage: table.get(stage) for stage in STAGES}

@@ -174,7 +174,8 @@ def _fly(
         feed = MocapFeed(mocap, vehicle.clock) if mocap is not None else None
         ctx = MissionContext(cfg.mission, vehicle, observer=recorder, mocap=feed)
         executive = MissionExecutive(ctx)
-        run_mission(executive, vehicle.clock, RunLimits(1.0 / cfg.mission.tick_rate_hz))
+        limits = RunLimits(1.0 / cfg.mission.tick_rate_hz)
+        run_mission(executive, vehicle.clock, limits, stats=recorder.ticks)
         summary = build_summary({"link": cfg.link_uri}, executive, recorder, None, None, 0.0)
         recorder.write_summary(ctx.now_s, summary)
     finally:

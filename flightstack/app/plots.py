@@ -58,11 +58,9 @@ def save_map_png(
                   spec.origin_y, spec.origin_y + spec.height_m)  # fmt: skip
         ax.imshow(np.clip(states.astype(np.int64) + 1, 0, 2), origin="lower", extent=extent,
                   cmap=_CMAP, vmin=0, vmax=2, interpolation="nearest")  # fmt: skip
-        if world is not None:
-            for px, py in world.poles_xy:
-                ax.add_patch(
-                    Circle((px, py), world.pole_radius_m, fill=False, color="tab:red", lw=0.8)
-                )
+        radius = world.pole_radius_m if world is not None else 0.0
+        for px, py in world.poles_xy if world is not None else ():
+            ax.add_patch(Circle((px, py), radius, fill=False, color="tab:red", lw=0.8))
         if len(trajectory_xy) > 1:
             xy = np.asarray(trajectory_xy)
             ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.2, label="flown")

@@ -42,6 +42,7 @@ from flightstack.estimation import FilteredPose
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.config import MissionConfig
 from flightstack.mission.events import DecisionRecord
+from flightstack.mission.runner import TickStats
 from flightstack.mission.states import MissionState, Outcome
 
 logger = logging.getLogger(__name__)
@@ -112,6 +113,7 @@ class FlightRecorder:
         self._z = cruise_z
         self._closed = False
         self.memory = FlightMemory()
+        self.ticks = TickStats()
 
     def _write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
         if self._closed:

@@ -309,7 +309,7 @@ def _fly(
                 logger.warning("%s", ctx.selector.load_note)
             limits = RunLimits(1.0 / config.tick_rate_hz, opts.wall_timeout_s)
             on_tick = (lambda ex: progress(ex.progress())) if progress is not None else None
-            run_mission(executive, vehicle.clock, limits, on_tick)
+            run_mission(executive, vehicle.clock, limits, on_tick, stats=recorder.ticks)
         finally:
             vehicle.close()
     except BaseException:

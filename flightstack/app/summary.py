@@ -81,6 +81,12 @@ def build_summary(
         "selector_note": ctx.selector.load_note or ctx.selector.policy_failure,
         "selectors": dict(recorder.memory.selectors),
         "latency_ms": latency_table(recorder),
+        "ticks": {
+            "count": recorder.ticks.ticks,
+            "max_tick_ms": round(recorder.ticks.max_tick_s * 1e3, 1),
+            "max_gap_ms": round(recorder.ticks.max_gap_s * 1e3, 1),
+            "slow": len(recorder.ticks.slow),
+        },
         "ground_truth_distance_m": gt_summary.get("distance_m"),
         "states": [s[2] for s in recorder.memory.states],
         "warnings": recorder.memory.warnings[-20:],

@@ -61,6 +61,16 @@ class Telemetry:
     min_range_m: float = math.inf
 
 
+def _geofence(config: MissionConfig, spec: GridSpec) -> tuple[Geofence, npt.NDArray[np.bool_]]:
+    """The map square shrunk by the margin, and the mask of the cells whose centre is in it."""
+    m = config.map
+    half = m.side_m / 2.0 - config.failsafe.geofence_margin_m
+    fence = Geofence(m.center_x - half, m.center_x + half, m.center_y - half, m.center_y + half)
+    xs, ys = spec.cell_to_world(np.arange(spec.rows)[:, None], np.arange(spec.cols)[None, :])
+    inside = (xs >= fence.x_min) & (xs <= fence.x_max) & (ys >= fence.y_min) & (ys <= fence.y_max)
+    return fence, np.asarray(inside)
+
+
 class MissionContext:
     """Shared mission state (see the module docstring).
 
@@ -89,20 +99,7 @@ class MissionContext:
         self.grid = OccupancyGrid(self.spec, config.mapper)
         self.filter = PoseFilter(config.pose_filter)
         self.controller = PositionController(config.controller)
-        fence_half = m.side_m / 2.0 - config.failsafe.geofence_margin_m
-        self.geofence = Geofence(
-            m.center_x - fence_half,
-            m.center_x + fence_half,
-            m.center_y - fence_half,
-            m.center_y + fence_half,
-        )
-        xs, ys = self.spec.cell_to_world(
-            np.arange(self.spec.rows)[:, None], np.arange(self.spec.cols)[None, :]
-        )
-        g = self.geofence
-        self.fence_mask: npt.NDArray[np.bool_] = np.asarray(
-            (xs >= g.x_min) & (xs <= g.x_max) & (ys >= g.y_min) & (ys <= g.y_max)
-        )
+        self.geofence, self.fence_mask = _geofence(config, self.spec)
         sel = config.selection
         self.blacklist = FrontierBlacklist(
             sel.blacklist_radius_m, sel.blacklist_retry_s, sel.blacklist_max_attempts

@@ -6,10 +6,10 @@ The flight recorder (``flightstack.app.recorder``) and the CLI's progress line i
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
-from flightstack.core.types import Frontier, Pose, RangeScan, Setpoint
+from flightstack.core.types import Pose, RangeScan, Setpoint
 from flightstack.estimation import FilteredPose
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.decision import FlightPath, Survey
@@ -71,21 +71,6 @@ class Progress:
     decisions: int
     selector: str
     termination_reason: str = ""
-
-
-@dataclass(frozen=True)
-class FrontierSet:
-    """Frontiers of a survey with their scores, for the log.
-
-    Attributes:
-        frontiers: The candidates.
-        scores: Per-candidate score or None.
-        blacklisted: Candidates held back by the blacklist.
-    """
-
-    frontiers: tuple[Frontier, ...]
-    scores: tuple[float, ...] | None = None
-    blacklisted: tuple[Frontier, ...] = field(default_factory=tuple)
 
 
 class MissionObserver(Protocol):

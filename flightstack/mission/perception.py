@@ -22,6 +22,15 @@ from flightstack.estimation import PoseSource
 from flightstack.mission.context import MissionContext
 from flightstack.transport.vehicle import LinkEventKind
 
+_BENIGN = frozenset(
+    {
+        LinkEventKind.CONNECTED,
+        LinkEventKind.RECONNECTED,
+        LinkEventKind.QUALITY_RESTORED,
+        LinkEventKind.VEHICLE_MESSAGE,
+    }
+)
+
 
 class Perception:
     """Per-tick sensing (see the module docstring)."""
@@ -41,9 +50,7 @@ class Perception:
         ctx.tel.battery = tel.battery()
         ctx.tel.link = vehicle.link.status()
         for event in vehicle.link.poll_events():
-            level = (
-                logging.WARNING if event.kind is not LinkEventKind.VEHICLE_MESSAGE else logging.INFO
-            )
+            level = logging.INFO if event.kind in _BENIGN else logging.WARNING
             ctx.message(level, f"vehicle {event.kind.value}: {event.detail}")
         raw = self._fuse_pose(ctx)
         ctx.estimate = ctx.filter.estimate(ctx.now_s)

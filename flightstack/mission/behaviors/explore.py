@@ -116,6 +116,7 @@ class SelectBehavior(BaseBehavior):
 
     def __init__(self, termination: TerminationMonitor) -> None:
         self.termination = termination
+        self._last_note = ""
 
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED with ``ctx.goal`` set, or EXPLORED with ``ctx.termination_reason``."""
@@ -136,8 +137,9 @@ class SelectBehavior(BaseBehavior):
             ctx.message(logging.INFO, f"exploration ends: {reason}")
             return Outcome.EXPLORED
         choice = ctx.selector.choose(s, ctx.committed_xy)
-        if choice.note:
+        if choice.note and choice.note != self._last_note:
             ctx.message(logging.WARNING, choice.note)
+        self._last_note = choice.note
         ctx.goal = choice.frontier
         ctx.committed_xy = choice.frontier.goal_xy
         ctx.pending = (s, choice)

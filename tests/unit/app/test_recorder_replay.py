@@ -151,3 +151,27 @@ def test_reachable_coverage_counts_known_cells_of_the_free_area(tmp_path: Path) 
     loaded = TrueWorld.load(path)
     assert loaded.seed == 3
     assert loaded.min_clearance_m(1.0, 0.0) == pytest.approx(0.7)
+
+
+def test_fly_runs_the_preflight_then_the_mission(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from flightstack.app import fly
+
+    # no rangefinders: the preflight says NO-GO and nothing arms
+    assert cli.main(["fly", "--link", "fake:", "--yes", "--out", str(tmp_path / "a")]) == 1
+    assert "NO rangefinders" in capsys.readouterr().out
+    # the operator refuses: nothing arms
+    monkeypatch.setattr(fly, "confirm", lambda prompt, timeout_s=60.0: False)
+    assert cli.main(["fly", "--link", "fake:room", "--out", str(tmp_path / "b")]) == 1
+    assert "not armed" in capsys.readouterr().out
+    # the operator confirms: the mission flies and lands
+    monkeypatch.setattr(fly, "confirm", lambda prompt, timeout_s=60.0: True)
+    assert cli.main(["fly", "--link", "fake:room", "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert "PREFLIGHT" in out
+    assert "result    GO" in out
+    assert "LANDED" in out
+    summary = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert summary["landed"] is True
+    assert (tmp_path / "c" / "flight.mcap").stat().st_size > 0
