@@ -50,6 +50,12 @@ class SpinConfig:
         timeout_s: Deadline, s.
         skip_if_known_frac: Skip the spin when at least this fraction of the cells within the
             mapping range is already known (the turn would show nothing new); 1.0 never skips.
+        max_ray_gap_m: Largest arc between the same beam's successive readings at the mapping
+            range, m (about one cell leaves no unknown wedges between rays): the turn rate is
+            capped at ``max_ray_gap_m / range * reading_rate`` with the reading rate measured
+            on the link; 0 turns at ``yaw_rate_rad_s`` whatever the reading rate.
+        min_yaw_rate_rad_s: That cap never goes below this, rad/s (a very slow link would
+            otherwise make spins take minutes).
     """
 
     angle_rad: float = REFERENCE_SPIN_RAD + REFERENCE_SPIN_THRESHOLD_RAD
@@ -57,14 +63,39 @@ class SpinConfig:
     stop_threshold_rad: float = REFERENCE_SPIN_THRESHOLD_RAD
     timeout_s: float = 30.0
     skip_if_known_frac: float = 1.0
+    max_ray_gap_m: float = 0.0
+    min_yaw_rate_rad_s: float = 0.1
 
     def __post_init__(self) -> None:
         """Validate."""
         _positive(self, "angle_rad", "yaw_rate_rad_s", "stop_threshold_rad", "timeout_s")
+        _positive(self, "min_yaw_rate_rad_s")
         if not 0.0 < self.skip_if_known_frac <= 1.0:
             raise ConfigError("SpinConfig.skip_if_known_frac must lie in (0, 1]")
+        if not (math.isfinite(self.max_ray_gap_m) and self.max_ray_gap_m >= 0.0):
+            raise ConfigError("SpinConfig.max_ray_gap_m must be finite and >= 0")
+        if self.min_yaw_rate_rad_s > self.yaw_rate_rad_s:
+            raise ConfigError("SpinConfig.min_yaw_rate_rad_s must not exceed yaw_rate_rad_s")
+        if self.angle_rad / self.min_yaw_rate_rad_s >= self.timeout_s:
+            raise ConfigError("SpinConfig: the slowest turn would not end before timeout_s")
         if self.stop_threshold_rad >= self.angle_rad:
             raise ConfigError("SpinConfig.stop_threshold_rad must be below angle_rad")
+
+    def turn_rate(self, range_m: float, reading_interval_s: float | None) -> float:
+        """The turn rate for readings every ``reading_interval_s`` (None: not measured), rad/s.
+
+        Args:
+            range_m: Mapping range, m.
+            reading_interval_s: Measured time between range readings, s.
+
+        Returns:
+            ``yaw_rate_rad_s`` capped so a beam's successive readings at ``range_m`` lie at
+            most ``max_ray_gap_m`` apart, but not below ``min_yaw_rate_rad_s``.
+        """
+        if self.max_ray_gap_m <= 0.0 or reading_interval_s is None or reading_interval_s <= 0.0:
+            return self.yaw_rate_rad_s
+        cap = self.max_ray_gap_m / (max(range_m, 1e-3) * reading_interval_s)
+        return max(self.min_yaw_rate_rad_s, min(self.yaw_rate_rad_s, cap))
 
 
 @dataclass(frozen=True, slots=True)
@@ -328,7 +359,11 @@ class MissionConfig:
         side = 5.0 if profile == "arena" else 20.0
         # default: the 20 m simulated forest, a Crazyflie-sized battery; quick spins (the
         # flight's own readings fill the gaps between rays), no spin where all is known.
-        spin = SpinConfig(yaw_rate_rad_s=0.7, skip_if_known_frac=0.95)
+        # The turn slows to the link's reading rate: <= one cell between rays at 3 m (0.7
+        # rad/s with 20 Hz readings, 0.35 rad/s with 10 Hz, 0.17 rad/s with 5 Hz).
+        spin = SpinConfig(
+            yaw_rate_rad_s=0.7, skip_if_known_frac=0.95, max_ray_gap_m=0.1, min_yaw_rate_rad_s=0.15
+        )
         follower = FollowerConfig(speed_m_s=1.0, lookahead_m=1.0)
         if profile == "paper":
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)

@@ -6,12 +6,17 @@
   own timestamp** (``PoseFilter.pose_at``), in every state in the air above
   ``min_mapping_height_m`` — during spins, but also while flying.
 * The distance flown is integrated from the filtered pose.
+* The time between successive range readings is measured (the median of the latest
+  ``READING_WINDOW``, in ``ctx.reading_interval_s``), so the spin can turn no faster than
+  the readings can cover.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
+import statistics
 import time
 
 import numpy as np
@@ -32,6 +37,12 @@ _BENIGN = frozenset(
 )
 
 
+READING_WINDOW = 21
+"""Range-reading intervals the measured reading interval is the median of."""
+_MAX_READING_INTERVAL_S = 2.0
+"""Longer gaps between readings (a link drop-out, the ground) are not a reading rate, s."""
+
+
 class Perception:
     """Per-tick sensing (see the module docstring)."""
 
@@ -41,6 +52,7 @@ class Perception:
         self._last_twist_t: float | None = None
         self._last_scan_t: float | None = None
         self._last_xy: tuple[float, float] | None = None
+        self._intervals: collections.deque[float] = collections.deque(maxlen=READING_WINDOW)
 
     def update(self, ctx: MissionContext, airborne: bool) -> None:
         """Read telemetry, update the filter, fuse new ranges (when ``airborne``)."""
@@ -61,9 +73,18 @@ class Perception:
         ctx.tel.scan = scan
         ctx.tel.min_range_m = _min_range(scan)
         if scan is not None and scan.timestamp_s != self._last_scan_t:
-            self._last_scan_t = scan.timestamp_s
+            self._measure_interval(ctx, scan.timestamp_s)
             if airborne:
                 self._fuse_scan(ctx, scan)
+
+    def _measure_interval(self, ctx: MissionContext, stamp_s: float) -> None:
+        last, self._last_scan_t = self._last_scan_t, stamp_s
+        if last is None:
+            return
+        dt = stamp_s - last
+        if 0.0 < dt <= _MAX_READING_INTERVAL_S:
+            self._intervals.append(dt)
+            ctx.reading_interval_s = statistics.median(self._intervals)
 
     def _fuse_pose(self, ctx: MissionContext) -> Pose | None:
         tel = ctx.vehicle.telemetry

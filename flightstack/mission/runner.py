@@ -13,6 +13,7 @@ It is also the last line of defence around the executive:
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -57,6 +58,9 @@ class TickStats:
         max_gap_s: Longest wall time between the end of one tick and the start of the next, s.
         slow: (wall duration, state) of ticks longer than ``slow_tick_s``, the latest 50.
         slow_tick_s: Threshold of a slow tick, s.
+        tick_s: Every tick's wall duration, s (for percentiles; 8 bytes a tick).
+        interval_s: Vehicle time between successive tick starts, s (the setpoint interval the
+            vehicle sees: a host stall shows here as a long interval).
     """
 
     ticks: int = 0
@@ -64,15 +68,39 @@ class TickStats:
     max_gap_s: float = 0.0
     slow: list[tuple[float, str]] = field(default_factory=list)
     slow_tick_s: float = 0.05
+    tick_s: list[float] = field(default_factory=list)
+    interval_s: list[float] = field(default_factory=list)
 
-    def record(self, tick_s: float, gap_s: float, state: str) -> None:
-        """Account for one tick."""
+    def record(
+        self, tick_s: float, gap_s: float, state: str, interval_s: float | None = None
+    ) -> None:
+        """Account for one tick (``interval_s``: vehicle time since the previous tick, s)."""
         self.ticks += 1
         self.max_tick_s = max(self.max_tick_s, tick_s)
         self.max_gap_s = max(self.max_gap_s, gap_s)
+        self.tick_s.append(tick_s)
+        if interval_s is not None:
+            self.interval_s.append(interval_s)
         if tick_s > self.slow_tick_s:
             self.slow = [*self.slow[-49:], (tick_s, state)]
             logger.warning("slow tick: %.0f ms in %s", tick_s * 1e3, state)
+
+    def percentile_ms(self, q: float, vehicle: bool = False) -> float:
+        """A percentile of the tick durations (wall) or of the intervals between ticks, ms.
+
+        Args:
+            q: Percentile, 0..100 (100 is the maximum).
+            vehicle: True for the vehicle-time intervals between tick starts.
+
+        Returns:
+            The value in ms; 0.0 before any tick.
+        """
+        values = self.interval_s if vehicle else self.tick_s
+        if not values:
+            return 0.0
+        ordered = sorted(values)
+        index = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
+        return ordered[index] * 1e3
 
 
 def run_mission(
@@ -90,14 +118,16 @@ def run_mission(
     failed_ticks = 0
     timed_out = False
     last_wall = wall_clock.now_s()
+    last_now: float | None = None
     while not executive.is_done:
         try:
             now = clock.now_s()
             t0 = wall_clock.now_s()
             executive.tick(now)
             t1 = wall_clock.now_s()
-            stats.record(t1 - t0, t0 - last_wall, executive.state.value)
-            last_wall = t1
+            interval = None if last_now is None else now - last_now
+            stats.record(t1 - t0, t0 - last_wall, executive.state.value, interval)
+            last_wall, last_now = t1, now
             failed_ticks = 0
             if on_tick is not None:
                 on_tick(executive)

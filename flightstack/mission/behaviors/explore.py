@@ -35,7 +35,11 @@ SPIN_LEAD_S = 0.5
 
 
 class SpinScanBehavior(BaseBehavior):
-    """Turn in place by ``spin.angle_rad`` at ``spin.yaw_rate_rad_s`` while mapping runs.
+    """Turn in place by ``spin.angle_rad`` at ``spin.turn_rate`` while mapping runs.
+
+    The rate is ``spin.yaw_rate_rad_s`` capped by the measured reading interval
+    (``ctx.reading_interval_s``) so successive readings of a beam lie at most
+    ``spin.max_ray_gap_m`` apart at the mapping range.
 
     The heading target advances at the spin rate (the rate also as feed-forward) but never
     more than ``yaw_rate * SPIN_LEAD_S`` ahead of the *measured* turn, so readings spread
@@ -88,11 +92,12 @@ class SpinScanBehavior(BaseBehavior):
             return Outcome.SUCCEEDED
         # The turn target advances at the spin rate, but never more than a bounded lead
         # ahead of the measured turn (nor beyond the angle).
-        lead = spin.yaw_rate_rad_s * SPIN_LEAD_S
-        advanced = self._target + spin.yaw_rate_rad_s * dt_s
+        rate = spin.turn_rate(ctx.config.sensor_range_m, ctx.reading_interval_s)
+        lead = rate * SPIN_LEAD_S
+        advanced = self._target + rate * dt_s
         self._target = min(spin.angle_rad, advanced, self._turned + lead)
         target_yaw = wrap_angle(yaw + self._target - self._turned)
-        ctx.track(Target(x, y, z, target_yaw, yaw_rate=spin.yaw_rate_rad_s))
+        ctx.track(Target(x, y, z, target_yaw, yaw_rate=rate))
         return None
 
 

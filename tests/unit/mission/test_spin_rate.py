@@ -1,0 +1,77 @@
+"""The spin's turn rate follows the measured reading rate; tick statistics percentiles."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import pytest
+
+from flightstack.core.errors import ConfigError
+from flightstack.mission import MissionState
+from flightstack.mission.config import SpinConfig
+from flightstack.mission.runner import TickStats
+
+S = MissionState
+
+
+def test_turn_rate_caps_the_arc_between_readings_at_the_gap() -> None:
+    spin = SpinConfig(yaw_rate_rad_s=0.7, max_ray_gap_m=0.1, min_yaw_rate_rad_s=0.15)
+    # 10 Hz at 3 m: 0.1 m / 3 m per 0.1 s = 1/3 rad/s
+    assert spin.turn_rate(3.0, 0.1) == pytest.approx(1.0 / 3.0)
+    # 20 Hz: the cap (2/3 rad/s) is below the configured 0.7
+    assert spin.turn_rate(3.0, 0.05) == pytest.approx(2.0 / 3.0)
+    # 100 Hz: the configured rate
+    assert spin.turn_rate(3.0, 0.01) == pytest.approx(0.7)
+    # 2 Hz: the floor
+    assert spin.turn_rate(3.0, 0.5) == pytest.approx(0.15)
+
+
+def test_turn_rate_is_the_configured_one_when_unmeasured_or_disabled() -> None:
+    assert SpinConfig(yaw_rate_rad_s=0.5, max_ray_gap_m=0.1).turn_rate(3.0, None) == 0.5
+    assert SpinConfig(yaw_rate_rad_s=0.5).turn_rate(3.0, 0.5) == 0.5
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_ray_gap_m": -0.1},
+        {"max_ray_gap_m": math.inf},
+        {"min_yaw_rate_rad_s": 0.0},
+        {"yaw_rate_rad_s": 0.2, "min_yaw_rate_rad_s": 0.3},
+        {"min_yaw_rate_rad_s": 0.05, "timeout_s": 30.0},
+    ],
+)
+def test_bad_spin_rate_settings_are_refused(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ConfigError):
+        SpinConfig(**kwargs)
+
+
+def test_spin_measures_the_reading_interval_and_turns_at_most_a_gap_per_reading(
+    make_harness: Callable,
+) -> None:
+    # Arrange
+    h = make_harness()
+    spin = h.ctx.config.spin
+    assert spin.max_ray_gap_m > 0.0  # the default profile slows its spins to the readings
+    # Act
+    h.run_to(S.SPIN_SCAN)
+    h.run_to(S.SELECT, max_s=30)
+    # Assert
+    interval = h.ctx.reading_interval_s
+    assert interval is not None and interval > 0.0
+    rate = spin.turn_rate(h.ctx.config.sensor_range_m, interval)
+    assert rate <= spin.max_ray_gap_m / (h.ctx.config.sensor_range_m * interval) + 1e-9
+    assert rate >= spin.min_yaw_rate_rad_s
+
+
+def test_tick_stats_percentiles_of_durations_and_intervals() -> None:
+    stats = TickStats(slow_tick_s=10.0)
+    assert stats.percentile_ms(99.0) == 0.0
+    for i in range(100):
+        stats.record((i + 1) * 1e-3, 0.0, "fly", 0.05 if i < 99 else 0.5)
+    assert stats.percentile_ms(50.0) == pytest.approx(50.0)
+    assert stats.percentile_ms(99.0) == pytest.approx(99.0)
+    assert stats.percentile_ms(100.0) == pytest.approx(100.0)
+    assert stats.percentile_ms(99.0, vehicle=True) == pytest.approx(50.0)
+    assert stats.percentile_ms(100.0, vehicle=True) == pytest.approx(500.0)
