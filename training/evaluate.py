@@ -20,6 +20,7 @@ Outputs in ``--out``: ``episodes.csv`` (one row per method x episode), ``summary
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import multiprocessing as mp
@@ -48,6 +49,7 @@ from training.eval_stats import (
     write_episodes_csv,
 )
 from training.omniscient_runner import run_omniscient
+from training.profiles import EnvConfig
 
 HEURISTICS: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
 _EVAL_START, _EVAL_SIZE = 0, 100_000
@@ -72,6 +74,7 @@ class EvalTask:
     max_steps: int | None = None
     model_path: str | None = None
     record_trajectory: bool = False
+    arena_side_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -85,8 +88,15 @@ class EpisodeOutcome:
 
 
 @functools.lru_cache(maxsize=4)
-def _env(profile: str, max_steps: int | None) -> FrontierSelectionEnv:
-    return FrontierSelectionEnv(profile=profile, max_steps=max_steps)
+def _env(
+    profile: str, max_steps: int | None, arena_side_m: float | None = None
+) -> FrontierSelectionEnv:
+    """The cached env of a profile; ``arena_side_m`` rescales its forest at equal density."""
+    config = None
+    if arena_side_m is not None:
+        base = EnvConfig.for_profile(profile)
+        config = dataclasses.replace(base, world=base.world.scaled(arena_side_m))
+    return FrontierSelectionEnv(profile=profile, max_steps=max_steps, config=config)
 
 
 def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
@@ -131,7 +141,7 @@ def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
 
 def run_task(task: EvalTask) -> EpisodeOutcome:
     """Worker entry point: one task on this process's cached env."""
-    return run_episode(_env(task.profile, task.max_steps), task)
+    return run_episode(_env(task.profile, task.max_steps, task.arena_side_m), task)
 
 
 def make_tasks(
@@ -294,6 +304,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--model", default=None, help="ONNX model for the 'policy' method")
     p.add_argument("--max-steps", type=int, default=None, help="step cap (profile's if omitted)")
+    p.add_argument(
+        "--arena-side-m",
+        type=float,
+        default=None,
+        help="rescale the profile's forest to this side at the same pole density, m",
+    )
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="Ray cluster address or 'local'")
     p.add_argument("--timeout-s", type=float, default=6 * 3600.0, help="wall-clock cap, s")
     p.add_argument("--no-plots", action="store_true")
@@ -317,6 +333,7 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
         profile,
         max_steps=args.max_steps,
         model_path=args.model,
+        arena_side_m=args.arena_side_m,
     )
     start = time.perf_counter()
     if args.ray:
