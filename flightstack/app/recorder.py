@@ -28,6 +28,9 @@ import dataclasses
 import json
 import logging
 import math
+import queue
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -94,9 +97,18 @@ class FlightRecorder:
         path: The ``.mcap`` file to write.
         map_period_s: Map snapshot period, s (vehicle time).
         cruise_z: Height at which frontier markers are drawn, m.
+        background: Encode and write messages on a writer thread (the tick only queues
+            them, so JSON encoding, map images and MCAP chunk compression and I/O stay out of
+            the tick path); ``close()`` drains the queue.
     """
 
-    def __init__(self, path: Path, map_period_s: float = 2.0, cruise_z: float = 1.0) -> None:
+    def __init__(
+        self,
+        path: Path,
+        map_period_s: float = 2.0,
+        cruise_z: float = 1.0,
+        background: bool = False,
+    ) -> None:
         self.path = path
         self._stream: IO[bytes] = path.open("wb")
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
@@ -114,13 +126,38 @@ class FlightRecorder:
         self._closed = False
         self.memory = FlightMemory()
         self.ticks = TickStats()
+        self._queue: queue.SimpleQueue[_Item | None] | None = None
+        self._thread: threading.Thread | None = None
+        if background:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain, name="recorder", daemon=True)
+            self._thread.start()
 
-    def _write(self, topic: str, t_s: float, message: dict[str, Any]) -> None:
+    def _write(self, topic: str, t_s: float, message: _Message) -> None:
+        """Write (or, in the background mode, queue) one message; a callable is called first."""
         if self._closed:
             return
+        if self._queue is not None:
+            self._queue.put((topic, t_s, message))
+            return
+        self._encode_and_add(topic, t_s, message)
+
+    def _encode_and_add(self, topic: str, t_s: float, message: _Message) -> None:
+        body = message() if callable(message) else message
         ns = int(max(0.0, t_s) * 1e9)
-        data = json.dumps(message, separators=(",", ":"), allow_nan=False, default=_jsonable)
+        data = json.dumps(body, separators=(",", ":"), allow_nan=False, default=_jsonable)
         self._writer.add_message(self._channels[topic], ns, data.encode(), ns)
+
+    def _drain(self) -> None:
+        """Writer thread: encode and add queued messages until the end marker."""
+        q = self._queue
+        if q is None:
+            return
+        while (item := q.get()) is not None:
+            try:
+                self._encode_and_add(*item)
+            except Exception:  # a bad message must not stop the log
+                logger.exception("flight log: message on %s not written", item[0])
 
     def on_state(
         self, t_s: float, old: MissionState, new: MissionState, outcome: Outcome, reason: str
@@ -154,7 +191,8 @@ class FlightRecorder:
     def _snapshot(self, t_s: float, states: npt.NDArray[np.int8], spec: GridSpec) -> None:
         self.memory.last_states = states
         self.memory.spec = spec
-        self._write("/map", t_s, schemas.grid(t_s, states, spec))
+        # ``states`` is an immutable snapshot: the image can be built later (writer thread).
+        self._write("/map", t_s, lambda: schemas.grid(t_s, states, spec))
 
     def on_decision(self, record: DecisionRecord) -> None:
         """Log a decision (map, frontiers, scores, choice, path, timings)."""
@@ -167,7 +205,8 @@ class FlightRecorder:
         self.memory.goals.append(c.frontier.goal_xy)
         self.memory.selectors[c.selector] = self.memory.selectors.get(c.selector, 0) + 1
         self._snapshot(t, s.states, s.spec)
-        self._write("/decision", t, {
+        # Encoded later (writer thread): everything it reads is immutable.
+        self._write("/decision", t, lambda: {
             "t": t, "index": record.index,
             "pose": {"x": s.pose.x, "y": s.pose.y, "z": s.pose.z, "yaw": s.pose.yaw},
             "spec": schemas.spec_json(s.spec), "states": schemas.pack_states(s.states),
@@ -181,9 +220,10 @@ class FlightRecorder:
             "known_fraction": record.known_fraction, "failure": record.failure,
             "timing_ms": timing.__dict__,
         })  # fmt: skip
-        scene = schemas.decision_scene(t, list(s.frontiers), c.scores, c.index,
-                                       path.waypoints if path else None, self._z)  # fmt: skip
-        self._write("/decision/scene", t, scene)
+        waypoints = path.waypoints if path else None
+        frontiers = list(s.frontiers)
+        self._write("/decision/scene", t, lambda: schemas.decision_scene(
+            t, frontiers, c.scores, c.index, waypoints, self._z))  # fmt: skip
 
     def on_setpoint(self, t_s: float, setpoint: Setpoint) -> None:
         """Log a setpoint."""
@@ -212,11 +252,22 @@ class FlightRecorder:
         """Finish the MCAP file (idempotent)."""
         if self._closed:
             return
+        if self._queue is not None and self._thread is not None:
+            self._queue.put(None)
+            self._thread.join(timeout=_DRAIN_TIMEOUT_S)
+            if self._thread.is_alive():
+                logger.error("flight log writer still busy after %.0f s", _DRAIN_TIMEOUT_S)
         self._closed = True
         try:
             self._writer.finish()  # type: ignore[no-untyped-call]
         finally:
             self._stream.close()
+
+
+_Message = dict[str, Any] | Callable[[], dict[str, Any]]
+_Item = tuple[str, float, _Message]
+_DRAIN_TIMEOUT_S = 30.0
+"""How long ``close()`` waits for the writer thread to empty its queue, s."""
 
 
 def _plain(value: Any) -> Any:

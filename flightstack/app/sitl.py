@@ -298,7 +298,7 @@ def _fly(
     progress: Callable[[Progress], None] | None,
 ) -> tuple[MissionExecutive, FlightRecorder]:
     recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
-                              config.cruise_height_m)  # fmt: skip
+                              config.cruise_height_m, background=True)  # fmt: skip
     try:
         vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
         try:

@@ -8,14 +8,23 @@ It is also the last line of defence around the executive:
   if ticks keep failing, the vehicle is told to land directly and the error is re-raised.
 * A wall-clock limit aborts a mission that runs far too long (and stops waiting after a
   grace period for the landing).
+
+Between ticks it waits for the vehicle clock to advance one period, but on a link clock (one
+with a measured ``rate``) never longer than that period's host time (``period / rate``):
+such a clock holds still while telemetry is late (it may not run ahead of the newest
+sample), and waiting for it then would stop the setpoint stream while the vehicle's own time
+runs on (at 10x real time, 50 ms of late telemetry is a 0.5 s setpoint gap, enough for a
+Crazyflie's watchdog to level out). The extra tick re-sends the setpoint with ``dt = 0``.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 from flightstack.core.clock import Clock, MonotonicClock
 from flightstack.core.errors import ConfigError, FlightstackError
@@ -26,6 +35,18 @@ from flightstack.transport.vehicle import VehicleClock
 logger = logging.getLogger(__name__)
 
 _MAX_FAILED_TICKS = 20
+_MAX_SLEEP_HOST_S = 0.05
+"""Longest single host sleep of the wait between ticks, s."""
+
+
+@runtime_checkable
+class RatedClock(Protocol):
+    """A vehicle clock that knows its measured rate (vehicle seconds per host second)."""
+
+    @property
+    def rate(self) -> float:
+        """Vehicle seconds per host second."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,6 +143,7 @@ def run_mission(
     while not executive.is_done:
         try:
             now = clock.now_s()
+            host_tick = time.monotonic()
             t0 = wall_clock.now_s()
             executive.tick(now)
             t1 = wall_clock.now_s()
@@ -138,7 +160,9 @@ def run_mission(
             if elapsed > limits.wall_timeout_s + limits.landing_grace_s:
                 logger.error("landing not confirmed %.0f s after the limit", limits.landing_grace_s)
                 break
-            clock.sleep_s(max(0.0, now + limits.period_s - clock.now_s()))
+            rate = clock.rate if isinstance(clock, RatedClock) else math.nan
+            host_period = limits.period_s / rate if rate > 0.0 else 0.0
+            wait_next_tick(clock, now + limits.period_s, host_tick + host_period)
         except KeyboardInterrupt:
             logger.warning("interrupted: landing (Ctrl-C again escalates)")
             executive.abort("operator interrupt (Ctrl-C)")
@@ -150,6 +174,27 @@ def run_mission(
                 _land_directly(executive)
                 raise
     return executive.state
+
+
+def wait_next_tick(clock: VehicleClock, until_s: float, host_deadline_s: float) -> None:
+    """Wait until vehicle time ``until_s``; on a ``RatedClock`` no later than a host time.
+
+    Args:
+        clock: The vehicle clock.
+        until_s: Vehicle time of the next tick, s.
+        host_deadline_s: ``time.monotonic()`` by which to return anyway (a ``RatedClock``
+            only: the host time the period takes at the clock's rate), s.
+    """
+    rate = clock.rate if isinstance(clock, RatedClock) else math.nan
+    if not (math.isfinite(rate) and rate > 0.0):
+        clock.sleep_s(max(0.0, until_s - clock.now_s()))
+        return
+    while True:
+        remaining = until_s - clock.now_s()
+        host_left = host_deadline_s - time.monotonic()
+        if remaining <= 0.0 or host_left <= 0.0:
+            return
+        time.sleep(min(remaining / rate, host_left, _MAX_SLEEP_HOST_S))
 
 
 def _land_directly(executive: MissionExecutive) -> None:

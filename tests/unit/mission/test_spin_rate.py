@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import pytest
 
@@ -48,7 +49,7 @@ def test_bad_spin_rate_settings_are_refused(kwargs: dict[str, float]) -> None:
 
 
 def test_spin_measures_the_reading_interval_and_turns_at_most_a_gap_per_reading(
-    make_harness: Callable,
+    make_harness: Callable[..., Any],
 ) -> None:
     # Arrange
     h = make_harness()
@@ -59,7 +60,8 @@ def test_spin_measures_the_reading_interval_and_turns_at_most_a_gap_per_reading(
     h.run_to(S.SELECT, max_s=30)
     # Assert
     interval = h.ctx.reading_interval_s
-    assert interval is not None and interval > 0.0
+    assert interval is not None
+    assert interval > 0.0
     rate = spin.turn_rate(h.ctx.config.sensor_range_m, interval)
     assert rate <= spin.max_ray_gap_m / (h.ctx.config.sensor_range_m * interval) + 1e-9
     assert rate >= spin.min_yaw_rate_rad_s
