@@ -48,11 +48,29 @@ def write_json_atomic(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def fp16_state(model: MaskablePPO) -> dict[str, torch.Tensor]:
+    """The policy's state dict with floating-point tensors in float16, aliases kept shared.
+
+    SB3 lists a shared features extractor under three names (``features_extractor``,
+    ``pi_features_extractor``, ``vf_features_extractor``). Each storage is cast once, so the
+    aliases stay one tensor in the saved file: ~8 MB for 4.14 M parameters, not ~25 MB.
+    """
+    cast: dict[int, torch.Tensor] = {}
+    state: dict[str, torch.Tensor] = {}
+    for key, value in model.policy.state_dict().items():
+        if not value.is_floating_point():
+            state[key] = value
+            continue
+        ptr = value.data_ptr()
+        if ptr not in cast:
+            cast[ptr] = value.half()
+        state[key] = cast[ptr]
+    return state
+
+
 def save_fp16_weights(model: MaskablePPO, path: Path) -> None:
     """Save the policy's floating-point weights as float16 (atomically)."""
-    state = {
-        k: (v.half() if v.is_floating_point() else v) for k, v in model.policy.state_dict().items()
-    }
+    state = fp16_state(model)
     tmp = path.with_name(path.name + ".partial")
     torch.save(state, tmp)
     os.replace(tmp, path)

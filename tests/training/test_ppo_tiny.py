@@ -108,6 +108,14 @@ def test_fp16_weights_round_trip(trained, tmp_path):
         assert torch.allclose(fresh.policy.state_dict()[key], value, rtol=2e-3, atol=1e-4)
 
 
+def test_fp16_file_stores_the_shared_extractor_once(trained, tmp_path):
+    # SB3 names the shared features extractor three times; the file must hold it once.
+    cb.save_fp16_weights(trained, tmp_path / "w.pt")
+    unique = {v.data_ptr(): v for v in trained.policy.state_dict().values()}
+    unique_bytes = sum(v.numel() * 2 for v in unique.values() if v.is_floating_point())
+    assert (tmp_path / "w.pt").stat().st_size < 1.2 * unique_bytes + 100_000
+
+
 def _cfg(tmp_path, steps: int, resume: bool = False) -> TrainConfig:
     return TrainConfig(
         out_dir=tmp_path / "run",
