@@ -9,7 +9,10 @@ Every (link, seed) is one ``flightstack sitl`` run in its own process (so a cras
 cannot hide in another). A row passes when the mission ended landed, with termination reason
 ``complete``, at least 95 % of the reachable free area known, no collision, a flown path
 within 15 % of the training env's planned path for the same seed and selector, and at most
-90 s of wall time. The training env's path comes from ``training.env.FrontierSelectionEnv``
+90 s of wall time. The flown path compared is ``exploration_path_m`` of the summary: the
+odometer (0.1 m deadband, so hover jitter is not path) until exploration ended, since the
+env's episode has no way home; ``path_length_m`` (with the way home) is in the table too.
+The training env's path comes from ``training.env.FrontierSelectionEnv``
 run with the same selector (skipped, and reported as such, when the training extra is not
 installed). Prints the table, writes ``acceptance.json`` and exits 0 only if every row passes.
 """
@@ -124,15 +127,18 @@ def main() -> int:
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
-    header = (f"{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<26}{'cover':>7}{'coll':>5}"
-              f"{'path m':>8}{'env m':>8}{'ratio':>7}{'wall s':>8}  verdict")  # fmt: skip
+    header = (f"{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<26}{'cover':>7}"
+              f"{'coll':>5}{'total m':>8}{'expl m':>8}{'env m':>8}{'ratio':>7}"
+              f"{'wall s':>8}  verdict")  # fmt: skip
     print(header)
     for seed in parse_seeds(args.seeds):
         env_m = env_path_m(seed, args.selector, args.model)
         for link in args.links:
             row = run_one(link, seed, args)
             row["env_path_m"] = env_m
-            flown = row.get("path_length_m")
+            # The env's episode ends at its last goal: compare the path flown until the
+            # mission decided exploration was over (the way home is not in the env's path).
+            flown = row.get("exploration_path_m") or row.get("path_length_m")
             row["path_ratio"] = flown / env_m if flown and env_m else None
             fails = verdict(row)
             row["pass"] = not fails
@@ -143,7 +149,8 @@ def main() -> int:
             result = "PASS" if not fails else "; ".join(fails)
             print(f"{link:<10}{seed:>5}  {bool(row.get('landed'))!s:<7}{reason:<26}"
                   f"{(row.get('coverage') or 0):>7.1%}{row.get('collisions')!s:>5}"
-                  f"{(flown or 0):>8.1f}{env_txt:>8}{ratio:>7}"
+                  f"{(row.get('path_length_m') or 0):>8.1f}{(flown or 0):>8.1f}"
+                  f"{env_txt:>8}{ratio:>7}"
                   f"{(row.get('wall_time_s') or 0):>8.1f}  {result}", flush=True)  # fmt: skip
     passed = sum(r["pass"] for r in rows)
     print(f"{passed}/{len(rows)} rows pass")

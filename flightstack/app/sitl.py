@@ -61,6 +61,8 @@ CLEARANCE_M = 0.25
 """Planner inflation beyond the airframe radius (tracking error, pole quantisation), m."""
 SAFETY_MARGIN_M = 0.12
 """Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""
+UNKNOWN_MARGIN_M = 0.15
+"""Flight paths keep the airframe radius plus this from unknown cells (unseen poles), m."""
 
 
 @dataclass(frozen=True)
@@ -245,6 +247,8 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
         "pose_filter": pose_filter,
         "planner": dataclasses.replace(base.planner, robot_radius_m=radius),
         "failsafe": safety,
+        "unknown_clearance_m": body + UNKNOWN_MARGIN_M,
+        "standoff_max_m": 1.5,
     }
     overrides.update(opts.mission)
     return dataclasses.replace(base, **overrides)

@@ -68,6 +68,10 @@ def build_summary(
         "coverage": None,
         "known_fraction": _clean(ctx.grid.known_fraction()),
         "path_length_m": _clean(ctx.distance_m),
+        "path_length_raw_m": _clean(ctx.distance_raw_m),
+        "exploration_path_m": (
+            None if ctx.exploration_distance_m is None else _clean(ctx.exploration_distance_m)
+        ),
         "flight_time_s": _clean(ctx.flight_time_s),
         "wall_time_s": _clean(wall_s),
         "termination_reason": ctx.termination_reason or ctx.failure or executive.state.value,

@@ -283,6 +283,12 @@ class MissionConfig:
         flight_yaw_rate_rad_s: Slew rate of the heading target in flight, rad/s.
         obstacle_shadow_m: Unknown cells this close to a seen obstacle count as occupied for
             flight paths (the unseen side of a pole), m; 0 disables.
+        unknown_clearance_m: Flight paths keep this far from unknown cells (an unseen pole
+            may stand on the first one), m; None = the planner's robot radius, 0 disables.
+        standoff_max_m: A frontier goal too close to unknown space is flown to the nearest
+            safe cell at most this far from it, m.
+        odometry_deadband_m: The path odometer counts steps of at least this, m
+            (``perception``: hover jitter and mocap noise are not path).
         tick_rate_hz: Executive rate on the vehicle clock, Hz.
         height_tolerance_m: Take-off is complete within this of the cruise height, m.
         min_mapping_height_m: Ranges are fused only above this height, m.
@@ -313,6 +319,9 @@ class MissionConfig:
     flight_yaw: str = "keep"
     flight_yaw_rate_rad_s: float = 0.6
     obstacle_shadow_m: float = 0.5
+    unknown_clearance_m: float | None = None
+    standoff_max_m: float = 1.0
+    odometry_deadband_m: float = 0.1
     tick_rate_hz: float = 20.0
     height_tolerance_m: float = 0.15
     min_mapping_height_m: float = 0.5
@@ -325,6 +334,13 @@ class MissionConfig:
     command_timeout_s: float = 3.0
     map_snapshot_period_s: float = 2.0
 
+    @property
+    def path_clearance_m(self) -> float:
+        """The effective ``unknown_clearance_m``, m."""
+        if self.unknown_clearance_m is None:
+            return self.planner.robot_radius_m
+        return self.unknown_clearance_m
+
     def __post_init__(self) -> None:
         """Validate the scalar fields and their consistency."""
         check_profile(self.profile)
@@ -335,6 +351,9 @@ class MissionConfig:
         ]
         if not (math.isfinite(self.obstacle_shadow_m) and self.obstacle_shadow_m >= 0.0):
             raise ConfigError("MissionConfig.obstacle_shadow_m must be finite and >= 0")
+        clearance = self.unknown_clearance_m
+        if clearance is not None and not (math.isfinite(clearance) and clearance >= 0.0):
+            raise ConfigError(f"MissionConfig.unknown_clearance_m must be >= 0, got {clearance}")
         _positive(self, *scalars)
         if self.flight_yaw not in ("path", "keep"):
             raise ConfigError(f"MissionConfig.flight_yaw must be path or keep: {self.flight_yaw!r}")

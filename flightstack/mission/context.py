@@ -127,6 +127,8 @@ class MissionContext:
         self.replans = 0
         self.decisions = 0
         self.distance_m = 0.0
+        self.distance_raw_m = 0.0
+        self.exploration_distance_m: float | None = None
         self.home_path_m = 0.0
         self.termination_reason = ""
         self.hold_cause = ""
@@ -223,6 +225,7 @@ class MissionContext:
             self.blacklist,
             self.now_s,
             self.fence_mask,
+            unknown_clearance_m=cfg.path_clearance_m,
         )
 
     def stop_offboard(self) -> None:

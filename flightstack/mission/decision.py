@@ -10,6 +10,12 @@ the same flight-stack functions, so a flight and a training episode decide alike
 3. the blacklist removes goals that failed recently;
 4. the selector picks one (``selection.GoalSelector``);
 5. ``plan`` + ``shortcut``: A* over known-free cells, reduced to line-of-sight waypoints.
+
+Flight adds one safety rule the teleporting env does not need: paths keep
+``unknown_clearance_m`` away from unknown space (``Survey.safe``), since an unseen pole may
+stand on the first unknown cell. A frontier goal lies next to unknown space by definition,
+so the flight goes to its *stand-off*: the safe cell nearest the goal (within
+``standoff_max_m``), from where the spin-scan still sees the frontier.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.planning import (
     PlannerConfig,
     distance_field,
+    keep_clear_of,
     line_of_sight,
     plan,
     shortcut,
@@ -56,6 +63,7 @@ class Survey:
         states: int8 (rows, cols) map states (read-only snapshot).
         spec: Map geometry.
         traversable: bool (rows, cols) planner mask, robot cell forced open.
+        safe: ``traversable`` kept ``unknown_clearance_m`` from unknown cells (flight paths).
         robot_cell: (row, col) of the robot, clipped into the grid.
         frontiers: Candidates: reachable and not blacklisted.
         blacklisted: Reachable frontiers the blacklist holds back.
@@ -68,6 +76,7 @@ class Survey:
     states: npt.NDArray[np.int8]
     spec: GridSpec
     traversable: BoolArray
+    safe: BoolArray
     robot_cell: tuple[int, int]
     frontiers: list[Frontier]
     blacklisted: list[Frontier]
@@ -179,19 +188,26 @@ def survey(
     now_s: float,
     fence: BoolArray | None = None,
     shadow_m: float = 0.0,
+    unknown_clearance_m: float = 0.0,
 ) -> Survey:
-    """Steps 1-3 of the module docstring (``fence`` and ``shadow_m``: see ``flight_mask``)."""
+    """Steps 1-3 of the module docstring (``fence`` and ``shadow_m``: see ``flight_mask``).
+
+    ``unknown_clearance_m`` > 0 builds ``Survey.safe`` (see the module docstring); the
+    frontiers and their reachability use the env's ``traversable`` mask either way.
+    """
     t0 = time.perf_counter()
     states = grid.states()
     spec = grid.spec
     rc = clipped_cell(spec, pose.x, pose.y)
     trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
+    unknown = np.equal(states, CellState.UNKNOWN)
+    safe = keep_clear_of(trav, unknown, spec, unknown_clearance_m, rc)
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)
     reachable = _reachable(found, trav, rc, planner_cfg.allow_corner_cutting)
     allowed, blocked = blacklist.split(reachable, now_s)
     ms = (time.perf_counter() - t0) * 1e3
-    return Survey(now_s, pose, states, spec, trav, rc, allowed, blocked, len(found), ms)
+    return Survey(now_s, pose, states, spec, trav, safe, rc, allowed, blocked, len(found), ms)
 
 
 def _reachable(
@@ -206,19 +222,67 @@ def _reachable(
     return [f for f in found if labels[f.goal_cell] == mine]
 
 
-def plan_path(s: Survey, goal_xy: tuple[float, float], planner_cfg: PlannerConfig) -> FlightPath:
-    """Step 5: A* from the robot to ``goal_xy`` on the survey's mask, then line-of-sight.
+def plan_path(
+    s: Survey, goal_xy: tuple[float, float], planner_cfg: PlannerConfig, standoff_max_m: float = 1.0
+) -> FlightPath:
+    """Step 5: A* from the robot to the stand-off of ``goal_xy`` on ``s.safe``, then shortcut.
+
+    The stand-off is the goal itself when it is safe, else the safe cell nearest it within
+    ``standoff_max_m`` that the robot can reach (``standoff_cell``).
 
     Raises:
-        NoPathFound: The goal cannot be reached.
+        NoPathFound: No safe cell near the goal can be reached.
     """
     t0 = time.perf_counter()
-    path = plan(s.states, s.spec, s.start_xy, goal_xy, planner_cfg, traversable=s.traversable)
+    target = standoff_cell(s, s.spec.cell_of(*goal_xy), standoff_max_m)
+    if target is None:
+        raise NoPathFound(f"no safe cell within {standoff_max_m:.2f} m of the goal {goal_xy}")
+    xy = s.spec.center_of(*target)
+    path = plan(s.states, s.spec, s.start_xy, xy, planner_cfg, traversable=s.safe)
     return _flight_path(s, path.cells, path.length_m, t0)
 
 
+def standoff_cell(s: Survey, goal: tuple[int, int], max_m: float) -> tuple[int, int] | None:
+    """The cell of ``s.safe`` nearest ``goal`` (<= ``max_m``) in the robot's safe component.
+
+    Args:
+        s: The survey (its ``safe`` mask and robot cell).
+        goal: (row, col) of the frontier goal.
+        max_m: Search radius, m.
+
+    Returns:
+        (row, col), or None when no reachable safe cell lies that close.
+    """
+    safe = s.safe
+    gr, gc = goal
+    if not s.spec.contains_cell(gr, gc):
+        return None
+    if safe[gr, gc] and _same_component(safe, s.robot_cell, goal):
+        return goal
+    reach = max(1, math.ceil(max_m / s.spec.resolution_m))
+    r0, r1 = max(0, gr - reach), min(safe.shape[0], gr + reach + 1)
+    c0, c1 = max(0, gc - reach), min(safe.shape[1], gc + reach + 1)
+    labels, _ = ndimage.label(safe, structure=_FOUR)
+    mine = labels[s.robot_cell]
+    if mine == 0:
+        return None
+    rr, cc = np.nonzero(labels[r0:r1, c0:c1] == mine)
+    if rr.size == 0:
+        return None
+    d2 = (rr + r0 - gr) ** 2 + (cc + c0 - gc) ** 2
+    best = int(np.argmin(d2))
+    if d2[best] > reach * reach:
+        return None
+    return (int(rr[best]) + r0, int(cc[best]) + c0)
+
+
+def _same_component(mask: BoolArray, a: tuple[int, int], b: tuple[int, int]) -> bool:
+    labels, _ = ndimage.label(mask, structure=_FOUR)
+    return bool(labels[a] != 0 and labels[a] == labels[b])
+
+
 def _flight_path(s: Survey, cells: IntArray, length_m: float, t0: float) -> FlightPath:
-    wp_cells = shortcut(cells, s.traversable)
+    wp_cells = shortcut(cells, s.safe)
     x, y = s.spec.cell_to_world(wp_cells[:, 0], wp_cells[:, 1])
     waypoints = np.stack([x, y], axis=1)
     waypoints[0] = (s.pose.x, s.pose.y)
@@ -227,26 +291,28 @@ def _flight_path(s: Survey, cells: IntArray, length_m: float, t0: float) -> Flig
 
 
 def plan_home(s: Survey, home_xy: tuple[float, float], planner_cfg: PlannerConfig) -> FlightPath:
-    """A path home over known-free cells; to the reachable cell nearest home if home is blocked.
+    """A path home over safe known-free cells (``Survey.safe``).
+
+    If home itself is blocked, the path ends on the reachable safe cell nearest home.
 
     Raises:
         NoPathFound: No known-free cell near home is reachable at all.
     """
     t0 = time.perf_counter()
     try:
-        path = plan(s.states, s.spec, s.start_xy, home_xy, planner_cfg, traversable=s.traversable)
+        path = plan(s.states, s.spec, s.start_xy, home_xy, planner_cfg, traversable=s.safe)
         return _flight_path(s, path.cells, path.length_m, t0)
     except NoPathFound:
         pass
     cut = planner_cfg.allow_corner_cutting
-    field = distance_field(s.traversable, s.robot_cell, allow_corner_cutting=cut)
+    field = distance_field(s.safe, s.robot_cell, allow_corner_cutting=cut)
     rows, cols = np.nonzero(np.isfinite(field))
     if rows.size == 0:
         raise NoPathFound("no known-free cell is reachable from here")
     hx, hy = s.spec.cell_to_world(rows, cols)
     best = int(np.argmin(np.hypot(hx - home_xy[0], hy - home_xy[1])))
     target = s.spec.center_of(int(rows[best]), int(cols[best]))
-    path = plan(s.states, s.spec, s.start_xy, target, planner_cfg, traversable=s.traversable)
+    path = plan(s.states, s.spec, s.start_xy, target, planner_cfg, traversable=s.safe)
     return _flight_path(s, path.cells, path.length_m, t0)
 
 
@@ -332,7 +398,7 @@ def warm_up(frontier_cfg: FrontierConfig, planner_cfg: PlannerConfig) -> None:
     readings = np.where(np.arange(16) % 2 == 0, 0.6, np.inf)
     grid.integrate(RangeScan.from_readings(angles, readings, 1.0), Pose(0.0, 0.0, 1.0))
     blacklist = FrontierBlacklist(0.1, 1.0, 1)
-    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0)
+    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0, None, 0.0, 0.2)
     free = np.argwhere(s.traversable)
     if len(free) > 1:
         goal = s.spec.center_of(int(free[-1][0]), int(free[-1][1]))

@@ -52,6 +52,7 @@ class Perception:
         self._last_twist_t: float | None = None
         self._last_scan_t: float | None = None
         self._last_xy: tuple[float, float] | None = None
+        self._anchor_xy: tuple[float, float] | None = None
         self._intervals: collections.deque[float] = collections.deque(maxlen=READING_WINDOW)
 
     def update(self, ctx: MissionContext, airborne: bool) -> None:
@@ -108,10 +109,28 @@ class Perception:
         return raw
 
     def _integrate_distance(self, ctx: MissionContext, airborne: bool) -> None:
+        """The odometer: horizontal distance flown, in steps of at least the deadband.
+
+        Summing every 20 Hz pose difference would also count mocap noise and the few
+        centimetres a hovering vehicle wanders during a spin (about 10 % of a mission's
+        total in SITL), which is not path. A step is counted only once the vehicle is
+        ``odometry_deadband_m`` from the last counted point; a straight flight loses less
+        than one deadband. ``distance_raw_m`` keeps the plain sum.
+        """
         pose = ctx.pose
-        if airborne and self._last_xy is not None:
-            ctx.distance_m += math.dist(self._last_xy, pose.xy)
+        if not airborne:
+            self._last_xy = self._anchor_xy = None
+            return
+        if self._last_xy is not None:
+            ctx.distance_raw_m += math.dist(self._last_xy, pose.xy)
         self._last_xy = pose.xy
+        if self._anchor_xy is None:
+            self._anchor_xy = pose.xy
+            return
+        step = math.dist(self._anchor_xy, pose.xy)
+        if step >= ctx.config.odometry_deadband_m:
+            ctx.distance_m += step
+            self._anchor_xy = pose.xy
 
     def _fuse_scan(self, ctx: MissionContext, scan: RangeScan) -> None:
         pose = ctx.filter.pose_at(scan.timestamp_s)

@@ -164,3 +164,48 @@ def traversable_mask(
         sr, sc = check_cell(start_cell, arr.shape, "start")
         _open_escape(trav, passable, occupied, sr, sc, radius)
     return trav
+
+
+def keep_clear_of(
+    traversable: BoolArray,
+    hazard: BoolArray,
+    spec: GridSpec,
+    clearance_m: float,
+    start_cell: tuple[int, int] | None = None,
+) -> BoolArray:
+    """``traversable`` less every cell within ``clearance_m`` of a ``hazard`` cell.
+
+    Used with ``hazard`` = unknown space: a pole nobody has seen yet may stand on the first
+    unknown cell, so a path that grazes unknown space may graze a pole. The start keeps its
+    escape route (cells of strictly increasing clearance, as in ``traversable_mask``) so a
+    robot that finds itself near unknown space can still leave.
+
+    Args:
+        traversable: bool (rows, cols) mask to restrict (not modified).
+        hazard: bool (rows, cols) cells to keep away from.
+        spec: Grid geometry (for the resolution).
+        clearance_m: Keep-out distance from hazard cell centres, m (0 returns a copy).
+        start_cell: (row, col) of the robot, or None.
+
+    Returns:
+        bool (rows, cols) mask, C-contiguous.
+
+    Raises:
+        InvalidInput: Mismatched shapes, a negative clearance or a start outside the grid.
+    """
+    if traversable.shape != spec.shape or hazard.shape != spec.shape:
+        raise InvalidInput(f"masks {traversable.shape}/{hazard.shape} do not fit {spec.shape}")
+    if not (math.isfinite(clearance_m) and clearance_m >= 0.0):
+        raise InvalidInput(f"clearance_m must be finite and >= 0, got {clearance_m}")
+    trav = np.ascontiguousarray(traversable, dtype=np.bool_)
+    radius = clearance_m / spec.resolution_m
+    if radius <= 0.0 or not hazard.any():
+        return trav.copy()
+    haz = np.ascontiguousarray(hazard, dtype=np.bool_)
+    off_r, off_c = disc_offsets(radius)
+    out: BoolArray = trav & ~_inflate_kernel(haz, off_r, off_c)
+    if start_cell is not None:
+        sr, sc = check_cell(start_cell, trav.shape, "start")
+        if trav[sr, sc]:
+            _open_escape(out, trav, haz, sr, sc, radius)
+    return out

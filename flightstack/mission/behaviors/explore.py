@@ -139,6 +139,7 @@ class SelectBehavior(BaseBehavior):
             reason = COMPLETE
         if reason:
             ctx.termination_reason = reason
+            ctx.exploration_distance_m = ctx.distance_m
             ctx.message(logging.INFO, f"exploration ends: {reason}")
             return Outcome.EXPLORED
         choice = ctx.selector.choose(s, ctx.committed_xy)
@@ -191,7 +192,7 @@ class PlanBehavior(BaseBehavior):
                 return Outcome.UNREACHABLE
             ctx.goal = goal
         try:
-            path = plan_path(s, goal.goal_xy, ctx.config.planner)
+            path = plan_path(s, goal.goal_xy, ctx.config.planner, ctx.config.standoff_max_m)
         except NoPathFound as e:
             entry = ctx.blacklist.add(goal.goal_xy, BlacklistReason.UNREACHABLE, ctx.now_s)
             ctx.message(logging.INFO, f"goal unreachable ({e}); blacklisted x{entry.attempts}")

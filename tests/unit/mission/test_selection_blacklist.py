@@ -39,7 +39,7 @@ def _survey(frontiers: list[Frontier], pose: Pose = ORIGIN) -> Survey:
     states = np.zeros(SPEC.shape, dtype=np.int8)
     trav = np.ones(SPEC.shape, dtype=bool)
     return Survey(
-        0.0, pose, states, SPEC, trav, SPEC.cell_of(0, 0), frontiers, [], len(frontiers), 1.0
+        0.0, pose, states, SPEC, trav, trav, SPEC.cell_of(0, 0), frontiers, [], len(frontiers), 1.0
     )
 
 
