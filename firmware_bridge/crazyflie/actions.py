@@ -15,10 +15,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from firmware_bridge.crazyflie import codec
 from flightstack.core.errors import CommandRejected, LinkTimeout
@@ -172,12 +174,27 @@ class CrazyflieActions:
 
 
 class CrazyflieOffboard:
-    """Streamed low-level setpoints (one per ``send``)."""
+    """Streamed low-level setpoints (one per ``send``), with a bounded keepalive.
+
+    The firmware levels out after 500 ms without a setpoint and stops the motors after 2 s.
+    A host hiccup (a GC pause, a descheduled process; at a SITL speed-up of 10 a 200 ms
+    stall is 2 s of vehicle time) must not drop the vehicle, so a keepalive thread re-sends
+    the last setpoint, brought to rest (no velocity, no yaw rate), once ``keepalive_after_s``
+    passes without one. It stops re-sending ``keepalive_max_s`` after the caller's last real
+    setpoint: a flight stack that has hung still meets the firmware's watchdog.
+    """
 
     def __init__(self, vehicle: CrazyflieVehicle) -> None:
         self._v = vehicle
         self._meter = SetpointMeter()
         self._active = False
+        self._lock = threading.Lock()
+        self._last: Setpoint | None = None
+        self._last_real_s = 0.0
+        self._last_tx_s = 0.0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.keepalive_resends = 0
 
     @property
     def is_active(self) -> bool:
@@ -190,12 +207,12 @@ class CrazyflieOffboard:
 
     def deactivate(self) -> None:
         """Forget the stream (the caller hands control elsewhere)."""
-        self._active = False
+        self._set_inactive()
 
     def release(self, cf: object) -> None:
         """Stop streaming and tell the firmware so, so the high-level commander may take over."""
         if self._active:
-            self._active = False
+            self._set_inactive()
             cf.commander.send_notify_setpoint_stop()  # type: ignore[attr-defined]
 
     def start(self, setpoint: Setpoint, timeout_s: float = 5.0) -> None:
@@ -207,6 +224,14 @@ class CrazyflieOffboard:
         self._meter.reset()
         self._active = True
         self.send(setpoint)
+        old = self._thread
+        if old is not None and old is not threading.current_thread():
+            old.join(timeout=0.5)  # it exits within one poll period of the stop event
+        self._stop.clear()
+        self._thread = threading.Thread(
+            target=self._keepalive, name="crazyflie-keepalive", daemon=True
+        )
+        self._thread.start()
 
     def send(self, setpoint: Setpoint) -> None:
         """Send one setpoint now.
@@ -222,10 +247,18 @@ class CrazyflieOffboard:
         cf = v.require_link("offboard.send()")
         bits = v.supervisor_bits or 0
         if codec.has_bit(bits, codec.BIT_CRASHED) or codec.has_bit(bits, codec.BIT_LOCKED):
-            self._active = False
+            self._set_inactive()
             raise CommandRejected("offboard.send()", f"supervisor: {codec.describe_bits(bits)}")
+        with self._lock:
+            self._transmit(cf, setpoint)
+            now = v.clock.now_s()
+            self._last, self._last_real_s, self._last_tx_s = setpoint, now, now
+        self._meter.record(now)
+
+    def _transmit(self, cf: Any, setpoint: Setpoint) -> None:
+        """Encode one setpoint with the commander packet its kind needs."""
         if setpoint.kind is SetpointKind.VELOCITY:
-            pose = v.store.pose()
+            pose = self._v.store.pose()
             yaw = pose.yaw if pose is not None else 0.0
             c, s = math.cos(yaw), math.sin(yaw)
             vx_body, vy_body = c * setpoint.vx + s * setpoint.vy, -s * setpoint.vx + c * setpoint.vy
@@ -242,13 +275,41 @@ class CrazyflieOffboard:
             cf.commander.send_position_setpoint(
                 setpoint.x, setpoint.y, setpoint.z, math.degrees(setpoint.yaw)
             )
-        self._meter.record(v.clock.now_s())
+
+    def _keepalive(self) -> None:
+        """Keepalive thread (see the class docstring)."""
+        cfg = self._v.config
+        while not self._stop.wait(cfg.keepalive_poll_s):
+            with self._lock:
+                last = self._last
+                if not self._active or last is None:
+                    continue
+                v = self._v
+                now = v.clock.now_s()
+                if now - self._last_real_s > cfg.keepalive_max_s:
+                    continue
+                if now - self._last_tx_s < cfg.keepalive_after_s:
+                    continue
+                cf = v.cf
+                if cf is None or v.lost_detail is not None:
+                    continue
+                rest = dataclasses.replace(last, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0)
+                try:
+                    self._transmit(cf, rest)
+                except Exception:  # noqa: BLE001 - a failed keepalive must not kill the thread
+                    continue
+                self._last_tx_s = now
+                self.keepalive_resends += 1
+
+    def _set_inactive(self) -> None:
+        self._active = False
+        self._stop.set()
 
     def stop(self) -> None:
         """Stop streaming; the high-level commander holds the current pose."""
         v = self._v
         if not self._active or v.cf is None or v.lost_detail is not None:
-            self._active = False
+            self._set_inactive()
             return
         cf = v.cf
         self.release(cf)

@@ -30,6 +30,12 @@ class CrazyflieConfig:
         quality_low: Radio link quality (0..1) below which QUALITY_LOW is raised.
         quality_ok: Link quality above which QUALITY_RESTORED is raised.
         external_pose_orientation: Send the mocap orientation too (extpose), not only extpos.
+        keepalive_after_s: While streaming, a gap this long since the last setpoint (vehicle
+            time) makes the bridge re-send the last one, brought to rest (cflib's
+            ``MotionCommander`` re-sends from its own thread the same way), s.
+        keepalive_max_s: ... but only this long after the caller's last real setpoint
+            (vehicle time), so a hung flight stack still meets the firmware's watchdog, s.
+        keepalive_poll_s: Host-time period of the keepalive thread, s.
         cache_dir: cflib TOC cache directory (None: no cache).
     """
 
@@ -48,6 +54,9 @@ class CrazyflieConfig:
     quality_low: float = 0.7
     quality_ok: float = 0.85
     external_pose_orientation: bool = True
+    keepalive_after_s: float = 0.2
+    keepalive_max_s: float = 1.5
+    keepalive_poll_s: float = 0.01
     cache_dir: str | None = None
 
     def __post_init__(self) -> None:
@@ -66,6 +75,9 @@ class CrazyflieConfig:
             "hold_duration_s",
             "link_timeout_s",
             "min_silence_host_s",
+            "keepalive_after_s",
+            "keepalive_max_s",
+            "keepalive_poll_s",
         )
         for name in positive:
             value = getattr(self, name)

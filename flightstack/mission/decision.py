@@ -157,10 +157,52 @@ def flight_mask(
     cell stays open so it can always leave.
     """
     trav = traversable_mask(with_shadows(states, spec, shadow_m), spec, planner_cfg, robot_cell)
+    passable = np.equal(states, CellState.FREE)
     if fence is not None:
-        trav &= _fence_with_way_in(fence, robot_cell)
+        inside = _fence_with_way_in(fence, robot_cell)
+        trav &= inside
+        passable &= inside
         trav[robot_cell] = True
+    connect_pocket(trav, passable, robot_cell, planner_cfg.allow_corner_cutting)
     return trav
+
+
+POCKET_MAX_CELLS = 60
+"""A robot component this small is a pocket (e.g. between a pole's inflation and the fence)."""
+
+
+def connect_pocket(
+    trav: BoolArray, passable: BoolArray, robot_cell: tuple[int, int], corner_cutting: bool
+) -> bool:
+    """Open a straight way from a robot stuck in a pocket to the nearest larger region.
+
+    The start's escape route in ``traversable_mask`` climbs the clearance gradient away
+    from the nearest obstacle, which can run into the fence; a robot left in such a pocket
+    would see no reachable frontier and call the map complete. The way out is opened (in
+    place) only along known-free cells (``passable``), so it never crosses an obstacle.
+
+    Returns:
+        True when a way out was opened.
+    """
+    labels, _ = ndimage.label(trav, structure=_EIGHT if corner_cutting else _FOUR)
+    mine = labels[robot_cell]
+    if mine == 0 or np.count_nonzero(labels == mine) > POCKET_MAX_CELLS:
+        return False
+    others = trav & (labels != mine)
+    if not others.any():
+        return False
+    _, (ir, ic) = ndimage.distance_transform_edt(~others, return_indices=True)
+    r0, c0 = robot_cell
+    r1, c1 = int(ir[r0, c0]), int(ic[r0, c0])
+    n = 2 * max(abs(r1 - r0), abs(c1 - c0)) + 1
+    rows = np.rint(np.linspace(r0, r1, n)).astype(np.int64)
+    cols = np.rint(np.linspace(c0, c1, n)).astype(np.int64)
+    if not bool(np.all(passable[rows, cols] | trav[rows, cols])):
+        return False
+    # Each step of the sampled line may move diagonally; open its 4-neighbour corner too.
+    trav[rows, cols] = True
+    trav[rows[1:], cols[:-1]] |= passable[rows[1:], cols[:-1]]
+    return True
 
 
 def _fence_with_way_in(fence: BoolArray, cell: tuple[int, int]) -> BoolArray:
@@ -202,6 +244,7 @@ def survey(
     trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
     unknown = np.equal(states, CellState.UNKNOWN)
     safe = keep_clear_of(trav, unknown, spec, unknown_clearance_m, rc)
+    connect_pocket(safe, trav, rc, planner_cfg.allow_corner_cutting)
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)
     reachable = _reachable(found, trav, rc, planner_cfg.allow_corner_cutting)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import time
 from unittest.mock import MagicMock
 
 import pytest
@@ -71,3 +73,38 @@ def test_bad_crazyflie_uris() -> None:
         CrazyflieVehicle("radio:0/80")
     with pytest.raises(UnsupportedLink, match="unknown option"):
         CrazyflieVehicle("usb://0", colour="red")
+
+
+def test_keepalive_resends_the_last_setpoint_at_rest_then_lets_the_watchdog_act() -> None:
+    from firmware_bridge.crazyflie.config import CrazyflieConfig
+    from flightstack.core.types import Setpoint
+
+    cfg = CrazyflieConfig(keepalive_after_s=0.05, keepalive_max_s=0.4, keepalive_poll_s=0.005)
+    v = CrazyflieVehicle("udp://127.0.0.1:19851", config=cfg)
+    v.cf = MagicMock(spec=Crazyflie)
+    v.cf.commander = MagicMock()  # an instance attribute, not on the class spec
+    v._setup_done.set()
+    v.protocol_version = 12
+    v.supervisor_bits = 0b11  # can be armed, armed
+    v.clock.stamp(10.0)  # one vehicle timestamp: the link clock runs from there
+    moving = Setpoint(1.0, 2.0, 1.0, yaw=0.5, vx=0.8, vy=0.0)
+    v.offboard.start(moving)
+    v.cf.commander.send_full_state_setpoint.assert_called_once()
+    time.sleep(0.25)  # the caller stalls: the keepalive re-sends, brought to rest
+    resends = v.offboard.keepalive_resends
+    assert resends >= 2
+    x, y, z, yaw_deg = v.cf.commander.send_position_setpoint.call_args.args
+    assert (x, y, z) == (1.0, 2.0, 1.0)
+    assert yaw_deg == pytest.approx(math.degrees(0.5))
+    time.sleep(0.5)  # past keepalive_max_s since the last real setpoint: silence
+    settled = v.offboard.keepalive_resends
+    time.sleep(0.15)
+    assert v.offboard.keepalive_resends == settled
+    v.offboard.send(moving)  # the caller is back: streaming, and keepalive armed again
+    time.sleep(0.15)
+    assert v.offboard.keepalive_resends > settled
+    v.offboard.deactivate()
+    time.sleep(0.05)
+    stopped = v.offboard.keepalive_resends
+    time.sleep(0.15)
+    assert v.offboard.keepalive_resends == stopped

@@ -8,13 +8,20 @@ from typing import cast
 import numpy as np
 import numpy.typing as npt
 import pytest
+from scipy import ndimage
 
 from flightstack.core.errors import NoPathFound
 from flightstack.core.types import GridSpec, Pose
 from flightstack.exploration.frontiers import FrontierConfig
 from flightstack.mapping import CellState, OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
-from flightstack.mission.decision import Survey, plan_path, standoff_cell, survey
+from flightstack.mission.decision import (
+    Survey,
+    connect_pocket,
+    plan_path,
+    standoff_cell,
+    survey,
+)
 from flightstack.planning import PlannerConfig
 
 SPEC = GridSpec(0.0, 0.0, 0.1, 40, 40)
@@ -75,3 +82,26 @@ def test_without_clearance_the_goal_itself_is_the_standoff() -> None:
     s = _survey(_grid_known_left(30), clearance=0.0)
     goal = s.frontiers[0]
     assert standoff_cell(s, goal.goal_cell, 1.0) == goal.goal_cell
+
+
+def test_a_robot_in_a_pocket_gets_a_way_out_over_known_free_cells() -> None:
+    trav = np.zeros((20, 20), dtype=bool)
+    trav[:, :10] = True  # the main region
+    trav[5, 14] = True  # the robot's pocket: one cell, three cells of free space away
+    passable = np.ones((20, 20), dtype=bool)
+    assert connect_pocket(trav, passable, (5, 14), corner_cutting=False)
+    labels, _ = ndimage.label(trav)
+    assert labels[5, 14] == labels[0, 0]
+    assert not trav[0, 15]  # nothing else opened
+
+
+def test_no_way_out_is_opened_across_an_obstacle() -> None:
+    trav = np.zeros((20, 20), dtype=bool)
+    trav[:, :10] = True
+    trav[5, 14] = True
+    passable = np.ones((20, 20), dtype=bool)
+    passable[:, 12] = False  # a wall between the pocket and the region
+    assert not connect_pocket(trav, passable, (5, 14), corner_cutting=False)
+    assert not trav[5, 12]
+    big = np.ones((20, 20), dtype=bool)
+    assert not connect_pocket(big, passable, (5, 14), corner_cutting=False)  # not a pocket
