@@ -11,6 +11,7 @@ truth) for tests and lockstep SITL.
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import threading
@@ -82,6 +83,27 @@ class SimMocapSource:
                 continue
             except OSError:
                 return
+            self.handle(data, time.monotonic())
+            if not self._drain():
+                return
+
+    def _drain(self) -> bool:
+        """Take every datagram already waiting, in one wake-up (False: the socket closed).
+
+        The stream runs at 100 Hz of vehicle time, 1 kHz at a SITL speed-up of 10: after a
+        host stall a backlog waits in the socket, and taking it one wake-up at a time would
+        hand out poses that are ever further behind.
+        """
+        while True:
+            try:
+                ready, _, _ = select.select([self._sock], [], [], 0.0)
+                if not ready:
+                    return True
+                data = self._sock.recv(256)
+            except (TimeoutError, InterruptedError):
+                return True
+            except (OSError, ValueError):
+                return False
             self.handle(data, time.monotonic())
 
     def handle(self, data: bytes, received_s: float) -> None:

@@ -4,6 +4,7 @@ A flight file (``flightstack fly --config flight.toml``) looks like::
 
     [link]
     uri = "crazyflie:radio://0/80/2M/E7E7E7E7E7"
+    connect_timeout_s = 20.0   # give up connecting after this long
 
     [mocap]
     uri = "motioncapture:optitrack:192.168.0.135:cf1"
@@ -53,6 +54,7 @@ class FlightConfig:
 
     Attributes:
         link_uri: Vehicle link, e.g. ``crazyflie:radio://0/80/2M/E7E7E7E7E7``.
+        connect_timeout_s: The link must be up within this long, s.
         mocap_uri: Mocap source (``motioncapture:...``), "" when the vehicle has its own.
         mocap_rate_hz: Rate at which mocap poses are relayed to the vehicle, Hz.
         mission: The mission configuration.
@@ -60,6 +62,7 @@ class FlightConfig:
     """
 
     link_uri: str = ""
+    connect_timeout_s: float = 20.0
     mocap_uri: str = ""
     mocap_rate_hz: float = 100.0
     mission: MissionConfig = field(default_factory=lambda: MissionConfig.for_profile("arena"))
@@ -69,6 +72,8 @@ class FlightConfig:
         """Validate."""
         if not (math.isfinite(self.mocap_rate_hz) and self.mocap_rate_hz > 0.0):
             raise ConfigError(f"mocap rate must be > 0, got {self.mocap_rate_hz}")
+        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0.0):
+            raise ConfigError(f"link connect timeout must be > 0 s, got {self.connect_timeout_s}")
 
 
 def _convert(value: Any, kind: Any, where: str) -> Any:
@@ -181,11 +186,16 @@ def flight_from_dict(data: dict[str, Any]) -> FlightConfig:
     mocap = data.get("mocap", {})
     if not isinstance(link, dict) or not isinstance(mocap, dict):
         raise ConfigError("[link] and [mocap] must be tables")
-    if set(link) - {"uri"} or set(mocap) - {"uri", "rate_hz"}:
-        raise ConfigError("[link] takes 'uri'; [mocap] takes 'uri' and 'rate_hz'")
+    if set(link) - {"uri", "connect_timeout_s"} or set(mocap) - {"uri", "rate_hz"}:
+        raise ConfigError(
+            "[link] takes 'uri' and 'connect_timeout_s'; [mocap] takes 'uri' and 'rate_hz'"
+        )
     mission = mission_from_table(data.get("mission", {"profile": "arena"}))
     return FlightConfig(
         link_uri=str(link.get("uri", "")),
+        connect_timeout_s=_convert(
+            link.get("connect_timeout_s", 20.0), float, "link.connect_timeout_s"
+        ),
         mocap_uri=str(mocap.get("uri", "")),
         mocap_rate_hz=_convert(mocap.get("rate_hz", 100.0), float, "mocap.rate_hz"),
         mission=mission,

@@ -279,7 +279,8 @@ class MissionConfig:
         failsafe: Failsafes.
         selection: Goal selection.
         cruise_height_m: Take-off and flight height, m.
-        flight_yaw: ``path`` (face the look-ahead point) or ``keep`` (hold the heading).
+        flight_yaw: ``path`` (face the look-ahead point), ``keep`` (hold the heading)
+            or ``sweep`` (turn steadily at ``flight_yaw_rate_rad_s``).
         flight_yaw_rate_rad_s: Slew rate of the heading target in flight, rad/s.
         obstacle_shadow_m: Unknown cells this close to a seen obstacle count as occupied for
             flight paths (the unseen side of a pole), m; 0 disables.
@@ -355,8 +356,8 @@ class MissionConfig:
         if clearance is not None and not (math.isfinite(clearance) and clearance >= 0.0):
             raise ConfigError(f"MissionConfig.unknown_clearance_m must be >= 0, got {clearance}")
         _positive(self, *scalars)
-        if self.flight_yaw not in ("path", "keep"):
-            raise ConfigError(f"MissionConfig.flight_yaw must be path or keep: {self.flight_yaw!r}")
+        if self.flight_yaw not in ("path", "keep", "sweep"):
+            raise ConfigError(f"MissionConfig.flight_yaw must be path, keep or sweep: {self.flight_yaw!r}")
         if self.min_mapping_height_m >= self.cruise_height_m:
             raise ConfigError("MissionConfig.min_mapping_height_m must be below the cruise height")
         if self.failsafe.geofence_margin_m * 2.0 >= self.map.side_m:

@@ -14,7 +14,8 @@ Heading (``MissionConfig.flight_yaw``): ``path`` turns the vehicle (slewed at
 ``flight_yaw_rate_rad_s``) to face the look-ahead point, so the front beam looks where the
 vehicle goes (it sees an obstacle hidden in unknown space 3 m ahead, which is then mapped and
 makes the path check replan) while the side beams paint strips; ``keep`` holds the heading of
-the start of the path (the reference's ``follow_path_with_keep_yaw``). Readings are fused
+the start of the path (the reference's ``follow_path_with_keep_yaw``); ``sweep`` turns at
+``flight_yaw_rate_rad_s`` all the way, so the beams sweep the ground passed. Readings are fused
 either way.
 """
 
@@ -111,7 +112,15 @@ class PathTracker:
                 ahead = wrap_angle(self._yaw + step - pose.yaw)
                 lead = rate * _YAW_LEAD_S
                 self._yaw = wrap_angle(pose.yaw + max(-lead, min(lead, ahead)))
-        ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy))
+        yaw_rate = 0.0
+        if ctx.config.flight_yaw == "sweep":
+            # Turn steadily while flying, so the four beams sweep the ground passed instead
+            # of painting four strips; the target stays a bounded lead ahead of the measured
+            # heading, as in the spin-scan.
+            yaw_rate = ctx.config.flight_yaw_rate_rad_s
+            ahead = wrap_angle(self._yaw + yaw_rate * ctx.dt_s - pose.yaw)
+            self._yaw = wrap_angle(pose.yaw + min(ahead, yaw_rate * _YAW_LEAD_S))
+        ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy, yaw_rate=yaw_rate))
         return Track.RUNNING
 
     def _too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
