@@ -78,6 +78,8 @@ def run_one(link: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
            "--timeout", str(args.timeout)]  # fmt: skip
     if args.vehicle:
         cmd += ["--vehicle", args.vehicle]
+    if args.flight_yaw:
+        cmd += ["--flight-yaw", args.flight_yaw]
     t0 = time.monotonic()
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout + 120)
@@ -120,6 +122,7 @@ def main() -> int:
     p.add_argument("--links", nargs="+", default=["mavlink", "crazyflie"])
     p.add_argument("--vehicle", default="generic", help="emulated airframe ('' = link default)")
     p.add_argument("--selector", default="policy")
+    p.add_argument("--flight-yaw", default="", help="path, keep or sweep ('' = the profile's)")
     p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--timeout", type=float, default=150.0)

@@ -85,6 +85,11 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         choices=("crazyflie", "generic"),
         help="emulated airframe (default: crazyflie on CRTP, generic on MAVLink)",
     )
+    p.add_argument(
+        "--flight-yaw",
+        choices=("path", "keep", "sweep"),
+        help="heading in flight (default: the profile's): face the path, keep it, or sweep",
+    )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -135,7 +140,9 @@ def _run_sitl(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"sitl-{args.link}-{args.seed}-{stamp}"
     opts = SitlOptions(link=args.link, profile=args.profile, density=args.density, seed=args.seed,
                        selector=args.selector, model=args.model, speedup=args.speedup, out=out,
-                       wall_timeout_s=args.timeout, vehicle=args.vehicle)  # fmt: skip
+                       wall_timeout_s=args.timeout, vehicle=args.vehicle,
+                       mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
+                       )  # fmt: skip
     line = ProgressLine()
     try:
         result = run_sitl(opts, line)

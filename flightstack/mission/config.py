@@ -357,7 +357,9 @@ class MissionConfig:
             raise ConfigError(f"MissionConfig.unknown_clearance_m must be >= 0, got {clearance}")
         _positive(self, *scalars)
         if self.flight_yaw not in ("path", "keep", "sweep"):
-            raise ConfigError(f"MissionConfig.flight_yaw must be path, keep or sweep: {self.flight_yaw!r}")
+            raise ConfigError(
+                f"MissionConfig.flight_yaw must be path, keep or sweep: {self.flight_yaw!r}"
+            )
         if self.min_mapping_height_m >= self.cruise_height_m:
             raise ConfigError("MissionConfig.min_mapping_height_m must be below the cruise height")
         if self.failsafe.geofence_margin_m * 2.0 >= self.map.side_m:

@@ -167,6 +167,28 @@ def flight_mask(
     return trav
 
 
+def unknown_hazard(states: npt.NDArray[np.int8], spec: GridSpec, min_area_m2: float) -> BoolArray:
+    """Unknown cells that may hide an obstacle: those in blobs of at least ``min_area_m2``.
+
+    A 4-beam spin leaves single unknown cells between its rays inside known space. An
+    obstacle nobody has seen cannot hide there (a ray through any part of it would have hit
+    it), so blobs smaller than the smallest obstacle's footprint are no hazard; keeping
+    clear of every one of them would perforate the free space.
+    """
+    unknown = np.equal(states, CellState.UNKNOWN)
+    min_cells = min_area_m2 / (spec.resolution_m * spec.resolution_m)
+    if min_cells <= 1.0:
+        return unknown
+    labels, n = ndimage.label(unknown, structure=_EIGHT)
+    if n == 0:
+        return unknown
+    sizes = np.bincount(labels.ravel())
+    big = sizes >= min_cells
+    big[0] = False
+    hazard: BoolArray = big[labels]
+    return hazard
+
+
 POCKET_MAX_CELLS = 60
 """A robot component this small is a pocket (e.g. between a pole's inflation and the fence)."""
 
@@ -231,19 +253,22 @@ def survey(
     fence: BoolArray | None = None,
     shadow_m: float = 0.0,
     unknown_clearance_m: float = 0.0,
+    hazard_min_area_m2: float = 0.1,
 ) -> Survey:
     """Steps 1-3 of the module docstring (``fence`` and ``shadow_m``: see ``flight_mask``).
 
-    ``unknown_clearance_m`` > 0 builds ``Survey.safe`` (see the module docstring); the
-    frontiers and their reachability use the env's ``traversable`` mask either way.
+    ``unknown_clearance_m`` > 0 builds ``Survey.safe`` (see the module docstring) away from
+    the unknown blobs of at least ``hazard_min_area_m2`` (``unknown_hazard``); the frontiers
+    and their reachability use the env's ``traversable`` mask either way.
     """
     t0 = time.perf_counter()
     states = grid.states()
     spec = grid.spec
     rc = clipped_cell(spec, pose.x, pose.y)
     trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
-    unknown = np.equal(states, CellState.UNKNOWN)
-    safe = keep_clear_of(trav, unknown, spec, unknown_clearance_m, rc)
+    hazard = unknown_hazard(states, spec, hazard_min_area_m2) if unknown_clearance_m > 0 else None
+    safe = trav.copy() if hazard is None else keep_clear_of(trav, hazard, spec,
+                                                            unknown_clearance_m, rc)  # fmt: skip
     connect_pocket(safe, trav, rc, planner_cfg.allow_corner_cutting)
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)

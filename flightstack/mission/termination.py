@@ -4,7 +4,8 @@ Reasons (the summary's ``termination_reason``):
 
 * ``complete``: no reachable frontier is left (blacklisted ones were retried first);
 * ``coverage plateau``: the known fraction grew less than ``plateau_min_gain`` over the last
-  ``plateau_decisions`` decisions;
+  ``plateau_decisions`` decisions that flew somewhere (a choice rejected at once, e.g. an
+  unreachable goal, moves nothing and is not counted);
 * ``time budget`` / ``distance budget`` / ``battery budget``: a budget of ``BudgetConfig``;
 * set by failsafes: ``battery reserve``, ``geofence``.
 """
@@ -26,11 +27,14 @@ class TerminationMonitor:
     def __init__(self, config: BudgetConfig) -> None:
         self.config = config
         self._known: deque[float] = deque(maxlen=config.plateau_decisions + 1)
+        self._sampled_at_m: float | None = None
 
     def check(self, ctx: MissionContext, known_fraction: float) -> str:
         """The reason to stop exploring now, or "" to go on (records the coverage)."""
         cfg = self.config
-        self._known.append(known_fraction)
+        if self._sampled_at_m is None or ctx.distance_m > self._sampled_at_m:
+            self._known.append(known_fraction)
+            self._sampled_at_m = ctx.distance_m
         if ctx.flight_time_s >= cfg.max_flight_time_s:
             return f"time budget ({cfg.max_flight_time_s:.0f} s)"
         if ctx.distance_m >= cfg.max_distance_m:

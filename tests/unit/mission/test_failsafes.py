@@ -129,10 +129,17 @@ def test_termination_budgets_and_plateau() -> None:
         BudgetConfig(max_flight_time_s=50.0, plateau_decisions=3, plateau_min_gain=0.01)
     )
     ctx.takeoff_s = 90.0
+
+    def flown(known: float) -> str:
+        ctx.distance_m += 2.0  # a decision after a flight
+        return mon.check(ctx, known)
+
     assert mon.check(ctx, 0.1) == ""
-    assert mon.check(ctx, 0.2) == ""
-    assert mon.check(ctx, 0.201) == ""
-    assert mon.check(ctx, 0.205) == ""  # window of 4 values: gain 0.105
-    assert mon.check(ctx, 0.206) == PLATEAU  # gain 0.006 over the last 3 decisions
+    assert flown(0.2) == ""
+    assert flown(0.201) == ""
+    assert flown(0.205) == ""  # window of 4 values: gain 0.105
+    for _ in range(5):  # rejected at once (nothing flown): not a plateau sample
+        assert mon.check(ctx, 0.205) == ""
+    assert flown(0.206) == PLATEAU  # gain 0.006 over the last 3 flown decisions
     ctx.now_s = 141.0
     assert mon.check(ctx, 0.5).startswith("time budget")

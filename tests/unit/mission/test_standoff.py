@@ -21,6 +21,7 @@ from flightstack.mission.decision import (
     plan_path,
     standoff_cell,
     survey,
+    unknown_hazard,
 )
 from flightstack.planning import PlannerConfig
 
@@ -105,3 +106,13 @@ def test_no_way_out_is_opened_across_an_obstacle() -> None:
     assert not trav[5, 12]
     big = np.ones((20, 20), dtype=bool)
     assert not connect_pocket(big, passable, (5, 14), corner_cutting=False)  # not a pocket
+
+
+def test_single_unknown_cells_between_rays_are_no_hazard() -> None:
+    states = np.zeros(SPEC.shape, dtype=np.int8)
+    states[10, 10] = CellState.UNKNOWN  # a hole between two rays
+    states[20:25, 20:25] = CellState.UNKNOWN  # 25 cells: room for a pole
+    hazard = unknown_hazard(states, SPEC, min_area_m2=0.1)  # 10 cells at 0.1 m
+    assert not hazard[10, 10]
+    assert hazard[20:25, 20:25].all()
+    assert hazard.sum() == 25
