@@ -56,6 +56,7 @@ class Outcome(enum.Enum):
     EXPLORED = "explored"
     BLOCKED = "blocked"
     UNREACHABLE = "unreachable"
+    SEEN = "seen"
     RESUMED = "resumed"
     RETURN_REQUIRED = "return_required"
     HOLD_REQUIRED = "hold_required"
@@ -91,6 +92,7 @@ SEVERITY: Final[Mapping[Outcome, int]] = MappingProxyType(
         O.EXPLORED: 40,
         O.BLOCKED: 30,
         O.UNREACHABLE: 20,
+        O.SEEN: 15,
         O.RESUMED: 10,
         O.SUCCEEDED: 0,
     }
@@ -139,6 +141,7 @@ def _build() -> dict[tuple[MissionState, Outcome], MissionState]:
                 O.SUCCEEDED: S.SPIN_SCAN,
                 O.BLOCKED: S.PLAN,
                 O.UNREACHABLE: S.SELECT,
+                O.SEEN: S.SELECT,
                 O.EXPLORED: S.RETURN_HOME,
             },
         )

@@ -31,11 +31,13 @@ import numpy as np
 from flightstack.control import Target
 from flightstack.core.errors import NoPathFound
 from flightstack.core.frames import wrap_angle
+from flightstack.core.types import GridSpec
+from flightstack.exploration.frontiers import frontier_cells
 from flightstack.mapping import CellState
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
-from flightstack.mission.decision import path_stays_clear, plan_home
+from flightstack.mission.decision import clipped_cell, path_stays_clear, plan_home
 from flightstack.mission.states import Outcome
 
 _MOTION_COS = 0.3
@@ -215,10 +217,14 @@ class FlyBehavior(BaseBehavior):
 
     def __init__(self) -> None:
         self._tracker = PathTracker()
+        self._next_goal_check_s = 0.0
+        self._goal_version = -1
 
     def on_enter(self, ctx: MissionContext) -> None:
         """Start tracking."""
         self._tracker.start(ctx)
+        self._next_goal_check_s = ctx.now_s + ctx.config.replan_check_period_s
+        self._goal_version = ctx.grid.version
 
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED on arrival; BLOCKED to replan; UNREACHABLE when the goal is given up."""
@@ -226,6 +232,13 @@ class FlyBehavior(BaseBehavior):
         if goal is None:
             return Outcome.UNREACHABLE
         track = self._tracker.step(ctx)
+        if track is Track.RUNNING and self._goal_seen(ctx, goal.goal_xy):
+            # Mapped on the way (the beams sweep ahead): flying on and scanning there would
+            # find nothing new, so choose again from here.
+            ctx.message(logging.INFO, f"goal {goal.goal_xy} seen on the way: choosing again")
+            ctx.goal = ctx.committed_xy = None
+            ctx.capture_hold()
+            return Outcome.SEEN
         if track is Track.ARRIVED:
             ctx.blacklist.forget(goal.goal_xy)
             ctx.reached_xy = goal.goal_xy
@@ -240,6 +253,25 @@ class FlyBehavior(BaseBehavior):
         if ctx.now_s > ctx.goal_deadline_s:
             return _give_up(ctx, BlacklistReason.TIMEOUT, "goal not reached in time")
         return None
+
+    def _goal_seen(self, ctx: MissionContext, goal_xy: tuple[float, float]) -> bool:
+        """True when no frontier cell is left near the goal (checked on map changes only)."""
+        if ctx.now_s < self._next_goal_check_s or ctx.grid.version == self._goal_version:
+            return False
+        self._next_goal_check_s = ctx.now_s + ctx.config.replan_check_period_s
+        self._goal_version = ctx.grid.version
+        spec = ctx.spec
+        radius = ctx.config.selection.oscillation_radius_m
+        reach = max(1, math.ceil(radius / spec.resolution_m))
+        row, col = clipped_cell(spec, *goal_xy)
+        r0, r1 = max(0, row - reach - 1), min(spec.rows, row + reach + 2)
+        c0, c1 = max(0, col - reach - 1), min(spec.cols, col + reach + 2)
+        window = ctx.grid.states()[r0:r1, c0:c1]
+        sub = GridSpec(0.0, 0.0, spec.resolution_m, r1 - r0, c1 - c0)
+        cells = frontier_cells(window, sub, ctx.config.frontier.obstacle_clearance_m)
+        rr, cc = np.nonzero(cells)
+        near = (rr + r0 - row) ** 2 + (cc + c0 - col) ** 2 <= reach * reach
+        return not bool(np.any(near))
 
 
 def _give_up(ctx: MissionContext, reason: BlacklistReason, why: str) -> Outcome:
