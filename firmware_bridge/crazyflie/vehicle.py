@@ -55,7 +55,7 @@ from flightstack.transport.vehicle import (
 
 logger = logging.getLogger(__name__)
 
-_URI = re.compile(r"^(radio|usb|udp|tcp|serial|prrt)://\S+$")
+_URI = re.compile(r"^(radio|usb|tcp|serial|prrt)://\S+$|^udp://[^\s:/]+:\d{1,5}$")
 _SUPERVISOR_INFO_REPLY = 0x8C
 _ARM_REPLY = 0x81
 

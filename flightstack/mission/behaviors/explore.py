@@ -31,6 +31,14 @@ from flightstack.mission.termination import COMPLETE, TerminationMonitor
 
 _HOME_PATH_EVERY = 5
 SPIN_LEAD_S = 0.5
+SPIN_MIN_LEAD_RAD = 0.3
+"""The turn target may lead the measured heading by at least this: an autopilot whose yaw
+loop is proportional (ArduPilot's GUIDED yaw target) turns at its gain times the lead, so a
+lead of a slow rate's half second (0.075 rad at 0.15 rad/s) creeps at a few hundredths of a
+rad/s and never finishes."""
+SPIN_GIVE_UP_FRAC = 0.8
+"""A spin still turning after this fraction of its timeout ends with what it has mapped (a
+warning, not a landing: the readings so far are fused and the mission goes on)."""
 """How far ahead of the measured heading the spin's target runs, s (at the spin rate)."""
 
 
@@ -52,6 +60,7 @@ class SpinScanBehavior(BaseBehavior):
 
     def __init__(self) -> None:
         self._last_yaw = 0.0
+        self._started_s = 0.0
         self._target = 0.0
         self._turned = 0.0
         self._skip = False
@@ -63,6 +72,7 @@ class SpinScanBehavior(BaseBehavior):
     def on_enter(self, ctx: MissionContext) -> None:
         """Hold here; remember the starting heading; decide whether the turn is worth it."""
         self._last_yaw = ctx.capture_hold()[3]
+        self._started_s = ctx.now_s
         self._target = 0.0
         self._turned = 0.0
         spin = ctx.config.spin
@@ -86,6 +96,14 @@ class SpinScanBehavior(BaseBehavior):
         self._last_yaw = yaw
         remaining = spin.angle_rad - self._turned
         x, y, z, _ = ctx.hold_position or ctx.capture_hold()
+        elapsed = ctx.now_s - self._started_s
+        if elapsed > SPIN_GIVE_UP_FRAC * spin.timeout_s:
+            ctx.message(
+                logging.WARNING,
+                f"spin incomplete after {elapsed:.0f} s "
+                f"({self._turned:.2f} of {spin.angle_rad:.2f} rad): going on",
+            )
+            remaining = 0.0
         if remaining <= spin.stop_threshold_rad:
             ctx.capture_hold(yaw=wrap_angle(yaw + max(0.0, remaining)))
             ctx.hover()
@@ -93,7 +111,7 @@ class SpinScanBehavior(BaseBehavior):
         # The turn target advances at the spin rate, but never more than a bounded lead
         # ahead of the measured turn (nor beyond the angle).
         rate = spin.turn_rate(ctx.config.sensor_range_m, ctx.reading_interval_s)
-        lead = rate * SPIN_LEAD_S
+        lead = max(rate * SPIN_LEAD_S, SPIN_MIN_LEAD_RAD)
         advanced = self._target + rate * dt_s
         self._target = min(spin.angle_rad, advanced, self._turned + lead)
         target_yaw = wrap_angle(yaw + self._target - self._turned)

@@ -71,6 +71,9 @@ def test_link_quality_drops_become_events_and_loss_blocks_commands() -> None:
 def test_bad_crazyflie_uris() -> None:
     with pytest.raises(UnsupportedLink):
         CrazyflieVehicle("radio:0/80")
+    with pytest.raises(UnsupportedLink, match="udp://HOST:PORT"):
+        CrazyflieVehicle("udp://127.0.0.1")  # no port: refused before cflib sees it
+    CrazyflieVehicle("udp://127.0.0.1:19850")  # the emulator's form is fine
     with pytest.raises(UnsupportedLink, match="unknown option"):
         CrazyflieVehicle("usb://0", colour="red")
 

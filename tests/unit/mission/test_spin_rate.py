@@ -12,6 +12,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.mission import MissionState
 from flightstack.mission.config import SpinConfig
 from flightstack.mission.runner import TickStats
+from flightstack.transport.fake_model import FakeConfig
 
 S = MissionState
 
@@ -77,3 +78,20 @@ def test_tick_stats_percentiles_of_durations_and_intervals() -> None:
     assert stats.percentile_ms(100.0) == pytest.approx(100.0)
     assert stats.percentile_ms(99.0, vehicle=True) == pytest.approx(50.0)
     assert stats.percentile_ms(100.0, vehicle=True) == pytest.approx(500.0)
+
+
+def test_a_spin_that_cannot_finish_goes_on_with_what_it_mapped_instead_of_landing(
+    make_harness: Callable[..., Any],
+) -> None:
+    # Arrange: a vehicle whose yaw barely follows its target (a very slow yaw loop)
+    h = make_harness(fake_config=FakeConfig(start_x=-1.3, start_y=-1.3, yaw_tau_s=1e4))
+    timeout = h.ctx.config.spin.timeout_s
+    # Act
+    h.run_to(S.SPIN_SCAN)
+    entered = h.clock.now_s()
+    h.run_to(S.SELECT, max_s=timeout + 5.0)
+    # Assert: it gave up the turn before the state's timeout, and did not land
+    assert h.ex.state is not S.LAND
+    assert any(s[2] is S.SELECT and s[1] is S.SPIN_SCAN for s in h.rec.states)
+    assert h.clock.now_s() - entered < timeout
+    assert any("spin incomplete" in m for m in h.rec.messages)
