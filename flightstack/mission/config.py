@@ -391,8 +391,9 @@ class MissionConfig:
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)
             base_yaw = "keep"  # the reference's follow_path_with_keep_yaw
         elif profile == "default":
-            # The forest: turning while flying sweeps the four beams over the ground passed;
-            # in SITL this cut the flown path from 1.29x to 1.20x of the env's (8 missions).
+            # The forest: turning while flying sweeps the four beams over the ground passed
+            # instead of painting four strips. In SITL it flew about as far as ``keep``
+            # (1.19x against 1.20x of the env's path, 19 complete missions each).
             base_yaw = "sweep"
         else:
             base_yaw = "keep"
