@@ -226,6 +226,7 @@ class MissionContext:
             self.now_s,
             self.fence_mask,
             unknown_clearance_m=cfg.path_clearance_m,
+            safe_shadow_m=cfg.obstacle_shadow_m,
         )
 
     def stop_offboard(self) -> None:

@@ -254,21 +254,29 @@ def survey(
     shadow_m: float = 0.0,
     unknown_clearance_m: float = 0.0,
     hazard_min_area_m2: float = 0.1,
+    safe_shadow_m: float = 0.0,
 ) -> Survey:
     """Steps 1-3 of the module docstring (``fence`` and ``shadow_m``: see ``flight_mask``).
 
     ``unknown_clearance_m`` > 0 builds ``Survey.safe`` (see the module docstring) away from
-    the unknown blobs of at least ``hazard_min_area_m2`` (``unknown_hazard``); the frontiers
-    and their reachability use the env's ``traversable`` mask either way.
+    the unknown blobs of at least ``hazard_min_area_m2`` (``unknown_hazard``), on the flight
+    mask with ``safe_shadow_m`` shadows (the ones the in-flight path check applies, so a
+    fresh path is not found blocked at once); the frontiers and their reachability use the
+    env's ``traversable`` mask either way.
     """
     t0 = time.perf_counter()
     states = grid.states()
     spec = grid.spec
     rc = clipped_cell(spec, pose.x, pose.y)
     trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
+    base = trav
+    if safe_shadow_m != shadow_m:
+        base = flight_mask(states, spec, planner_cfg, rc, fence, safe_shadow_m)
     hazard = unknown_hazard(states, spec, hazard_min_area_m2) if unknown_clearance_m > 0 else None
-    safe = trav.copy() if hazard is None else keep_clear_of(trav, hazard, spec,
-                                                            unknown_clearance_m, rc)  # fmt: skip
+    if hazard is None:
+        safe = base.copy()
+    else:
+        safe = keep_clear_of(base, hazard, spec, unknown_clearance_m, rc)
     connect_pocket(safe, trav, rc, planner_cfg.allow_corner_cutting)
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)

@@ -45,6 +45,12 @@ _FACE_MIN_M = 0.2
 _YAW_LEAD_S = 0.5
 _MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
+_REACTION_S = 0.2
+"""Time from a map update to the vehicle braking (tick, link, autopilot), s."""
+_BRAKE_M_S2 = 2.0
+"""Deceleration a multirotor's position loop achieves when told to hold, m/s^2."""
+_MAX_STOP_EXTRA_M = 1.0
+"""The stopping distance beyond the safety distance is looked for this far at most, m."""
 
 
 class Track(enum.Enum):
@@ -148,7 +154,8 @@ class PathTracker:
         spec = ctx.spec
         safety = ctx.config.failsafe.safety_distance_m
         pose = ctx.pose
-        r = math.ceil(safety / spec.resolution_m)
+        reach = safety + _MAX_STOP_EXTRA_M
+        r = math.ceil(reach / spec.resolution_m)
         row, col = spec.cell_of(pose.x, pose.y)
         r0, c0 = max(0, row - r), max(0, col - r)
         window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
@@ -160,6 +167,15 @@ class PathTracker:
         dist = np.hypot(dx, dy)
         ahead = (dx * velocity_xy[0] + dy * velocity_xy[1]) / (speed * np.maximum(dist, 1e-6))
         near = (dist < safety) & (ahead > _MOTION_COS)
+        # Moving fast, the vehicle needs more than the safety distance to stop: an obstacle
+        # on its line of motion (laterally within the safety distance) inside the stopping
+        # distance stops it too.
+        est = ctx.estimate
+        v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
+        stop_m = safety + v * _REACTION_S + v * v / (2.0 * _BRAKE_M_S2)
+        along = (dx * velocity_xy[0] + dy * velocity_xy[1]) / speed
+        lateral = np.abs(dx * velocity_xy[1] - dy * velocity_xy[0]) / speed
+        near |= (along > 0.0) & (along < stop_m) & (lateral < safety)
         if np.any(near):
             k = int(np.argmin(np.where(near, dist, np.inf)))
             self._obstacle = (float(dx[k]), float(dy[k]), float(dist[k]))
