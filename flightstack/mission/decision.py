@@ -148,13 +148,15 @@ def flight_mask(
     robot_cell: tuple[int, int],
     fence: BoolArray | None = None,
     shadow_m: float = 0.0,
+    open_pocket: bool = False,
 ) -> BoolArray:
     """The planner's traversable mask for flight: shadows of seen obstacles, inside the fence.
 
     Paths and frontier goals must stay inside the fence: the fence clamps setpoints, so a
     path outside it would be flown along the fence instead, next to whatever the planner
     was keeping clear of. ``shadow_m`` > 0 applies ``with_shadows`` first. The robot's own
-    cell stays open so it can always leave.
+    cell stays open so it can always leave; ``open_pocket`` also opens a way out of a pocket
+    (``connect_pocket``; for planning only: a path check must not open anything).
     """
     trav = traversable_mask(with_shadows(states, spec, shadow_m), spec, planner_cfg, robot_cell)
     passable = np.equal(states, CellState.FREE)
@@ -163,7 +165,8 @@ def flight_mask(
         trav &= inside
         passable &= inside
         trav[robot_cell] = True
-    connect_pocket(trav, passable, robot_cell, planner_cfg.allow_corner_cutting)
+    if open_pocket:
+        connect_pocket(trav, passable, robot_cell, planner_cfg.allow_corner_cutting)
     return trav
 
 
@@ -268,10 +271,10 @@ def survey(
     states = grid.states()
     spec = grid.spec
     rc = clipped_cell(spec, pose.x, pose.y)
-    trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m)
+    trav = flight_mask(states, spec, planner_cfg, rc, fence, shadow_m, open_pocket=True)
     base = trav
     if safe_shadow_m != shadow_m:
-        base = flight_mask(states, spec, planner_cfg, rc, fence, safe_shadow_m)
+        base = flight_mask(states, spec, planner_cfg, rc, fence, safe_shadow_m, open_pocket=True)
     hazard = unknown_hazard(states, spec, hazard_min_area_m2) if unknown_clearance_m > 0 else None
     if hazard is None:
         safe = base.copy()
