@@ -133,14 +133,12 @@ class FrontierBlacklist:
     def release_retryable(self, now_s: float) -> int:
         """Make every entry that is not given up retryable now; returns how many.
 
-        ``UNOBSERVABLE`` entries are not released: the goal was reached and scanned, and
-        going back at once would only scan the same place again (they still come back at
-        their own retry time, when the map around them may have changed).
+        ``UNOBSERVABLE`` entries too: a frontier that stays after a scan from its stand-off
+        may go with a scan from elsewhere. Each failure there counts an attempt, so a truly
+        unobservable place is given up after ``max_attempts``.
         """
         count = 0
         for i, entry in enumerate(self._entries):
-            if entry.reason is BlacklistReason.UNOBSERVABLE:
-                continue
             if not entry.is_permanent and entry.retry_at_s > now_s:
                 self._entries[i] = replace(entry, retry_at_s=now_s)
                 count += 1
