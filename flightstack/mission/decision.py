@@ -21,7 +21,6 @@ so the flight goes to its *stand-off*: the safe cell nearest the goal (within
 from __future__ import annotations
 
 import contextlib
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.planning import (
     PlannerConfig,
     distance_field,
+    grow,
     keep_clear_of,
     line_of_sight,
     plan,
@@ -116,12 +116,6 @@ def clipped_cell(spec: GridSpec, x: float, y: float) -> tuple[int, int]:
     return (min(max(r, 0), spec.rows - 1), min(max(c, 0), spec.cols - 1))
 
 
-@functools.lru_cache(maxsize=8)
-def _disc(radius_cells: int) -> BoolArray:
-    r = np.arange(-radius_cells, radius_cells + 1)
-    return np.asarray(r[:, None] ** 2 + r[None, :] ** 2 <= radius_cells**2)
-
-
 def with_shadows(
     states: npt.NDArray[np.int8], spec: GridSpec, shadow_m: float
 ) -> npt.NDArray[np.int8]:
@@ -135,7 +129,7 @@ def with_shadows(
     occupied = states == CellState.OCCUPIED
     if radius < 1 or not occupied.any():
         return states
-    near = ndimage.binary_dilation(occupied, structure=_disc(radius))
+    near = grow(occupied, float(radius))
     out = states.copy()
     out[near & (states == CellState.UNKNOWN)] = CellState.OCCUPIED
     return out
@@ -477,12 +471,17 @@ def warm_up(frontier_cfg: FrontierConfig, planner_cfg: PlannerConfig) -> None:
     readings = np.where(np.arange(16) % 2 == 0, 0.6, np.inf)
     grid.integrate(RangeScan.from_readings(angles, readings, 1.0), Pose(0.0, 0.0, 1.0))
     blacklist = FrontierBlacklist(0.1, 1.0, 1)
-    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0, None, 0.0, 0.2)
+    fence = np.ones(spec.shape, dtype=np.bool_)
+    s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0, fence,
+               0.0, 0.2, 0.1, 0.3)  # fmt: skip
     free = np.argwhere(s.traversable)
     if len(free) > 1:
         goal = s.spec.center_of(int(free[-1][0]), int(free[-1][1]))
         with contextlib.suppress(NoPathFound):
             plan_path(s, goal, planner_cfg)
+        with contextlib.suppress(NoPathFound):
+            plan_home(s, goal, planner_cfg)
         path_is_clear(np.array([s.start_xy, goal]), s.spec, s.traversable)
+        path_stays_clear(s.states, s.spec, planner_cfg, np.array([s.start_xy, goal]), fence, 0.3)
     cut = planner_cfg.allow_corner_cutting
     distance_field(s.traversable, s.robot_cell, allow_corner_cutting=cut)

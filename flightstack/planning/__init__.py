@@ -7,7 +7,7 @@ Sits below ``exploration`` in the layers and imports only ``flightstack.core`` a
 
 from flightstack.planning.astar import astar, distance_field
 from flightstack.planning.config import PlannerConfig
-from flightstack.planning.inflation import keep_clear_of, traversable_mask
+from flightstack.planning.inflation import grow, keep_clear_of, traversable_mask
 from flightstack.planning.planner import Path, path_length_cells, plan
 from flightstack.planning.shortcut import line_of_sight, shortcut
 
@@ -16,6 +16,7 @@ __all__ = [
     "PlannerConfig",
     "astar",
     "distance_field",
+    "grow",
     "keep_clear_of",
     "line_of_sight",
     "path_length_cells",

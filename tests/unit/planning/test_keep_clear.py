@@ -49,3 +49,20 @@ def test_bad_input_is_refused() -> None:
         keep_clear_of(trav, trav, SPEC, -1.0)
     with pytest.raises(InvalidInput, match="fit"):
         keep_clear_of(trav[:5], trav, SPEC, 0.2)
+
+
+def test_grow_equals_a_disc_dilation() -> None:
+    from scipy import ndimage
+
+    from flightstack.planning import grow
+
+    rng = np.random.default_rng(3)
+    r = 5
+    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = yy**2 + xx**2 <= r * r
+    for _ in range(5):
+        mask = rng.random((60, 60)) < 0.02
+        mask[20:30, 20:30] = True  # a solid block: interior cells stamp nothing extra
+        assert np.array_equal(grow(mask, float(r)), ndimage.binary_dilation(mask, structure=disc))
+    with pytest.raises(InvalidInput):
+        grow(mask, -1.0)
