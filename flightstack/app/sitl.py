@@ -18,6 +18,7 @@ nothing of it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import gc
 import json
@@ -171,6 +172,21 @@ class Emulator:
             time.sleep(0.1)
         raise FlightstackError(f"emulator not ready after {ready_timeout_s:.0f} s: {self.tail()}")
 
+    def run_on(self, cpus: set[int]) -> None:
+        """Move every thread of the emulator onto ``cpus`` (Linux; a no-op elsewhere).
+
+        So a benchmark's "flight stack on one core" does not share that core with the
+        emulator, which keeps a core about 90 % busy at a speed-up of 10.
+        """
+        proc = self._proc
+        if proc is None or not cpus or not hasattr(os, "sched_setaffinity"):
+            return
+        tasks = Path(f"/proc/{proc.pid}/task")
+        tids = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [proc.pid]
+        for tid in tids:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, cpus)
+
     def tail(self, lines: int = 5) -> str:
         """The last lines of its log."""
         self._log.flush()
@@ -203,6 +219,14 @@ def settle_gc() -> None:
     """Collect once and freeze what start-up allocated, so the flight's GC passes stay short."""
     gc.collect()
     gc.freeze()
+
+
+def other_cpus(cpu: int) -> set[int]:
+    """The CPUs this process may use, less ``cpu`` (all of them if that leaves none)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return set()
+    mine = set(os.sched_getaffinity(0))
+    return (mine - {cpu}) or mine
 
 
 def pin_to_cpu(cpu: int) -> None:
@@ -281,6 +305,7 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         with Emulator(args, run_dir / "emulator.log") as emulator:
             emulator.start()
             if opts.pin_cpu is not None:
+                emulator.run_on(other_cpus(opts.pin_cpu))
                 pin_to_cpu(opts.pin_cpu)
             executive, recorder = _fly(opts, config, uri, run_dir, progress)
         gt = _read_json(run_dir / "ground_truth.json")

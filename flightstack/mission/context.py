@@ -122,6 +122,7 @@ class MissionContext:
         self.goal: Frontier | None = None
         self.committed_xy: tuple[float, float] | None = None
         self.reached_xy: tuple[float, float] | None = None
+        self.arrivals = 0
         self.path: FlightPath | None = None
         self.follower: PathFollower | None = None
         self.replans = 0

@@ -4,8 +4,9 @@ Reasons (the summary's ``termination_reason``):
 
 * ``complete``: no reachable frontier is left (blacklisted ones were retried first);
 * ``coverage plateau``: the known fraction grew less than ``plateau_min_gain`` over the last
-  ``plateau_decisions`` decisions that flew somewhere (a choice rejected at once, e.g. an
-  unreachable goal, moves nothing and is not counted);
+  ``plateau_decisions`` decisions that flew somewhere or arrived at their goal (a choice
+  rejected at once, e.g. an unreachable goal, is not counted; a goal reached where the
+  vehicle already is, is);
 * ``time budget`` / ``distance budget`` / ``battery budget``: a budget of ``BudgetConfig``;
 * set by failsafes: ``battery reserve``, ``geofence``.
 """
@@ -27,14 +28,16 @@ class TerminationMonitor:
     def __init__(self, config: BudgetConfig) -> None:
         self.config = config
         self._known: deque[float] = deque(maxlen=config.plateau_decisions + 1)
-        self._sampled_at_m: float | None = None
+        self._sampled_at: tuple[float, int] | None = None
 
     def check(self, ctx: MissionContext, known_fraction: float) -> str:
         """The reason to stop exploring now, or "" to go on (records the coverage)."""
         cfg = self.config
-        if self._sampled_at_m is None or ctx.distance_m > self._sampled_at_m:
+        progress = (ctx.distance_m, ctx.arrivals)
+        last = self._sampled_at
+        if last is None or progress[0] > last[0] or progress[1] > last[1]:
             self._known.append(known_fraction)
-            self._sampled_at_m = ctx.distance_m
+            self._sampled_at = progress
         if ctx.flight_time_s >= cfg.max_flight_time_s:
             return f"time budget ({cfg.max_flight_time_s:.0f} s)"
         if ctx.distance_m >= cfg.max_distance_m:

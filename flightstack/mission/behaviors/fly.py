@@ -258,6 +258,7 @@ class FlyBehavior(BaseBehavior):
         if track is Track.ARRIVED:
             ctx.blacklist.forget(goal.goal_xy)
             ctx.reached_xy = goal.goal_xy
+            ctx.arrivals += 1
             ctx.goal = ctx.committed_xy = None
             return Outcome.SUCCEEDED
         if track in (Track.PROXIMITY, Track.BLOCKED):

@@ -141,5 +141,13 @@ def test_termination_budgets_and_plateau() -> None:
     for _ in range(5):  # rejected at once (nothing flown): not a plateau sample
         assert mon.check(ctx, 0.205) == ""
     assert flown(0.206) == PLATEAU  # gain 0.006 over the last 3 flown decisions
+    mon2 = TerminationMonitor(
+        BudgetConfig(max_flight_time_s=500.0, plateau_decisions=3, plateau_min_gain=0.01)
+    )
+    verdicts = []
+    for _ in range(5):  # goals reached where the vehicle already is: they count
+        ctx.arrivals += 1
+        verdicts.append(mon2.check(ctx, 0.3))
+    assert verdicts[-1] == PLATEAU
     ctx.now_s = 141.0
     assert mon.check(ctx, 0.5).startswith("time budget")
