@@ -31,7 +31,7 @@ from scipy import ndimage
 
 from flightstack.core.errors import NoPathFound
 from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan
-from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
+from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers, frontier_cells
 from flightstack.mapping import CellState, OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.planning import (
@@ -465,11 +465,14 @@ def warm_up(frontier_cfg: FrontierConfig, planner_cfg: PlannerConfig) -> None:
     The first decision in flight then does not pay numba's cache load (hundreds of ms, which
     is seconds of vehicle time in a fast SITL).
     """
-    spec = GridSpec.centered(2.0, 0.1)
+    # Big enough for frontier clusters long enough to be split (the clustering and boundary
+    # ordering kernels run only then): a 2.5 m scan with a few hits in a 7 m square.
+    spec = GridSpec.centered(7.0, 0.1)
     grid = OccupancyGrid(spec)
-    angles = np.linspace(-np.pi, np.pi, 16, endpoint=False)
-    readings = np.where(np.arange(16) % 2 == 0, 0.6, np.inf)
-    grid.integrate(RangeScan.from_readings(angles, readings, 1.0), Pose(0.0, 0.0, 1.0))
+    angles = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    readings = np.where(np.arange(360) % 45 == 0, 1.2, np.inf)
+    grid.integrate(RangeScan.from_readings(angles, readings, 2.5), Pose(0.0, 0.0, 1.0))
+    frontier_cells(grid.states(), spec, frontier_cfg.obstacle_clearance_m)
     blacklist = FrontierBlacklist(0.1, 1.0, 1)
     fence = np.ones(spec.shape, dtype=np.bool_)
     s = survey(grid, Pose(0.0, 0.0, 1.0), frontier_cfg, planner_cfg, blacklist, 0.0, fence,
