@@ -330,15 +330,15 @@ def standoff_cell(s: Survey, goal: tuple[int, int], max_m: float) -> tuple[int, 
     gr, gc = goal
     if not s.spec.contains_cell(gr, gc):
         return None
-    if safe[gr, gc] and _same_component(safe, s.robot_cell, goal):
-        return goal
-    reach = max(1, math.ceil(max_m / s.spec.resolution_m))
-    r0, r1 = max(0, gr - reach), min(safe.shape[0], gr + reach + 1)
-    c0, c1 = max(0, gc - reach), min(safe.shape[1], gc + reach + 1)
     labels, _ = ndimage.label(safe, structure=_FOUR)
     mine = labels[s.robot_cell]
     if mine == 0:
         return None
+    if labels[gr, gc] == mine:
+        return goal
+    reach = max(1, math.ceil(max_m / s.spec.resolution_m))
+    r0, r1 = max(0, gr - reach), min(safe.shape[0], gr + reach + 1)
+    c0, c1 = max(0, gc - reach), min(safe.shape[1], gc + reach + 1)
     rr, cc = np.nonzero(labels[r0:r1, c0:c1] == mine)
     if rr.size == 0:
         return None
@@ -347,11 +347,6 @@ def standoff_cell(s: Survey, goal: tuple[int, int], max_m: float) -> tuple[int, 
     if d2[best] > reach * reach:
         return None
     return (int(rr[best]) + r0, int(cc[best]) + c0)
-
-
-def _same_component(mask: BoolArray, a: tuple[int, int], b: tuple[int, int]) -> bool:
-    labels, _ = ndimage.label(mask, structure=_FOUR)
-    return bool(labels[a] != 0 and labels[a] == labels[b])
 
 
 def _flight_path(s: Survey, cells: IntArray, length_m: float, t0: float) -> FlightPath:

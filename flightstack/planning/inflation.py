@@ -158,8 +158,7 @@ def traversable_mask(
     radius = config.robot_radius_m / spec.resolution_m
     trav = passable.copy()
     if radius > 0.0 and occupied.any():
-        off_r, off_c = disc_offsets(radius)
-        trav &= ~_inflate_kernel(occupied, off_r, off_c)
+        trav &= ~grow(occupied, radius)
     if start_cell is not None:
         sr, sc = check_cell(start_cell, arr.shape, "start")
         _open_escape(trav, passable, occupied, sr, sc, radius)
@@ -202,8 +201,7 @@ def keep_clear_of(
     if radius <= 0.0 or not hazard.any():
         return trav.copy()
     haz = np.ascontiguousarray(hazard, dtype=np.bool_)
-    off_r, off_c = disc_offsets(radius)
-    out: BoolArray = trav & ~_inflate_kernel(haz, off_r, off_c)
+    out: BoolArray = trav & ~grow(haz, radius)
     if start_cell is not None:
         sr, sc = check_cell(start_cell, trav.shape, "start")
         if trav[sr, sc]:

@@ -31,6 +31,7 @@ from flightstack.mission.termination import COMPLETE, TerminationMonitor
 
 _HOME_PATH_EVERY = 5
 SPIN_LEAD_S = 0.5
+"""How far ahead of the measured heading the spin's target runs, s (at the spin rate)."""
 SPIN_MIN_LEAD_RAD = 0.3
 """The turn target may lead the measured heading by at least this: an autopilot whose yaw
 loop is proportional (ArduPilot's GUIDED yaw target) turns at its gain times the lead, so a
@@ -39,7 +40,6 @@ rad/s and never finishes."""
 SPIN_GIVE_UP_FRAC = 0.8
 """A spin still turning after this fraction of its timeout ends with what it has mapped (a
 warning, not a landing: the readings so far are fused and the mission goes on)."""
-"""How far ahead of the measured heading the spin's target runs, s (at the spin rate)."""
 
 
 class SpinScanBehavior(BaseBehavior):

@@ -165,7 +165,8 @@ class PathTracker:
         x, y = spec.cell_to_world(rows + r0, cols + c0)
         dx, dy = x - pose.x, y - pose.y
         dist = np.hypot(dx, dy)
-        ahead = (dx * velocity_xy[0] + dy * velocity_xy[1]) / (speed * np.maximum(dist, 1e-6))
+        along = (dx * velocity_xy[0] + dy * velocity_xy[1]) / speed
+        ahead = along / np.maximum(dist, 1e-6)
         near = (dist < safety) & (ahead > _MOTION_COS)
         # Moving fast, the vehicle needs more than the safety distance to stop: an obstacle
         # on its line of motion (laterally within the safety distance) inside the stopping
@@ -173,7 +174,6 @@ class PathTracker:
         est = ctx.estimate
         v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
         stop_m = safety + v * _REACTION_S + v * v / (2.0 * _BRAKE_M_S2)
-        along = (dx * velocity_xy[0] + dy * velocity_xy[1]) / speed
         lateral = np.abs(dx * velocity_xy[1] - dy * velocity_xy[0]) / speed
         near |= (along > 0.0) & (along < stop_m) & (lateral < safety)
         if np.any(near):
