@@ -130,6 +130,11 @@ class TrainConfig:
             evaluation and export stay float32) or ``auto`` (bf16 where the device has
             native bf16 matmuls: AMX/AVX-512-BF16 CPUs, Ampere+ GPUs).
         ppo: The PPO hyper-parameters.
+        init_from: A saved model (``best.zip``/``last.zip``) whose policy weights start
+            this run (a fine-tune: fresh optimizer, step count from 0); None trains
+            from scratch.
+        lr_final: Learning rate at the last step, decayed linearly from
+            ``ppo.learning_rate`` over the run; None keeps it constant (Table 2).
     """
 
     out_dir: Path
@@ -150,6 +155,8 @@ class TrainConfig:
     progress_bar: bool = True
     precision: str = "auto"
     ppo: PpoConfig = dataclasses.field(default_factory=PpoConfig)
+    init_from: Path | None = None
+    lr_final: float | None = None
 
     def __post_init__(self) -> None:
         """Validate the run settings."""
@@ -166,6 +173,14 @@ class TrainConfig:
         _require(self.eval_every >= 0, "eval_every must be >= 0")
         _require(self.eval_episodes >= 1, "eval_episodes must be >= 1")
         _require(self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}")
+        _require(
+            self.lr_final is None or 0.0 <= self.lr_final <= self.ppo.learning_rate,
+            f"lr_final must be in [0, learning_rate={self.ppo.learning_rate}], got {self.lr_final}",
+        )
+        _require(
+            not (self.resume and self.init_from is not None),
+            "init_from starts a new run; it cannot be combined with resume",
+        )
         rollout = self.ppo.n_steps * self.n_envs
         _require(
             self.ppo.batch_size <= rollout,
@@ -181,6 +196,7 @@ class TrainConfig:
         """A JSON-serialisable view (paths as strings, floats kept finite)."""
         data = dataclasses.asdict(self)
         data["out_dir"] = str(self.out_dir)
+        data["init_from"] = None if self.init_from is None else str(self.init_from)
         return {
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in data.items()

@@ -5,7 +5,11 @@ Usage::
     python -m training.train --profile default --steps 200000 --envs 2 --seed 0
         --out runs/NAME [--resume] [--policy attention|concat] [--device cpu|cuda]
         [--density low|medium|high|mixed] [--threads T] [--env real|toy]
-        [--precision auto|fp32|bf16]
+        [--precision auto|fp32|bf16] [--init-from ZIP] [--lr LR] [--lr-final LR]
+
+A fine-tune starts from another run's weights (``--init-from runs/main/best.zip``) with a
+fresh optimizer, usually with a lower, linearly decaying learning rate (``--lr 1e-4
+--lr-final 1e-5``); its provenance records the source model.
 
 Writes into ``--out``: ``run_config.json`` (provenance), TensorBoard and CSV logs under
 ``logs/``, the rolling checkpoint and fp16 weights, ``best.zip`` + ``best_eval.json`` (see
@@ -20,6 +24,7 @@ from ``training.seeds.TRAINING``; validation uses the fixed ``VALIDATION`` seeds
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import math
@@ -35,6 +40,8 @@ import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 
 from flightstack.core.errors import ConfigError
@@ -175,6 +182,18 @@ class ValidationEnv:
             self._env.close()
 
 
+def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """``MaskablePPO`` keyword arguments: Table 2's, with the learning-rate schedule.
+
+    SB3 calls a schedule with the remaining progress (1 at the first step, 0 at
+    ``total_steps``; a resumed run keeps its place because ``learn`` continues the count).
+    """
+    kwargs = cfg.ppo.to_kwargs()
+    if cfg.lr_final is not None:
+        kwargs["learning_rate"] = LinearSchedule(cfg.ppo.learning_rate, cfg.lr_final, 1.0)
+    return kwargs
+
+
 def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskablePPO:
     """A fresh MaskablePPO with the frontier policy and the run's PPO settings."""
     return MaskablePPO(
@@ -184,8 +203,31 @@ def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskableP
         seed=cfg.seed,
         device=device,
         verbose=0,
-        **cfg.ppo.to_kwargs(),
+        **ppo_kwargs(cfg),
     )
+
+
+def load_initial_weights(model: MaskablePPO, path: Path) -> None:
+    """Copy the policy weights of a saved model into ``model`` (the optimizer stays fresh).
+
+    Raises:
+        ConfigError: The file is missing, is not an SB3 zip, or holds another network.
+    """
+    if not path.is_file():
+        raise ConfigError(f"--init-from: {path} does not exist")
+    try:
+        _, params, _ = load_from_zip_file(path, device=model.device, load_data=False)
+    except (OSError, ValueError, RuntimeError, KeyError) as e:
+        raise ConfigError(f"--init-from: {path} is not a readable SB3 model ({e})") from e
+    state: Any = (params or {}).get("policy")
+    if not isinstance(state, dict):
+        raise ConfigError(f"--init-from: {path} holds no policy weights")
+    try:
+        model.policy.load_state_dict(state)
+    except RuntimeError as e:
+        first = str(e).splitlines()[0]
+        raise ConfigError(f"--init-from: {path} does not fit this policy: {first}") from e
+    say(f"initial weights from {path} (fresh optimizer state)")
 
 
 def resume_step(run_dir: Path) -> int:
@@ -314,6 +356,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     validation_env = ValidationEnv(cfg)
     try:
         model = load_for_resume(cfg, venv, device) if cfg.resume else new_model(cfg, venv, device)
+        if cfg.init_from is not None:
+            load_initial_weights(model, cfg.init_from)
         model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
         try:
             summary = _learn(cfg, model, validation_env)
@@ -348,7 +392,17 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    parser.add_argument(
+        "--init-from", type=Path, default=None, help="fine-tune: start from this model's weights"
+    )
+    parser.add_argument("--lr", type=float, default=None, help="learning rate (default: Table 2)")
+    parser.add_argument(
+        "--lr-final", type=float, default=None, help="decay the learning rate linearly to this"
+    )
     args = parser.parse_args(argv)
+    ppo = PpoConfig.for_profile(args.profile)
+    if args.lr is not None:
+        ppo = dataclasses.replace(ppo, learning_rate=args.lr)
     return TrainConfig(
         out_dir=args.out,
         profile=args.profile,
@@ -367,7 +421,9 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         resume=args.resume,
         progress_bar=not args.no_progress,
         precision=args.precision,
-        ppo=PpoConfig.for_profile(args.profile),
+        ppo=ppo,
+        init_from=args.init_from,
+        lr_final=args.lr_final,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Iterator
 
@@ -16,7 +17,14 @@ from training import callbacks as cb
 from training.config import PpoConfig, TrainConfig
 from training.policies.policy import FrontierPolicy
 from training.policies.toy_env import NearestFrontierToyEnv
-from training.train import build_vec_env, parse_args, resolve_device, train
+from training.train import (
+    build_vec_env,
+    load_initial_weights,
+    new_model,
+    parse_args,
+    resolve_device,
+    train,
+)
 
 pytestmark = pytest.mark.training
 
@@ -225,3 +233,55 @@ def test_two_subprocess_envs_step_with_masks(tmp_path):
         assert not np.array_equal(obs["frontiers"][0], obs["frontiers"][1])
     finally:
         venv.close()
+
+
+def test_fine_tune_starts_from_the_source_weights_with_a_decaying_rate(tmp_path, one_thread):
+    train(_cfg(tmp_path, 128))
+    source = MaskablePPO.load(tmp_path / "run" / "last.zip", device="cpu")
+    tuned_dir = tmp_path / "tuned"
+    cfg = dataclasses.replace(
+        _cfg(tmp_path, 128),
+        out_dir=tuned_dir,
+        init_from=tmp_path / "run" / "last.zip",
+        lr_final=0.0,
+        eval_every=0,
+        ppo=PpoConfig(n_steps=64, batch_size=32, n_epochs=1, learning_rate=1e-4),
+    )
+    venv = build_vec_env(cfg, 0)
+    try:
+        model = new_model(cfg, venv, torch.device("cpu"))
+        load_initial_weights(model, tmp_path / "run" / "last.zip")
+        for name, tensor in source.policy.state_dict().items():
+            assert torch.equal(model.policy.state_dict()[name], tensor), name
+        assert model.lr_schedule(1.0) == pytest.approx(1e-4)
+        assert model.lr_schedule(0.5) == pytest.approx(5e-5)
+        assert model.lr_schedule(0.0) == pytest.approx(0.0)
+    finally:
+        venv.close()
+    summary = train(cfg)
+    assert summary["steps"] == 128  # a fine-tune counts its own steps from 0
+    recorded = json.loads((tuned_dir / "run_config.json").read_text())["train"]
+    assert recorded["init_from"] == str(tmp_path / "run" / "last.zip")
+    assert recorded["lr_final"] == 0.0
+    logged = (tuned_dir / "logs" / "progress.csv").read_text().splitlines()
+    column = logged[0].split(",").index("train/learning_rate")
+    assert float(logged[-1].split(",")[column]) < 1e-4
+
+
+def test_fine_tune_refuses_a_missing_or_foreign_model(tmp_path, one_thread):
+    cfg = _cfg(tmp_path, 64)
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    venv = build_vec_env(cfg, 0)
+    try:
+        model = new_model(cfg, venv, torch.device("cpu"))
+        with pytest.raises(ConfigError, match="does not exist"):
+            load_initial_weights(model, tmp_path / "nope.zip")
+        with pytest.raises(ConfigError, match=r"junk\.zip"):
+            load_initial_weights(model, junk)
+    finally:
+        venv.close()
+    with pytest.raises(ConfigError, match="resume"):
+        dataclasses.replace(cfg, resume=True, init_from=junk)
+    with pytest.raises(ConfigError, match="lr_final"):
+        dataclasses.replace(cfg, lr_final=1.0)
