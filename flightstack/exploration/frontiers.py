@@ -114,7 +114,10 @@ def frontier_cells(
     Returns:
         Bool (rows, cols), True on frontier cells.
     """
-    states = np.ascontiguousarray(grid_states, dtype=np.int8)
+    states = np.ascontiguousarray(grid_states, dtype=np.int8).view()
+    # numba compiles read-only and writable arrays as different types: one flag for every
+    # caller keeps the kernel warm-up covers (a writable map had cost a cache load in flight).
+    states.flags.writeable = False
     return np.asarray(_frontier_mask(states, _halo_half_widths(spec, obstacle_clearance_m)))
 
 
