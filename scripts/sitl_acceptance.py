@@ -14,7 +14,12 @@ odometer (0.1 m deadband, so hover jitter is not path) until exploration ended, 
 env's episode has no way home; ``path_length_m`` (with the way home) is in the table too.
 The training env's path comes from ``training.env.FrontierSelectionEnv``
 run with the same selector (skipped, and reported as such, when the training extra is not
-installed). Prints the table, writes ``acceptance.json`` and exits 0 only if every row passes.
+installed), twice: with the profile's planner (``env m``: 0.2 m inflation in ``default``)
+and with the flown airframe's planner inflation (``veh m``: body + clearance, 0.55 m for
+``generic``), because a bigger airframe closes gaps between poles and plans longer paths in
+the env as well. ``--compare`` picks the one the verdict uses (``profile`` by default, the
+issue's wording); both ratios are printed and saved. Prints the table, writes
+``acceptance.json`` and exits 0 only if every row passes.
 """
 
 from __future__ import annotations
@@ -40,13 +45,21 @@ def parse_seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",") if s]
 
 
-def env_path_m(seed: int, selector: str, model: Path | None) -> float | None:
-    """Total planned path of the training env's episode for ``seed`` with ``selector``, m."""
+def env_path_m(
+    seed: int, selector: str, model: Path | None, robot_radius_m: float | None = None
+) -> float | None:
+    """Total planned path of the training env's episode for ``seed`` with ``selector``, m.
+
+    ``robot_radius_m`` replaces the profile planner's inflation radius (None keeps it).
+    """
     try:
+        import dataclasses
+
         import numpy as np
 
         from flightstack.exploration.selectors import make_selector
         from training.env import FrontierSelectionEnv
+        from training.profiles import EnvConfig
     except ImportError:
         return None
     kwargs: dict[str, Any] = {}
@@ -57,7 +70,11 @@ def env_path_m(seed: int, selector: str, model: Path | None) -> float | None:
         else:
             kwargs["model_path"] = model
     sel = make_selector(name, **kwargs)
-    env = FrontierSelectionEnv(profile="default", density="medium")
+    config = EnvConfig.for_profile("default")
+    if robot_radius_m is not None:
+        planner = dataclasses.replace(config.planner, robot_radius_m=robot_radius_m)
+        config = dataclasses.replace(config, planner=planner)
+    env = FrontierSelectionEnv(profile="default", density="medium", config=config)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     info: dict[str, Any] = {}
@@ -108,11 +125,19 @@ def verdict(row: dict[str, Any]) -> list[str]:
     if row.get("collisions") != 0:
         fails.append(f"collisions {row.get('collisions')}")
     ratio = row.get("path_ratio")
-    if ratio is not None and abs(ratio - 1.0) > PATH_TOLERANCE:
+    if ratio is not None and not _path_ok(ratio):
         fails.append(f"path {ratio:.2f}x env")
     if (row.get("wall_time_s") or 1e9) > WALL_MAX_S:
         fails.append(f"wall {row.get('wall_time_s')} s")
     return fails
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _path_ok(ratio: float | None) -> bool:
+    return ratio is not None and abs(ratio - 1.0) <= PATH_TOLERANCE
 
 
 def main() -> int:
@@ -127,36 +152,54 @@ def main() -> int:
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--timeout", type=float, default=150.0)
     p.add_argument("--out", type=Path, default=Path("runs/acceptance"))
+    p.add_argument("--compare", choices=("profile", "vehicle"), default="profile",
+                   help="the env path of the verdict: profile or airframe planner")  # fmt: skip
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     header = (f"{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<26}{'cover':>7}"
               f"{'coll':>5}{'total m':>8}{'expl m':>8}{'env m':>8}{'ratio':>7}"
-              f"{'wall s':>8}  verdict")  # fmt: skip
+              f"{'veh m':>8}{'ratio':>7}{'wall s':>8}  verdict")  # fmt: skip
     print(header)
+    from flightstack.app.sitl import SitlOptions, planner_radius_m
+
+    veh_env: dict[tuple[int, float], float | None] = {}
     for seed in parse_seeds(args.seeds):
         env_m = env_path_m(seed, args.selector, args.model)
         for link in args.links:
+            airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
+            radius = planner_radius_m("default", airframe)
+            if (seed, radius) not in veh_env:
+                veh_env[seed, radius] = env_path_m(seed, args.selector, args.model, radius)
+            veh_m = veh_env[seed, radius]
             row = run_one(link, seed, args)
             row["env_path_m"] = env_m
+            row["vehicle_env_path_m"] = veh_m
+            row["vehicle_planner_radius_m"] = radius
             # The env's episode ends at its last goal: compare the path flown until the
             # mission decided exploration was over (the way home is not in the env's path).
             flown = row.get("exploration_path_m") or row.get("path_length_m")
-            row["path_ratio"] = flown / env_m if flown and env_m else None
+            row["profile_path_ratio"] = flown / env_m if flown and env_m else None
+            row["vehicle_path_ratio"] = flown / veh_m if flown and veh_m else None
+            row["path_ratio"] = row[f"{args.compare}_path_ratio"]
             fails = verdict(row)
             row["pass"] = not fails
             rows.append(row)
-            ratio = "-" if row["path_ratio"] is None else f"{row['path_ratio']:.2f}"
-            env_txt = "-" if env_m is None else f"{env_m:.1f}"
+            ratio = _fmt(row["profile_path_ratio"], ".2f")
+            veh_ratio = _fmt(row["vehicle_path_ratio"], ".2f")
+            env_txt, veh_txt = _fmt(env_m, ".1f"), _fmt(veh_m, ".1f")
             reason = str(row.get("termination_reason"))[:25]
             result = "PASS" if not fails else "; ".join(fails)
             print(f"{link:<10}{seed:>5}  {bool(row.get('landed'))!s:<7}{reason:<26}"
                   f"{(row.get('coverage') or 0):>7.1%}{row.get('collisions')!s:>5}"
                   f"{(row.get('path_length_m') or 0):>8.1f}{(flown or 0):>8.1f}"
-                  f"{env_txt:>8}{ratio:>7}"
+                  f"{env_txt:>8}{ratio:>7}{veh_txt:>8}{veh_ratio:>7}"
                   f"{(row.get('wall_time_s') or 0):>8.1f}  {result}", flush=True)  # fmt: skip
     passed = sum(r["pass"] for r in rows)
-    print(f"{passed}/{len(rows)} rows pass")
+    print(f"{passed}/{len(rows)} rows pass (path compared with the {args.compare} env)")
+    for kind in ("profile", "vehicle"):
+        ok = sum(_path_ok(r.get(f"{kind}_path_ratio")) for r in rows)
+        print(f"path within {PATH_TOLERANCE:.0%} of the {kind} env: {ok}/{len(rows)}")
     (args.out / "acceptance.json").write_text(json.dumps(rows, indent=2, default=str) + "\n")
     return 0 if passed == len(rows) else 1
 

@@ -251,6 +251,15 @@ def write_world(opts: SitlOptions, path: Path, timeout_s: float = 60.0) -> TrueW
     return TrueWorld.load(path)
 
 
+def planner_radius_m(profile: str, airframe: str) -> float:
+    """The SITL planner's inflation radius for an airframe: its body plus ``CLEARANCE_M``, m.
+
+    Never below the profile's own radius (the one the training env plans with).
+    """
+    base = MissionConfig.for_profile(profile).planner.robot_radius_m
+    return max(base, AIRFRAME_RADIUS_M[airframe] + CLEARANCE_M)
+
+
 def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     """The mission set-up of a SITL run: the profile's, on the world's arena."""
     model = opts.model
@@ -263,7 +272,7 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     pose_filter = PoseFilterConfig(stale_after_s=stale, reinit_after_s=0.6 * stale)
     base = MissionConfig.for_profile(opts.profile)
     body = AIRFRAME_RADIUS_M[opts.airframe]
-    radius = max(base.planner.robot_radius_m, body + CLEARANCE_M)
+    radius = planner_radius_m(opts.profile, opts.airframe)
     safety = dataclasses.replace(base.failsafe, safety_distance_m=body + SAFETY_MARGIN_M)
     overrides: dict[str, Any] = {
         "map": MapConfig(side_m=world.arena_side_m),

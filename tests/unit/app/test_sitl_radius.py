@@ -1,0 +1,45 @@
+"""The SITL planner inflation per airframe, and the acceptance script's path verdict."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from flightstack.app.sitl import AIRFRAME_RADIUS_M, CLEARANCE_M, planner_radius_m
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _acceptance() -> Any:
+    spec = importlib.util.spec_from_file_location("acc", ROOT / "scripts" / "sitl_acceptance.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_planner_radius_is_body_plus_clearance_never_below_the_profile() -> None:
+    assert planner_radius_m("default", "generic") == pytest.approx(
+        AIRFRAME_RADIUS_M["generic"] + CLEARANCE_M
+    )
+    assert planner_radius_m("default", "crazyflie") == pytest.approx(0.30)
+    # the profile's own radius is a floor: default plans with 0.2 m, paper with none
+    assert planner_radius_m("paper", "crazyflie") == pytest.approx(0.30)
+    assert planner_radius_m("default", "generic") > planner_radius_m("default", "crazyflie")
+
+
+def test_acceptance_verdict_uses_the_chosen_ratio() -> None:
+    acc = _acceptance()
+    row = {"landed": True, "termination_reason": "complete", "coverage": 0.99,
+           "collisions": 0, "wall_time_s": 50.0, "path_ratio": 1.16}  # fmt: skip
+    assert acc.verdict(row) == ["path 1.16x env"]
+    row["path_ratio"] = 1.15
+    assert acc.verdict(row) == []
+    row["path_ratio"] = 0.84
+    assert acc.verdict(row) == ["path 0.84x env"]
+    row.update(path_ratio=None, collisions=1, coverage=0.9)
+    assert acc.verdict(row) == ["coverage 90.0%", "collisions 1"]
