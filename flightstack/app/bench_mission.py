@@ -4,7 +4,10 @@ It flies one SITL mission (``flightstack.app.sitl``) with the flight stack pinne
 (the emulator runs on the others) and prints, for each stage of a decision, the p50 / p99 /
 max wall time over the mission's decisions: map update (one range-scan fusion), frontiers
 (flight mask + detection + reachability + blacklist), selection, plan (A* + shortcut), and
-their total. The target is a p99 total of at most ``TARGET_P99_MS`` at 200x200 cells.
+their total. The target is a p99 total of at most ``TARGET_P99_MS`` at 200x200 cells. The
+``cpu_ms`` row is the thread CPU time of frontiers + selection + plan: where the wall total
+spikes and it does not, the decision waited for the scheduler (other threads of the process
+or other processes), not for computation.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pathlib import Path
 from flightstack.app.sitl import SitlOptions, run_sitl
 
 TARGET_P99_MS = 30.0
-STAGES = ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms")
+STAGES = ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms", "cpu_ms")
 
 
 def _last_cpu() -> int:

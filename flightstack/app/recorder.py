@@ -74,6 +74,7 @@ class DecisionTiming:
     select_ms: float
     plan_ms: float
     total_ms: float
+    cpu_ms: float = 0.0
 
 
 @dataclass
@@ -200,7 +201,8 @@ class FlightRecorder:
         t = s.time_s
         path = record.path
         timing = DecisionTiming(record.map_ms, s.frontiers_ms, c.select_ms,
-                                path.plan_ms if path else 0.0, record.total_ms)  # fmt: skip
+                                path.plan_ms if path else 0.0, record.total_ms,
+                                record.cpu_ms)  # fmt: skip
         self.memory.timings.append(timing)
         self.memory.goals.append(c.frontier.goal_xy)
         self.memory.selectors[c.selector] = self.memory.selectors.get(c.selector, 0) + 1

@@ -14,10 +14,10 @@ from flightstack.transport.vehicle import FlightPhase
 
 
 def latency_table(recorder: FlightRecorder) -> dict[str, dict[str, float]]:
-    """p50 / p99 / max of each decision stage, ms."""
+    """p50 / p99 / max of each decision stage, ms (``cpu_ms``: see ``DecisionRecord``)."""
     timings = recorder.memory.timings
     out: dict[str, dict[str, float]] = {}
-    for stage in ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms"):
+    for stage in ("map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms", "cpu_ms"):
         values = np.array([getattr(t, stage) for t in timings], dtype=np.float64)
         if values.size == 0:
             continue

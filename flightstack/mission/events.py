@@ -29,6 +29,9 @@ class DecisionRecord:
         map_ms: Mean time of one range-scan fusion since the previous decision, ms.
         known_fraction: Fraction of the map known at the decision.
         failure: Why planning failed ("" when it did not).
+        cpu_ms: CPU time the mission thread spent on the survey, selection and plan, ms
+            (``time.thread_time``: wall time less preemption by other threads and processes,
+            so a wall-time spike with no CPU-time spike is scheduling, not computation).
     """
 
     index: int
@@ -38,6 +41,7 @@ class DecisionRecord:
     map_ms: float
     known_fraction: float
     failure: str = ""
+    cpu_ms: float = 0.0
 
     @property
     def total_ms(self) -> float:

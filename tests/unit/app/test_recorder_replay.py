@@ -82,8 +82,16 @@ def test_summary_reports_the_mission(flown: tuple[Path, MissionExecutive, Flight
     assert s["landed"] is True
     assert s["termination_reason"] == "complete"
     assert s["decisions"] == executive.ctx.decisions > 0
-    assert set(s["latency_ms"]) == {"map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms"}
-    assert s["latency_ms"]["total_ms"]["p99"] >= s["latency_ms"]["total_ms"]["p50"]
+    stages = {"map_ms", "frontiers_ms", "select_ms", "plan_ms", "total_ms", "cpu_ms"}
+    assert set(s["latency_ms"]) == stages
+    lat = s["latency_ms"]
+    assert lat["total_ms"]["p99"] >= lat["total_ms"]["p50"]
+    # CPU time of the survey, selection and plan: positive, and not far above their wall time
+    # (it also covers the termination check and a re-survey: small next to the stages)
+    assert lat["cpu_ms"]["p50"] > 0.0
+    walls = [t.frontiers_ms + t.select_ms + t.plan_ms for t in recorder.memory.timings]
+    cpus = [t.cpu_ms for t in recorder.memory.timings]
+    assert all(c <= 1.5 * w + 2.0 for c, w in zip(cpus, walls, strict=True))
     json.dumps(s)  # serialisable
 
 
