@@ -29,6 +29,7 @@ import functools
 import json
 import math
 import os
+import pickle
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -210,11 +211,21 @@ def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskableP
 def load_initial_weights(model: MaskablePPO, path: Path) -> None:
     """Copy the policy weights of a saved model into ``model`` (the optimizer stays fresh).
 
+    ``path`` is an SB3 zip (``best.zip``, ``last.zip``) or a run's fp16 weights (``.pt``).
+
     Raises:
         ConfigError: The file is missing, is not an SB3 zip, or holds another network.
     """
     if not path.is_file():
         raise ConfigError(f"--init-from: {path} does not exist")
+    if path.suffix == ".pt":  # the fp16 weights a run commits (``callbacks.save_fp16_weights``)
+        try:
+            cb.load_fp16_weights(model, path)
+        except (OSError, RuntimeError, KeyError, pickle.UnpicklingError) as e:
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ConfigError(f"--init-from: {path} does not fit this policy: {first}") from e
+        say(f"initial weights from {path} (fp16, fresh optimizer state)")
+        return
     try:
         _, params, _ = load_from_zip_file(path, device=model.device, load_data=False)
     except (OSError, ValueError, RuntimeError, KeyError) as e:

@@ -4,10 +4,11 @@ It flies one SITL mission (``flightstack.app.sitl``) with the flight stack pinne
 (the emulator runs on the others) and prints, for each stage of a decision, the p50 / p99 /
 max wall time over the mission's decisions: map update (one range-scan fusion), frontiers
 (flight mask + detection + reachability + blacklist), selection, plan (A* + shortcut), and
-their total. The target is a p99 total of at most ``TARGET_P99_MS`` at 200x200 cells. The
-``cpu_ms`` row is the thread CPU time of frontiers + selection + plan: where the wall total
-spikes and it does not, the decision waited for the scheduler (other threads of the process
-or other processes), not for computation.
+the total: one scan fusion plus the whole decision's wall time (the stages and the work
+between them, such as the termination check). The target is a p99 total of at most
+``TARGET_P99_MS`` at 200x200 cells. The ``cpu_ms`` row is the mission thread's CPU time over
+the same decision: where the wall total spikes and it does not, the decision waited for the
+scheduler (other threads of the process or other processes), not for computation.
 """
 
 from __future__ import annotations

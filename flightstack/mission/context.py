@@ -136,7 +136,9 @@ class MissionContext:
         self.failure = ""
         self.hold_position: tuple[float, float, float, float] | None = None
         self.pending: tuple[Survey, Choice] | None = None
-        self.pending_cpu_ms = 0.0  # thread CPU time of the pending decision's survey + choice
+        # Wall and thread CPU time of the pending decision's survey + choice, ms.
+        self.pending_wall_ms = 0.0
+        self.pending_cpu_ms = 0.0
         self.goal_deadline_s = math.inf
         self.scan_ms_total = 0.0
         self.scans_since_decision = 0

@@ -29,9 +29,12 @@ class DecisionRecord:
         map_ms: Mean time of one range-scan fusion since the previous decision, ms.
         known_fraction: Fraction of the map known at the decision.
         failure: Why planning failed ("" when it did not).
-        cpu_ms: CPU time the mission thread spent on the survey, selection and plan, ms
-            (``time.thread_time``: wall time less preemption by other threads and processes,
-            so a wall-time spike with no CPU-time spike is scheduling, not computation).
+        wall_ms: Wall time of the whole decision, ms: both behaviours' updates (the
+            stages plus what lies between them: the termination check, a re-survey after a
+            blacklist release); 0 when not measured.
+        cpu_ms: The mission thread's CPU time over the same span, ms (``time.thread_time``:
+            wall time less preemption by other threads and processes, so a wall-time spike
+            with no CPU-time spike is scheduling, not computation).
     """
 
     index: int
@@ -41,11 +44,17 @@ class DecisionRecord:
     map_ms: float
     known_fraction: float
     failure: str = ""
+    wall_ms: float = 0.0
     cpu_ms: float = 0.0
 
     @property
     def total_ms(self) -> float:
-        """Map update + frontiers + selection + plan, ms."""
+        """Map update + the whole decision (frontiers, selection, plan and the rest), ms.
+
+        Without ``wall_ms``, the sum of the stages.
+        """
+        if self.wall_ms > 0.0:
+            return self.map_ms + self.wall_ms
         plan_ms = self.path.plan_ms if self.path is not None else 0.0
         return self.map_ms + self.survey.frontiers_ms + self.choice.select_ms + plan_ms
 

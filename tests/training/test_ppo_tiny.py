@@ -285,3 +285,23 @@ def test_fine_tune_refuses_a_missing_or_foreign_model(tmp_path, one_thread):
         dataclasses.replace(cfg, resume=True, init_from=junk)
     with pytest.raises(ConfigError, match="lr_final"):
         dataclasses.replace(cfg, lr_final=1.0)
+
+
+def test_fine_tune_starts_from_committed_fp16_weights(tmp_path, one_thread):
+    train(_cfg(tmp_path, 64))
+    weights = tmp_path / "run" / "last_weights_fp16.pt"
+    cfg = _cfg(tmp_path, 64)
+    venv = build_vec_env(cfg, 0)
+    try:
+        model = new_model(cfg, venv, torch.device("cpu"))
+        load_initial_weights(model, weights)
+        source = MaskablePPO.load(tmp_path / "run" / "last.zip", device="cpu")
+        for name, tensor in source.policy.state_dict().items():
+            got = model.policy.state_dict()[name]
+            assert torch.allclose(got, tensor.to(got.dtype), atol=1e-2, rtol=1e-2), name
+        bad = tmp_path / "bad.pt"
+        torch.save({"nope": torch.zeros(1)}, bad)
+        with pytest.raises(ConfigError, match="does not fit"):
+            load_initial_weights(model, bad)
+    finally:
+        venv.close()

@@ -147,7 +147,7 @@ class SelectBehavior(BaseBehavior):
         ctx.hover()
         if ctx.termination_reason:
             return Outcome.EXPLORED
-        cpu0 = time.thread_time()
+        wall0, cpu0 = time.perf_counter(), time.thread_time()
         s = _drop_unobservable(ctx, _survey(ctx))
         reason = self.termination.check(ctx, ctx.grid.known_fraction())
         if not reason and not s.frontiers and s.blacklisted:
@@ -169,6 +169,7 @@ class SelectBehavior(BaseBehavior):
         ctx.goal = choice.frontier
         ctx.committed_xy = choice.frontier.goal_xy
         ctx.pending = (s, choice)
+        ctx.pending_wall_ms = (time.perf_counter() - wall0) * 1e3
         ctx.pending_cpu_ms = (time.thread_time() - cpu0) * 1e3
         ctx.replans = 0
         return Outcome.SUCCEEDED
@@ -203,7 +204,7 @@ class PlanBehavior(BaseBehavior):
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED with a path to fly, UNREACHABLE (blacklisted) when there is none."""
         ctx.hover()
-        cpu0 = time.thread_time()
+        started = (time.perf_counter(), time.thread_time())
         pending, ctx.pending = ctx.pending, None
         goal = ctx.goal
         if goal is None:
@@ -222,14 +223,14 @@ class PlanBehavior(BaseBehavior):
             entry = ctx.blacklist.add(goal.goal_xy, BlacklistReason.UNREACHABLE, ctx.now_s)
             ctx.message(logging.INFO, f"goal unreachable ({e}); blacklisted x{entry.attempts}")
             if pending is not None:
-                self._record(ctx, s, pending[1], None, str(e), cpu0)
+                self._record(ctx, s, pending[1], None, str(e), started)
             ctx.goal = ctx.committed_xy = None
             return Outcome.UNREACHABLE
         ctx.start_path(path)
         if pending is not None:
             ctx.goal_deadline_s = ctx.now_s + _goal_budget_s(ctx, path.length_m)
             self._update_home_path(ctx, s)
-            self._record(ctx, s, pending[1], path, "", cpu0)
+            self._record(ctx, s, pending[1], path, "", started)
         return Outcome.SUCCEEDED
 
     def _record(
@@ -239,15 +240,18 @@ class PlanBehavior(BaseBehavior):
         choice: Choice,
         path: FlightPath | None,
         failure: str,
-        plan_cpu0: float,
+        started: tuple[float, float],
     ) -> None:
-        cpu_ms = ctx.pending_cpu_ms + (time.thread_time() - plan_cpu0) * 1e3
+        wall_ms = ctx.pending_wall_ms + (time.perf_counter() - started[0]) * 1e3
+        cpu_ms = ctx.pending_cpu_ms + (time.thread_time() - started[1]) * 1e3
         n = ctx.scans_since_decision
         map_ms = ctx.scan_ms_total / n if n else 0.0
         ctx.scan_ms_total = 0.0
         ctx.scans_since_decision = 0
         known = ctx.grid.known_fraction()
-        record = DecisionRecord(ctx.decisions, s, choice, path, map_ms, known, failure, cpu_ms)
+        record = DecisionRecord(
+            ctx.decisions, s, choice, path, map_ms, known, failure, wall_ms, cpu_ms
+        )
         ctx.decisions += 1
         ctx.observer.on_decision(record)
 

@@ -86,12 +86,13 @@ def test_summary_reports_the_mission(flown: tuple[Path, MissionExecutive, Flight
     assert set(s["latency_ms"]) == stages
     lat = s["latency_ms"]
     assert lat["total_ms"]["p99"] >= lat["total_ms"]["p50"]
-    # CPU time of the survey, selection and plan: positive, and not far above their wall time
-    # (it also covers the termination check and a re-survey: small next to the stages)
+    # The total spans the whole decision: at least its stages; the mission thread's CPU time
+    # over the same span cannot exceed it (1 ms for the timers' granularity)
     assert lat["cpu_ms"]["p50"] > 0.0
-    walls = [t.frontiers_ms + t.select_ms + t.plan_ms for t in recorder.memory.timings]
-    cpus = [t.cpu_ms for t in recorder.memory.timings]
-    assert all(c <= 1.5 * w + 2.0 for c, w in zip(cpus, walls, strict=True))
+    for t in recorder.memory.timings:
+        decision_ms = t.total_ms - t.map_ms
+        assert decision_ms >= t.frontiers_ms + t.select_ms + t.plan_ms - 0.01
+        assert t.cpu_ms <= decision_ms + 1.0
     json.dumps(s)  # serialisable
 
 
