@@ -9,6 +9,11 @@ between them, such as the termination check). The target is a p99 total of at mo
 ``TARGET_P99_MS`` at 200x200 cells. The ``cpu_ms`` row is the mission thread's CPU time over
 the same decision: where the wall total spikes and it does not, the decision waited for the
 scheduler (other threads of the process or other processes), not for computation.
+
+After the mission (emulator stopped, still on the one core) it replays every logged decision
+``--replay-repeats`` times (``flightstack.app.bench_replay``): the decision's own cost with
+no other thread of the process running, over several times as many samples, and the host's
+jitter on a fixed NumPy workload for comparison. The exit status follows the in-flight p99.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import os
 import time
 from pathlib import Path
 
+from flightstack.app.bench_replay import host_jitter_ms, percentiles, replay_latency
 from flightstack.app.sitl import SitlOptions, run_sitl
 
 TARGET_P99_MS = 30.0
@@ -42,9 +48,17 @@ def run_bench(args: argparse.Namespace) -> int:
     rows = {stage: table.get(stage) for stage in STAGES}
     total = rows.get("total_ms") or {}
     ok = bool(total) and total["p99"] <= TARGET_P99_MS
+    repeats = int(getattr(args, "replay_repeats", 0))
+    replayed = replay_latency(out / "flight.mcap", repeats) if repeats > 0 else []
+    replay_rows = percentiles(replayed)
+    jitter = host_jitter_ms() if repeats > 0 else {}
+    report = {"decisions": result.summary.get("decisions"), "latency_ms": rows,
+              "replay": {"repeats": repeats, "samples": len(replayed), "latency_ms": replay_rows},
+              "host_jitter_ms": jitter, "target_p99_ms": TARGET_P99_MS, "ok": ok,
+              "run": str(out)}  # fmt: skip
+    (out / "bench.json").write_text(json.dumps(report, indent=2) + "\n")
     if args.json:
-        print(json.dumps({"decisions": result.summary.get("decisions"), "latency_ms": rows,
-                          "target_p99_ms": TARGET_P99_MS, "ok": ok, "run": str(out)}))  # fmt: skip
+        print(json.dumps(report))
         return 0 if ok else 1
     print(
         f"bench-mission: {result.summary.get('decisions')} decisions, {args.link}, seed "
@@ -59,5 +73,11 @@ def run_bench(args: argparse.Namespace) -> int:
         f"p99 total {total.get('p99', float('nan')):.2f} ms {verdict} the "
         f"{TARGET_P99_MS:.0f} ms target"
     )
+    if replay_rows:
+        print(f"replayed: {len(replayed)} runs ({repeats} per decision), one core, no other thread")
+        for stage, row in replay_rows.items():
+            print(f"{stage:<14}{row['p50']:>10.2f}{row['p99']:>10.2f}{row['max']:>10.2f}")
+        print(f"host jitter, fixed work: p50 {jitter['p50']:.2f} ms, p99 {jitter['p99']:.2f} ms, "
+              f"max {jitter['max']:.2f} ms")  # fmt: skip
     print(f"run folder: {out}")
     return 0 if ok else 1

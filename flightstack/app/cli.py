@@ -127,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
     b.add_argument("--speedup", type=float, default=10.0)
     b.add_argument("--vehicle", choices=("crazyflie", "generic"), help="emulated airframe")
+    b.add_argument("--replay-repeats", type=int, default=5,
+                   help="runs of each decision replayed after the flight (0: none)")  # fmt: skip
     b.add_argument("--json", action="store_true")
     for name in _DELEGATES:
         sub.add_parser(name, help=f"see: flightstack {name} --help", add_help=False)

@@ -84,7 +84,10 @@ def _convert(value: Any, kind: Any, where: str) -> Any:
             raise ConfigError(f"{where} must be a table")
         return build(kind, value, where)
     if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(kind) if a is not type(None)]
+        args = typing.get_args(kind)
+        if value is None and type(None) in args:
+            return None  # TOML has no null, but a logged configuration (JSON) does
+        options = [a for a in args if a is not type(None)]
         return _convert(value, options[0], where) if options else value
     if kind is Path:
         if not isinstance(value, str):

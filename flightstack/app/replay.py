@@ -89,7 +89,7 @@ class ReplayReport:
         }
 
 
-def _read(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def read_log(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     config: dict[str, Any] = {}
     decisions: list[dict[str, Any]] = []
     try:
@@ -148,7 +148,7 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
         PolicyError: The model cannot be loaded.
         InvalidInput: The log holds no decision.
     """
-    config, decisions = _read(log)
+    config, decisions = read_log(log)
     if not decisions:
         raise InvalidInput(f"{log} holds no decision to replay")
     other = _build(selector, model, config)

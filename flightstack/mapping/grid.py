@@ -65,6 +65,33 @@ class OccupancyGrid:
             dtype=np.float64,
         )
 
+    @classmethod
+    def from_states(
+        cls, spec: GridSpec, states: npt.NDArray[np.integer], config: MapperConfig | None = None
+    ) -> OccupancyGrid:
+        """A grid holding a logged three-valued map (e.g. a flight log's decision map).
+
+        Observed cells get the clamp on their side of ``occupied_threshold`` (FREE:
+        ``log_odds_min``, OCCUPIED: ``log_odds_max``), unknown cells the prior.
+
+        Raises:
+            InvalidInput: ``states`` does not match ``spec`` or holds other codes.
+        """
+        codes = np.asarray(states)
+        if codes.shape != spec.shape:
+            raise InvalidInput(f"states of shape {codes.shape} for a {spec.shape} grid")
+        known = (CellState.UNKNOWN, CellState.FREE, CellState.OCCUPIED)
+        if not np.isin(codes, np.array(known, dtype=np.int8)).all():
+            raise InvalidInput("states hold codes other than UNKNOWN, FREE and OCCUPIED")
+        grid = cls(spec, config)
+        cfg = grid._config
+        grid._states[...] = codes
+        grid._log_odds[codes == CellState.FREE] = cfg.log_odds_min
+        grid._log_odds[codes == CellState.OCCUPIED] = cfg.log_odds_max
+        grid._observed = int(np.count_nonzero(codes != CellState.UNKNOWN))
+        grid._version += 1
+        return grid
+
     @property
     def spec(self) -> GridSpec:
         """Geometry of the grid."""

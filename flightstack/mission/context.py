@@ -61,7 +61,7 @@ class Telemetry:
     min_range_m: float = math.inf
 
 
-def _geofence(config: MissionConfig, spec: GridSpec) -> tuple[Geofence, npt.NDArray[np.bool_]]:
+def geofence_for(config: MissionConfig, spec: GridSpec) -> tuple[Geofence, npt.NDArray[np.bool_]]:
     """The map square shrunk by the margin, and the mask of the cells whose centre is in it."""
     m = config.map
     half = m.side_m / 2.0 - config.failsafe.geofence_margin_m
@@ -99,7 +99,7 @@ class MissionContext:
         self.grid = OccupancyGrid(self.spec, config.mapper)
         self.filter = PoseFilter(config.pose_filter)
         self.controller = PositionController(config.controller)
-        self.geofence, self.fence_mask = _geofence(config, self.spec)
+        self.geofence, self.fence_mask = geofence_for(config, self.spec)
         sel = config.selection
         self.blacklist = FrontierBlacklist(
             sel.blacklist_radius_m, sel.blacklist_retry_s, sel.blacklist_max_attempts

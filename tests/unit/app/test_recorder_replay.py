@@ -11,12 +11,14 @@ import pytest
 from mcap.reader import make_reader
 
 from flightstack.app import cli
+from flightstack.app.bench_replay import host_jitter_ms, percentiles, replay_latency
 from flightstack.app.coverage import TrueWorld, reachable_coverage, reachable_free
 from flightstack.app.plots import plot_log
 from flightstack.app.recorder import FlightRecorder
 from flightstack.app.replay import format_report, replay
 from flightstack.app.summary import build_summary
 from flightstack.core.clock import ManualClock
+from flightstack.core.errors import InvalidInput
 from flightstack.core.types import GridSpec
 from flightstack.mapping import MapperConfig, OccupancyGrid
 from flightstack.mission import (
@@ -184,3 +186,26 @@ def test_fly_runs_the_preflight_then_the_mission(
     summary = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert summary["landed"] is True
     assert (tmp_path / "c" / "flight.mcap").stat().st_size > 0
+
+
+def test_replay_latency_reruns_every_decision_of_the_log(
+    flown: tuple[Path, MissionExecutive, FlightRecorder],
+) -> None:
+    log, executive, _ = flown
+    timings = replay_latency(log, repeats=3)
+    # every logged decision had candidates; each is rerun three times
+    assert len(timings) == 3 * executive.ctx.decisions
+    for t in timings:
+        assert t.frontiers_ms + t.select_ms + t.plan_ms <= t.total_ms + 0.01
+        assert 0.0 < t.cpu_ms <= t.total_ms + 1.0
+    table = percentiles(timings)
+    assert set(table) == {"frontiers_ms", "select_ms", "plan_ms", "total_ms", "cpu_ms"}
+    assert table["total_ms"]["p50"] <= table["total_ms"]["p99"] <= table["total_ms"]["max"]
+    with pytest.raises(InvalidInput, match="repeats"):
+        replay_latency(log, repeats=0)
+
+
+def test_host_jitter_times_a_fixed_workload() -> None:
+    jitter = host_jitter_ms(iterations=20)
+    assert 0.0 < jitter["p50"] <= jitter["p99"] <= jitter["max"]
+    assert jitter["p99_over_p50"] >= 1.0

@@ -259,3 +259,25 @@ def test_observed_set_only_grows(
         lo = grid.log_odds()
         cfg = grid.config
         assert np.all((lo[now] >= cfg.log_odds_min) & (lo[now] <= cfg.log_odds_max))
+
+
+def test_from_states_holds_a_logged_map_and_refuses_a_bad_one() -> None:
+    spec = GridSpec.centered(1.0, 0.1)
+    states = np.full(spec.shape, CellState.UNKNOWN, dtype=np.int8)
+    states[2:5, 2:5] = CellState.FREE
+    states[3, 7] = CellState.OCCUPIED
+    grid = OccupancyGrid.from_states(spec, states)
+    assert np.array_equal(grid.states(), states)
+    assert grid.known_fraction() == pytest.approx(10 / 100)
+    odds = grid.log_odds()
+    cfg = grid.config
+    assert odds[3, 3] == pytest.approx(cfg.log_odds_min)
+    assert odds[3, 7] == pytest.approx(cfg.log_odds_max)
+    assert odds[0, 0] == pytest.approx(cfg.log_odds_prior)
+    assert grid.occupied_mask().sum() == 1
+    with pytest.raises(InvalidInput, match="shape"):
+        OccupancyGrid.from_states(spec, states[:5])
+    bad = states.copy()
+    bad[0, 0] = 7
+    with pytest.raises(InvalidInput, match="codes"):
+        OccupancyGrid.from_states(spec, bad)
