@@ -145,9 +145,15 @@ class FrontierBlacklist:
         return count
 
     def forget(self, xy: tuple[float, float]) -> bool:
-        """Remove the entry at ``xy`` (the goal was reached after all); True if one was."""
+        """Remove the entry at ``xy`` (the goal was reached after all); True if one was.
+
+        An ``UNOBSERVABLE`` entry stays: reaching the goal is what it failed *after* (the scan
+        there left the frontier), so arriving again proves nothing, and forgetting it would
+        reset its attempt count, letting a frontier no scan can clear be retried for ever (a
+        mission then ends on a coverage plateau instead of complete).
+        """
         index = self._find(xy)
-        if index is None:
+        if index is None or self._entries[index].reason is BlacklistReason.UNOBSERVABLE:
             return False
         del self._entries[index]
         return True

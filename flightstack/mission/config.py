@@ -296,6 +296,11 @@ class MissionConfig:
         sensor_range_m: Mapping range for selectors (IG radius), m.
         replan_check_period_s: How often the flown path is re-checked against the map, s.
         path_check_margin_m: That check uses the planner radius less this margin, m.
+        settle_speed_m_s: SELECT and PLAN hover until the vehicle's horizontal speed is below
+            this before they survey and plan, m/s: a path planned while the vehicle still
+            carries its old path's speed starts where it no longer is, and the braking
+            overshoot plus the look-ahead's corner cut eat the planner's clearance.
+        settle_timeout_s: They wait for that at most this long, s.
         preflight_timeout_s: Deadline for the preflight checks, s.
         arm_timeout_s: Deadline for arming, s.
         takeoff_timeout_s: Deadline for take-off, s.
@@ -329,6 +334,8 @@ class MissionConfig:
     sensor_range_m: float = 3.0
     replan_check_period_s: float = 0.25
     path_check_margin_m: float = 0.1
+    settle_speed_m_s: float = 0.2
+    settle_timeout_s: float = 3.0
     preflight_timeout_s: float = 30.0
     arm_timeout_s: float = 10.0
     takeoff_timeout_s: float = 20.0

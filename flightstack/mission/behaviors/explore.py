@@ -135,15 +135,49 @@ def known_around(ctx: MissionContext, radius_m: float) -> float:
     return float(np.count_nonzero((window != CellState.UNKNOWN) & disc)) / total if total else 1.0
 
 
+class Settle:
+    """Hover until the vehicle has slowed to ``settle_speed_m_s`` (or ``settle_timeout_s``).
+
+    A decision taken at speed plans from a place the vehicle is about to leave: it goes on
+    for its stopping distance along the old path, then the follower cuts back towards the
+    new one. Next to a pole that overshoot has eaten the whole planner clearance (a SITL
+    collision at 0.9 m/s, seed 4 with Nearest). Waiting costs a fraction of a second.
+    """
+
+    def __init__(self) -> None:
+        self._since_s = 0.0
+
+    def start(self, ctx: MissionContext) -> None:
+        """Start the wait now."""
+        self._since_s = ctx.now_s
+
+    def done(self, ctx: MissionContext) -> bool:
+        """True once slow enough or waited long enough (hovering meanwhile)."""
+        cfg = ctx.config
+        est = ctx.estimate
+        speed = math.hypot(est.twist.vx, est.twist.vy) if est is not None else 0.0
+        if speed < cfg.settle_speed_m_s or ctx.now_s - self._since_s >= cfg.settle_timeout_s:
+            return True
+        ctx.hover()
+        return False
+
+
 class SelectBehavior(BaseBehavior):
-    """Survey the map, check the budgets, choose the next goal."""
+    """Wait for the vehicle to settle, survey the map, check the budgets, choose a goal."""
 
     def __init__(self, termination: TerminationMonitor) -> None:
         self.termination = termination
         self._last_note = ""
+        self._settle = Settle()
+
+    def on_enter(self, ctx: MissionContext) -> None:
+        """Start the settling wait."""
+        self._settle.start(ctx)
 
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED with ``ctx.goal`` set, or EXPLORED with ``ctx.termination_reason``."""
+        if not self._settle.done(ctx):
+            return None
         ctx.hover()
         if ctx.termination_reason:
             return Outcome.EXPLORED
@@ -199,10 +233,23 @@ def _survey(ctx: MissionContext) -> Survey:
 
 
 class PlanBehavior(BaseBehavior):
-    """Plan to ``ctx.goal`` (a fresh choice, or a replan after a blocked flight)."""
+    """Plan to ``ctx.goal`` (a fresh choice, or a replan after a blocked flight).
+
+    A replan waits for the vehicle to settle first (``Settle``): it follows a proximity
+    stop or a blocked path, when the vehicle is still braking.
+    """
+
+    def __init__(self) -> None:
+        self._settle = Settle()
+
+    def on_enter(self, ctx: MissionContext) -> None:
+        """Start the settling wait."""
+        self._settle.start(ctx)
 
     def update(self, ctx: MissionContext, dt_s: float) -> Outcome | None:
         """SUCCEEDED with a path to fly, UNREACHABLE (blacklisted) when there is none."""
+        if ctx.pending is None and not self._settle.done(ctx):
+            return None
         ctx.hover()
         started = (time.perf_counter(), time.thread_time())
         pending, ctx.pending = ctx.pending, None

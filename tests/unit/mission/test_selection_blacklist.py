@@ -82,6 +82,30 @@ def test_release_retryable_and_forget() -> None:
         FrontierBlacklist(0.0, 1.0, 1)
 
 
+def test_an_unobservable_frontier_is_given_up_despite_arrivals() -> None:
+    """Release, fly there, arrive, scan, still there: the attempts add up to give it up.
+
+    Arrival used to forget the entry, so the count never passed 1 and the mission retried the
+    frontier until the coverage plateau ended it (SITL crazyflie seed 3).
+    """
+    bl = FrontierBlacklist(0.3, 30.0, 3)
+    now = 0.0
+    for attempt in range(1, 4):
+        entry = bl.add((-9.45, 2.95), BlacklistReason.UNOBSERVABLE, now)
+        assert entry.attempts == attempt
+        if entry.is_permanent:
+            break
+        assert bl.release_retryable(now) == 1
+        assert not bl.forget((-9.45, 2.95))  # arriving there again proves nothing
+        now += 5.0
+    assert entry.is_permanent
+    assert entry.attempts == 3
+    assert bl.release_retryable(now) == 0
+    # Other reasons are disproved by an arrival, and forgotten.
+    bl.add((4.0, 4.0), BlacklistReason.TIMEOUT, now)
+    assert bl.forget((4.0, 4.05))
+
+
 @dataclass
 class Scripted:
     """A selector that answers a fixed sequence of goal positions."""
