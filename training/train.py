@@ -5,7 +5,7 @@ Usage::
     python -m training.train --profile default --steps 200000 --envs 2 --seed 0
         --out runs/NAME [--resume] [--policy attention|concat] [--device cpu|cuda]
         [--density low|medium|high|mixed] [--threads T] [--env real|toy]
-        [--precision auto|fp32|bf16] [--init-from ZIP] [--lr LR] [--lr-final LR]
+        [--precision auto|fp32|bf16] [--init-from ZIP] [--lr LR] [--lr-final LR] [--gamma G]
 
 A fine-tune starts from another run's weights (``--init-from runs/main/best.zip``) with a
 fresh optimizer, usually with a lower, linearly decaying learning rate (``--lr 1e-4
@@ -24,6 +24,7 @@ from ``training.seeds.TRAINING``; validation uses the fixed ``VALIDATION`` seeds
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 import json
@@ -333,17 +334,32 @@ def _learn(cfg: TrainConfig, model: MaskablePPO, validation_env: ValidationEnv) 
             cfg.out_dir, validation_env.for_seed, validation_env.seeds, cfg.eval_every
         )
         callbacks.append(validation)
-    model.learn(
-        max(cfg.total_steps - model.num_timesteps, 0),
-        callback=CallbackList(callbacks),
-        reset_num_timesteps=not cfg.resume,
-        progress_bar=cfg.progress_bar,
-    )
+    try:
+        model.learn(
+            max(cfg.total_steps - model.num_timesteps, 0),
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=not cfg.resume,
+            progress_bar=cfg.progress_bar,
+        )
+    except KeyboardInterrupt:
+        # Ctrl-C: keep everything learnt since the last rolling checkpoint (up to
+        # checkpoint_every steps) and say how to go on; no final validation.
+        if meter.end_s == 0.0:
+            meter.end_s = time.perf_counter()
+        cb.save_checkpoint(model, cfg.out_dir)
+        say(f"interrupted at {model.num_timesteps} steps: checkpoint saved in {cfg.out_dir}")
+        return {**_summary(cfg, model, meter, validation), "interrupted": True}
     if validation is not None and (
         validation.last is None or validation.last.num_timesteps != model.num_timesteps
     ):
         validation.run_validation()
-    return _summary(cfg, model, meter, validation)
+    return {**_summary(cfg, model, meter, validation), "interrupted": False}
+
+
+def _close_quietly(venv: VecEnv) -> None:
+    """Close the envs; a Ctrl-C reaches the workers too, and a dead worker's pipe is closed."""
+    with contextlib.suppress(BrokenPipeError, EOFError, ConnectionResetError):
+        venv.close()
 
 
 def train(cfg: TrainConfig) -> dict[str, Any]:
@@ -375,7 +391,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         finally:
             model.logger.close()
     finally:
-        venv.close()
+        _close_quietly(venv)
         validation_env.close()
     cb.write_json_atomic(cfg.out_dir / "summary.json", summary)
     return summary
@@ -410,10 +426,15 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     parser.add_argument(
         "--lr-final", type=float, default=None, help="decay the learning rate linearly to this"
     )
+    parser.add_argument(
+        "--gamma", type=float, default=None, help="discount factor (default: Table 2's 0.99)"
+    )
     args = parser.parse_args(argv)
     ppo = PpoConfig.for_profile(args.profile)
     if args.lr is not None:
         ppo = dataclasses.replace(ppo, learning_rate=args.lr)
+    if args.gamma is not None:
+        ppo = dataclasses.replace(ppo, gamma=args.gamma)
     return TrainConfig(
         out_dir=args.out,
         profile=args.profile,
@@ -454,6 +475,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"200k steps would take {summary['extrapolated_200k_h']:.2f} h"
     )
     say(f"summary: {cfg.out_dir / 'summary.json'} (total {time.perf_counter() - start:.1f} s)")
+    if summary.get("interrupted"):
+        say(f"resume with: python -m training.train ... --out {cfg.out_dir} --resume")
+        return 130  # the shell's code for a run stopped by SIGINT
     return 0
 
 

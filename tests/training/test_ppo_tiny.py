@@ -305,3 +305,53 @@ def test_fine_tune_starts_from_committed_fp16_weights(tmp_path, one_thread):
             load_initial_weights(model, bad)
     finally:
         venv.close()
+
+
+def test_the_cli_overrides_lr_and_gamma_and_records_them(tmp_path):
+    from training.train import parse_args
+
+    cfg = parse_args(["--out", str(tmp_path / "r"), "--lr", "1e-4", "--lr-final", "1e-5",
+                      "--gamma", "0.999"])  # fmt: skip
+    assert cfg.ppo.learning_rate == 1e-4
+    assert cfg.lr_final == 1e-5
+    assert cfg.ppo.gamma == 0.999
+    default = parse_args(["--out", str(tmp_path / "r")])
+    assert default.ppo.gamma == 0.99  # Table 2
+    with pytest.raises(ConfigError, match="gamma"):
+        parse_args(["--out", str(tmp_path / "r"), "--gamma", "1.5"])
+
+
+def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path):
+    """SIGINT to the whole process group (what a terminal's Ctrl-C does, workers included)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "training.train", "--env", "toy", "--toy-size", "48",
+           "--envs", "2", "--threads", "1", "--steps", "1000000", "--checkpoint-every",
+           "1000000", "--eval-every", "0", "--no-progress", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120.0
+        while not (out / "logs" / "progress.csv").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)  # a first rollout and update are done
+        assert proc.poll() is None, proc.communicate()[0]
+        os.killpg(proc.pid, signal.SIGINT)
+        text, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, text
+    assert "checkpoint saved" in text
+    assert "--resume" in text
+    assert "Traceback" not in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert summary["steps"] > 0
+    assert (out / cb.LAST_ZIP).exists()  # checkpoint_every was never reached: saved on SIGINT
+    meta = json.loads((out / cb.LAST_META).read_text())
+    assert meta["num_timesteps"] >= summary["steps"]
