@@ -24,6 +24,10 @@ from flightstack.transport.vehicle import SetpointStats
 _MIN_RATE = 0.05
 _MAX_RATE = 1000.0
 _REBOOT_JUMP_S = 1.0
+_REFIT_EVERY_S = 0.05
+"""Host time between two full refits of the clock model, s. The refit scans the whole window
+(every sample of the last ``window_s``): done on every stamp, at a 10x SITL's few thousand
+messages a second, it took half the flight process's CPU."""
 
 
 class ManualVehicleClock:
@@ -77,6 +81,7 @@ class LinkClock:
         self._last_raw: float | None = None
         self._last_host = 0.0
         self._last_now = 0.0
+        self._refit_host = -float("inf")
 
     @property
     def rate(self) -> float:
@@ -97,7 +102,13 @@ class LinkClock:
             self._samples.append((host_now, mapped))
             while self._samples and host_now - self._samples[0][0] > self._window_s:
                 self._samples.popleft()
-            self._refit()
+            if len(self._samples) == 1 or host_now - self._refit_host >= _REFIT_EVERY_S:
+                self._refit()
+                self._refit_host = host_now
+            else:
+                # Between refits the rate is fixed, so the least-delayed sample is a running
+                # max; samples leaving the window only lower it, which waits for the refit.
+                self._offset = max(self._offset, mapped - self._rate * host_now)
             return mapped
 
     def _last_mapped(self) -> float:

@@ -33,6 +33,30 @@ def test_link_clock_measures_a_sitl_running_four_times_real_time() -> None:
     assert clock.now_s() == pytest.approx(5.0 + 99 / 30.0 + 1.0 / 60.0, abs=1e-9)
 
 
+def test_link_clock_refits_its_window_a_few_times_a_second_not_per_message(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A 10x SITL sends thousands of stamped messages a second; a full-window refit on each
+    took half the flight process's CPU. The clock stays right and never behind a stamp."""
+    host = _Host()
+    clock = LinkClock(host, window_s=4.0)
+    refits = 0
+    full = clock._refit
+
+    def counted() -> None:
+        nonlocal refits
+        refits += 1
+        full()
+
+    monkeypatch.setattr(clock, "_refit", counted)
+    for i in range(3000):  # 3 s at 1 kHz, vehicle at 10x with up to 6 ms of jitter
+        host.t = 100.0 + i / 1000.0
+        mapped = clock.stamp(i / 100.0 + 0.001 * (i % 7))
+        assert clock.now_s() >= mapped - 1e-9  # never behind a received stamp
+    assert refits <= 3.0 / 0.05 + 2
+    assert clock.rate == pytest.approx(10.0, rel=1e-3)
+
+
 def test_link_clock_holds_during_a_short_stall_then_shows_staleness() -> None:
     host = _Host()
     clock = LinkClock(host, max_lead_s=0.1, hold_host_s=0.25)
