@@ -205,9 +205,16 @@ def connect_pocket(
     """
     labels, _ = ndimage.label(trav, structure=_EIGHT if corner_cutting else _FOUR)
     mine = labels[robot_cell]
-    if mine == 0 or np.count_nonzero(labels == mine) > POCKET_MAX_CELLS:
+    sizes = np.bincount(labels.ravel())
+    if mine == 0 or sizes[mine] > POCKET_MAX_CELLS:
         return False
-    others = trav & (labels != mine)
+    # Only a larger region is a way out: the nearest other cell may be another pocket (two
+    # poles whose inflation closes over the vehicle leave crumbs of free cells around it),
+    # and a robot joined to a crumb is still stuck (SITL MAVLink seed 4 then called the map
+    # complete at 78.6 % coverage).
+    big = sizes > POCKET_MAX_CELLS
+    big[0] = False
+    others = big[labels]
     if not others.any():
         return False
     _, (ir, ic) = ndimage.distance_transform_edt(~others, return_indices=True)

@@ -96,6 +96,22 @@ def test_a_robot_in_a_pocket_gets_a_way_out_over_known_free_cells() -> None:
     assert not trav[0, 15]  # nothing else opened
 
 
+def test_the_way_out_leads_to_a_larger_region_not_to_a_nearer_crumb() -> None:
+    """Two poles' inflation closing over the vehicle leaves crumbs of free cells around it.
+
+    Joined to the nearest crumb the robot was still stuck, saw no reachable frontier and
+    called a 78.6 %-covered map complete (SITL MAVLink seed 4).
+    """
+    trav = np.zeros((20, 20), dtype=bool)
+    trav[:, :10] = True  # the main region, 4 cells away
+    trav[5, 14] = True  # the robot
+    trav[4, 15] = trav[3, 15] = True  # a two-cell crumb, diagonally next to it
+    passable = np.ones((20, 20), dtype=bool)
+    assert connect_pocket(trav, passable, (5, 14), corner_cutting=False)
+    labels, _ = ndimage.label(trav)
+    assert labels[5, 14] == labels[0, 0]
+
+
 def test_no_way_out_is_opened_across_an_obstacle() -> None:
     trav = np.zeros((20, 20), dtype=bool)
     trav[:, :10] = True
