@@ -17,8 +17,8 @@ from flightstack.core.errors import NoPathFound
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.frontiers import detect_frontiers
 from flightstack.exploration.observation import Observation, encode
-from flightstack.mapping import OccupancyGrid
-from flightstack.planning import astar, path_length_cells, traversable_mask
+from flightstack.mapping import CellState, OccupancyGrid
+from flightstack.planning import astar, connect_pocket, path_length_cells, traversable_mask
 from sim_hil.world import World
 from training.profiles import EnvConfig
 
@@ -170,6 +170,8 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     spec = ep.grid.spec
     rc = robot_cell(spec, ep.pose)
     trav = traversable_mask(states, spec, cfg.planner, rc)
+    if cfg.escape_pockets:
+        connect_pocket(trav, states == CellState.FREE, rc, cfg.planner.allow_corner_cutting)
     comp = reachable_component(trav, rc, cfg.planner.allow_corner_cutting)
     comp[rc] = False  # a goal on the robot's own cell is no move at all
     if cfg.mask_unreachable:

@@ -55,6 +55,10 @@ class EnvConfig:
             drops it (reference_spec.md 5.3).
         scans_per_stop: Lidar scans taken (each with fresh noise) at every stop.
         max_reset_attempts: Worlds tried at reset until one offers a reachable frontier.
+        escape_pockets: When new readings close the inflation over the robot and leave it in
+            a pocket of the traversable mask, open a straight way out over known-free cells
+            (``flightstack.planning.connect_pocket``, as the flight does); otherwise (``paper``,
+            as the reference) the episode ends there as if the map were complete.
     """
 
     profile: str
@@ -72,6 +76,7 @@ class EnvConfig:
     count_first_segment: bool = True
     scans_per_stop: int = 1
     max_reset_attempts: int = 20
+    escape_pockets: bool = True
 
     def __post_init__(self) -> None:
         """Validate the environment's own fields."""
@@ -127,6 +132,7 @@ class EnvConfig:
             observation=ObservationSpec(),
             mask_unreachable=profile != "paper",
             count_first_segment=profile != "paper",
+            escape_pockets=profile != "paper",
         )
         try:
             return dataclasses.replace(base, **overrides)

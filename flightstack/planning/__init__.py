@@ -9,12 +9,15 @@ from flightstack.planning.astar import astar, distance_field
 from flightstack.planning.config import PlannerConfig
 from flightstack.planning.inflation import grow, keep_clear_of, traversable_mask
 from flightstack.planning.planner import Path, path_length_cells, plan
+from flightstack.planning.pocket import POCKET_MAX_CELLS, connect_pocket
 from flightstack.planning.shortcut import line_of_sight, shortcut
 
 __all__ = [
+    "POCKET_MAX_CELLS",
     "Path",
     "PlannerConfig",
     "astar",
+    "connect_pocket",
     "distance_field",
     "grow",
     "keep_clear_of",

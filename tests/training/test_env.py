@@ -239,3 +239,26 @@ def test_works_in_subproc_vec_env() -> None:
             assert all("path_length_m" in i for i in infos)
     finally:
         venv.close()
+
+
+@pytest.mark.parametrize(("escape", "explored"), [(True, True), (False, False)])
+def test_a_robot_trapped_by_inflation_escapes_instead_of_ending_the_episode(
+    escape: bool, explored: bool
+) -> None:
+    """High density, seed 60007, Nearest: after 15 steps two poles' inflation closes over the
+    robot. Without a way out (the reference's behaviour, kept in ``paper``) the episode ended
+    there as if complete, at 42.7 m and 51 % known: a short path that flatters the method;
+    ``default`` opens a way out over known-free cells, as the flight does."""
+    cfg = EnvConfig.for_profile("default", escape_pockets=escape)
+    env = FrontierSelectionEnv(profile="default", density="high", config=cfg)
+    env.reset(seed=60007, options={"density": "high"})
+    rng = np.random.default_rng([60007, 2])
+    selector = make_selector("nearest")
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _obs, _r, terminated, truncated, _info = env.run_selector(selector, rng)
+    assert terminated
+    known = env.episode.grid.known_fraction()
+    assert (known > 0.95) is explored, known
+    assert EnvConfig.for_profile("default").escape_pockets
+    assert not EnvConfig.for_profile("paper").escape_pockets

@@ -17,13 +17,12 @@ from flightstack.mapping import CellState, OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.decision import (
     Survey,
-    connect_pocket,
     plan_path,
     standoff_cell,
     survey,
     unknown_hazard,
 )
-from flightstack.planning import PlannerConfig
+from flightstack.planning import PlannerConfig, connect_pocket
 
 SPEC = GridSpec(0.0, 0.0, 0.1, 40, 40)
 PLANNER = PlannerConfig(robot_radius_m=0.2)
