@@ -311,9 +311,10 @@ class ThroughputCallback(BaseCallback):
         self.end_s = time.perf_counter()
 
     def figures(self, exclude_s: float = 0.0) -> dict[str, float]:
-        """Steps, wall time and rates of the finished ``learn()`` call."""
+        """Steps, wall time and rates of the ``learn()`` call (up to now if interrupted)."""
         steps = self.num_timesteps - self.start_steps
-        wall = max(self.end_s - self.start_s, 1e-9)
+        end_s = self.end_s if self.end_s > 0.0 else time.perf_counter()
+        wall = max(end_s - self.start_s, 1e-9)
         train_wall = max(wall - exclude_s, 1e-9)
         return {
             "steps": float(steps),

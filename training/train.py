@@ -344,8 +344,6 @@ def _learn(cfg: TrainConfig, model: MaskablePPO, validation_env: ValidationEnv) 
     except KeyboardInterrupt:
         # Ctrl-C: keep everything learnt since the last rolling checkpoint (up to
         # checkpoint_every steps) and say how to go on; no final validation.
-        if meter.end_s == 0.0:
-            meter.end_s = time.perf_counter()
         cb.save_checkpoint(model, cfg.out_dir)
         say(f"interrupted at {model.num_timesteps} steps: checkpoint saved in {cfg.out_dir}")
         return {**_summary(cfg, model, meter, validation), "interrupted": True}
