@@ -18,7 +18,13 @@ from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.frontiers import detect_frontiers
 from flightstack.exploration.observation import Observation, encode
 from flightstack.mapping import CellState, OccupancyGrid
-from flightstack.planning import astar, connect_pocket, path_length_cells, traversable_mask
+from flightstack.planning import (
+    POCKET_MAX_CELLS,
+    astar,
+    connect_pocket,
+    path_length_cells,
+    traversable_mask,
+)
 from sim_hil.world import World
 from training.profiles import EnvConfig
 
@@ -170,9 +176,16 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     spec = ep.grid.spec
     rc = robot_cell(spec, ep.pose)
     trav = traversable_mask(states, spec, cfg.planner, rc)
-    if cfg.escape_pockets:
-        connect_pocket(trav, states == CellState.FREE, rc, cfg.planner.allow_corner_cutting)
-    comp = reachable_component(trav, rc, cfg.planner.allow_corner_cutting)
+    cut = cfg.planner.allow_corner_cutting
+    comp = reachable_component(trav, rc, cut)
+    # Only a pocket needs a way out: test the component already flooded before paying for
+    # connect_pocket's whole-grid labelling on every step.
+    if (
+        cfg.escape_pockets
+        and np.count_nonzero(comp) <= POCKET_MAX_CELLS
+        and connect_pocket(trav, states == CellState.FREE, rc, cut)
+    ):
+        comp = reachable_component(trav, rc, cut)
     comp[rc] = False  # a goal on the robot's own cell is no move at all
     if cfg.mask_unreachable:
         # Goals restricted to the robot's component: every frontier offered is reachable, and
