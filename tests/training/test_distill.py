@@ -1,0 +1,114 @@
+"""Rollout distillation: the teacher's candidates, costs and targets, and a tiny fit."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from flightstack.core.errors import ConfigError
+from training import distill
+from training.train import make_env
+
+pytestmark = pytest.mark.training
+
+MODEL = Path("models/frontier_policy.onnx")
+WEIGHTS = Path("checkpoints/shipped/weights_fp16.pt")
+ARENA_SEED = 1_234_567  # a training-range world of the small arena profile (fast episodes)
+
+
+@pytest.fixture(scope="module")
+def scorer() -> distill.OnnxScorer:
+    return distill.OnnxScorer(MODEL)
+
+
+def _greedy_path(seed: int, scorer: distill.OnnxScorer) -> float:
+    env = make_env("real", "arena", "mixed")
+    obs, _ = env.reset(seed=seed)
+    return distill.finish_greedy(env, obs, scorer)
+
+
+def test_candidates_are_the_best_valid_slots_in_order():
+    logits = np.array([0.5, -np.inf, 2.0, 1.0, -np.inf])
+    assert distill.candidates(logits, 2) == [2, 3]
+    assert distill.candidates(logits, 10) == [2, 3, 0]
+
+
+def test_soft_targets_weigh_candidates_by_their_path_and_ignore_padding():
+    cand = np.array([[2, 0, -1], [1, -1, -1]])
+    cost = np.array([[10.0, 11.0, math.nan], [7.0, math.nan, math.nan]])
+    t = distill.soft_targets(cand, cost, slots=4, tau_m=1.0)
+    e = math.exp(-1.0)
+    np.testing.assert_allclose(t[0], [e / (1 + e), 0.0, 1 / (1 + e), 0.0], rtol=1e-6)
+    np.testing.assert_allclose(t[1], [0.0, 1.0, 0.0, 0.0])
+    with pytest.raises(ConfigError, match="tau"):
+        distill.soft_targets(cand, cost, slots=4, tau_m=0.0)
+    with pytest.raises(ConfigError, match="no candidate"):
+        distill.soft_targets(np.array([[-1]]), np.array([[math.nan]]), slots=2, tau_m=1.0)
+
+
+def test_soft_cross_entropy_is_finite_with_masked_slots_and_matches_by_hand():
+    logits = torch.tensor([[1.0, -math.inf, 0.0]])
+    target = torch.tensor([[0.25, 0.0, 0.75]])
+    logp = torch.log_softmax(torch.tensor([1.0, 0.0]), dim=0)
+    expected = -(0.25 * logp[0] + 0.75 * logp[1])
+    got = distill.soft_cross_entropy(logits, target)
+    assert torch.isfinite(got)
+    assert float(got) == pytest.approx(float(expected), rel=1e-6)
+
+
+def test_a_candidate_cost_is_exactly_the_episode_it_leads_to(scorer):
+    # The branch copies the sensor-noise generator with the env, so going to the greedy
+    # choice and finishing greedily is the greedy episode itself.
+    env = make_env("real", "arena", "mixed")
+    obs, _ = env.reset(seed=ARENA_SEED)
+    first = distill.candidates(scorer.logits(obs, env.action_masks()), 1)
+    costs = distill.candidate_costs(env, first, scorer)
+    assert costs[0] == pytest.approx(_greedy_path(ARENA_SEED, scorer), abs=1e-9)
+
+
+def test_the_teacher_is_never_worse_than_the_greedy_policy(scorer):
+    env = make_env("real", "arena", "mixed")
+    one = distill.teacher_episode(env, ARENA_SEED, scorer, k=1)
+    assert one.teacher_path_m == pytest.approx(one.greedy_path_m)
+    three = distill.teacher_episode(env, ARENA_SEED, scorer, k=3)
+    assert three.greedy_path_m == pytest.approx(one.greedy_path_m)
+    assert three.teacher_path_m <= three.greedy_path_m + 1e-9
+    # every recorded action is the cheapest of its candidates
+    rows = np.arange(three.actions.shape[0])
+    cheapest = three.candidates[rows, np.nanargmin(three.costs, axis=1)]
+    np.testing.assert_array_equal(three.actions, cheapest)
+    assert three.maps.dtype == np.uint8
+    assert three.maps.shape[0] == three.actions.shape[0]
+
+
+def test_collect_refuses_seeds_outside_the_training_range(tmp_path):
+    with pytest.raises(ConfigError, match="training"):
+        distill.collect(MODEL, first_seed=900_000, episodes=2, out=tmp_path)
+
+
+def test_fit_writes_an_exportable_run_that_keeps_the_best_validation(tmp_path, scorer):
+    data = tmp_path / "data"
+    data.mkdir()
+    env = make_env("real", "arena", "mixed")
+    distill.teacher_episode(env, ARENA_SEED, scorer, k=2).save(data)
+    cfg = distill.FitConfig(data=data, out_dir=tmp_path / "run", init_from=WEIGHTS,
+                            epochs=1, batch_size=8, eval_episodes=1, threads=1)  # fmt: skip
+    before = torch.get_num_threads()
+    try:
+        summary = distill.fit(cfg)
+    finally:
+        torch.set_num_threads(before)
+    run = tmp_path / "run"
+    assert (run / "best.zip").is_file()
+    assert (run / "last.zip").is_file()
+    assert [h["epoch"] for h in summary["history"]] == [0, 1]
+    paths = [h["mean_path_m"] for h in summary["history"]]
+    assert summary["best_mean_path_m"] == pytest.approx(min(paths))
+    record = json.loads((run / "run_config.json").read_text())
+    assert record["train"]["distill"]["decisions"] == summary["decisions"] > 0
+    assert record["obs_spec_fingerprint"]

@@ -1,0 +1,558 @@
+r"""Rollout distillation: one step of policy improvement on top of PPO, learned back into the net.
+
+PPO's fine-tunes stopped improving the shipped policy (their checkpoints stay within about
+1.5 m of each other on 100 validation worlds, ``models/MODEL_CARD.md``). This module adds an
+expert-iteration step, in two commands:
+
+``collect``: a *rollout teacher* plays training worlds. At every decision it takes the
+policy's ``k`` most likely frontiers, and for each one copies the env, steps to it and
+finishes the episode greedily with the same policy; it then goes to the candidate whose
+episode ended with the shortest total path. The env is deterministic once seeded (its sensor
+noise generator is copied with it), so each candidate's figure is exactly the episode it would
+lead to, and the teacher is never worse than the greedy policy on the same world. The
+teacher sees the true world through its rollouts, so it is a *training-time* expert only:
+the flight runtime never runs it. Each decision is recorded: the observation, the valid
+mask, the candidates and their episode path lengths (one ``.npz`` per episode).
+
+``fit``: fine-tune the actor of the starting checkpoint on those records with a soft
+cross-entropy: the target spreads over the candidates as ``softmax(-(cost - min) / tau)``
+(``tau`` in metres; equal outcomes share the weight, a 1 m worse one gets ``e^-1/tau`` of
+it) and gives nothing to the other valid frontiers. Validation on fixed validation worlds
+(``training.seeds.VALIDATION``) after every epoch keeps the best checkpoint as ``best.zip``
+with a ``run_config.json``, so ``training.export`` exports it as it does a PPO run.
+
+Seeds: ``collect`` takes its worlds from ``training.seeds.TRAINING``; validation and the
+final evaluation seeds never overlap it.
+
+    python -m training.distill collect --model models/frontier_policy.onnx \
+        --first-seed 1500000 --episodes 800 --workers 2 --out runs/distill_data
+    python -m training.distill fit --data runs/distill_data \
+        --init-from checkpoints/shipped/weights_fp16.pt --out runs/distill
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from flightstack.core.errors import ConfigError
+from training.seeds import TRAINING, validation_seeds
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Safety cap on decisions in one episode or rollout (the env ends far earlier, ~40).
+MAX_DECISIONS = 300
+
+
+def say(message: str) -> None:
+    """CLI output (this module's ``main`` is a command-line entry point)."""
+    print(message, flush=True)  # noqa: T201
+
+
+# ----------------------------------------------------------------------------- teacher
+
+
+class OnnxScorer:
+    """The exported policy's masked logits for one env observation (onnxruntime, 1 thread).
+
+    Args:
+        model_path: An ONNX file written by ``training.export``.
+    """
+
+    def __init__(self, model_path: Path) -> None:
+        import onnxruntime as ort  # only the teacher needs it
+
+        if not model_path.is_file():
+            raise ConfigError(f"teacher model {model_path} does not exist")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self._session = ort.InferenceSession(
+            str(model_path), options, providers=["CPUExecutionProvider"]
+        )
+
+    def logits(self, obs: dict[str, Any], mask: npt.NDArray[np.bool_]) -> FloatArray:
+        """(K,) float64 logits, ``-inf`` where ``mask`` is False."""
+        feed = {
+            "map": obs["map"][None],
+            "frontiers": obs["frontiers"][None],
+            "mask": mask[None].astype(bool),
+        }
+        out, _value = self._session.run(None, feed)
+        logits = np.asarray(out[0], dtype=np.float64)
+        logits[~mask.astype(bool)] = -np.inf
+        return logits
+
+
+def candidates(logits: FloatArray, k: int) -> list[int]:
+    """The ``k`` valid slots with the highest logits, best first."""
+    order = np.argsort(-logits, kind="stable")
+    return [int(a) for a in order if np.isfinite(logits[a])][:k]
+
+
+def finish_greedy(env: Any, obs: dict[str, Any], scorer: OnnxScorer) -> float:
+    """Play ``env`` to its end with the greedy policy; the episode's total path, m."""
+    masks = env.get_wrapper_attr("action_masks")
+    info: dict[str, Any] = {}
+    for _ in range(MAX_DECISIONS):
+        obs, _r, terminated, truncated, info = env.step(int(np.argmax(scorer.logits(obs, masks()))))
+        if terminated or truncated:
+            break
+    return float(info.get("total_path_m", math.inf))
+
+
+def candidate_costs(env: Any, slots: Sequence[int], scorer: OnnxScorer) -> list[float]:
+    """For each slot: the total path of the episode that goes there, then plays greedily, m."""
+    costs = []
+    for slot in slots:
+        branch = copy.deepcopy(env)  # world, map, pose and the sensor-noise generator
+        obs, _r, terminated, truncated, info = branch.step(slot)
+        done = terminated or truncated
+        costs.append(float(info["total_path_m"]) if done else finish_greedy(branch, obs, scorer))
+    return costs
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One teacher episode.
+
+    Attributes:
+        seed: The env seed.
+        maps, frontiers, masks: The observations at each decision (N, C, S, S) uint8,
+            (N, K, F) float32, (N, K) bool.
+        candidates: (N, k) int64 slots tried, best-logit first, -1 padding.
+        costs: (N, k) float64 total episode path of each candidate, m (NaN padding).
+        actions: (N,) int64 the slot the teacher took (the cheapest candidate).
+        greedy_path_m: The greedy policy's path on this world (the first decision's first
+            candidate), m.
+        teacher_path_m: The teacher's path, m.
+    """
+
+    seed: int
+    maps: npt.NDArray[np.uint8]
+    frontiers: npt.NDArray[np.float32]
+    masks: npt.NDArray[np.bool_]
+    candidates: npt.NDArray[np.int64]
+    costs: FloatArray
+    actions: npt.NDArray[np.int64]
+    greedy_path_m: float
+    teacher_path_m: float
+
+    def save(self, directory: Path) -> Path:
+        """Write ``ep_<seed>.npz`` (compressed) in ``directory``."""
+        path = directory / f"ep_{self.seed}.npz"
+        tmp = directory / f"ep_{self.seed}.partial.npz"
+        np.savez_compressed(
+            tmp, map=self.maps, frontiers=self.frontiers, mask=self.masks,
+            cand=self.candidates, cost=self.costs, action=self.actions,
+            greedy_path=self.greedy_path_m, teacher_path=self.teacher_path_m,
+        )  # fmt: skip
+        os.replace(tmp, path)
+        return path
+
+
+def teacher_episode(env: Any, seed: int, scorer: OnnxScorer, k: int) -> EpisodeRecord:
+    """Play world ``seed`` with the rollout teacher (see the module docstring)."""
+    obs, _info = env.reset(seed=seed)
+    masks = env.get_wrapper_attr("action_masks")
+    rows: dict[str, list[Any]] = {n: [] for n in ("map", "fr", "mask", "cand", "cost", "act")}
+    greedy = math.nan
+    info: dict[str, Any] = {}
+    for step in range(MAX_DECISIONS):
+        mask = masks()
+        slots = candidates(scorer.logits(obs, mask), k)
+        costs = candidate_costs(env, slots, scorer)
+        if step == 0:
+            greedy = costs[0]
+        best = slots[int(np.argmin(costs))]
+        pad = k - len(slots)
+        for name, value in (("map", obs["map"]), ("fr", obs["frontiers"]), ("mask", mask),
+                            ("cand", slots + [-1] * pad), ("cost", costs + [math.nan] * pad),
+                            ("act", best)):  # fmt: skip
+            rows[name].append(value)
+        obs, _r, terminated, truncated, info = env.step(best)
+        if terminated or truncated:
+            break
+    return EpisodeRecord(
+        seed=seed,
+        maps=np.stack(rows["map"]).astype(np.uint8),
+        frontiers=np.stack(rows["fr"]).astype(np.float32),
+        masks=np.stack(rows["mask"]).astype(bool),
+        candidates=np.asarray(rows["cand"], dtype=np.int64),
+        costs=np.asarray(rows["cost"], dtype=np.float64),
+        actions=np.asarray(rows["act"], dtype=np.int64),
+        greedy_path_m=float(greedy),
+        teacher_path_m=float(info.get("total_path_m", math.nan)),
+    )
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(model_path: str, profile: str, density: str) -> None:
+    from training.train import make_env
+
+    _WORKER["scorer"] = OnnxScorer(Path(model_path))
+    _WORKER["env"] = make_env("real", profile, density)
+
+
+def _worker_episode(job: tuple[int, int, str]) -> tuple[int, float, float, int]:
+    seed, k, out = job
+    rec = teacher_episode(_WORKER["env"], seed, _WORKER["scorer"], k)
+    rec.save(Path(out))
+    return seed, rec.greedy_path_m, rec.teacher_path_m, int(rec.actions.shape[0])
+
+
+def collect(
+    model: Path, first_seed: int, episodes: int, out: Path, k: int = 4, workers: int = 2,
+    profile: str = "default", density: str = "mixed",
+) -> dict[str, Any]:  # fmt: skip
+    """Record ``episodes`` teacher episodes on training worlds ``first_seed``.. into ``out``.
+
+    Episodes already in ``out`` are skipped, so an interrupted collection resumes.
+
+    Raises:
+        ConfigError: Seeds outside ``training.seeds.TRAINING`` or a bad ``k``/count.
+    """
+    last = first_seed + episodes - 1
+    if episodes < 1 or first_seed not in TRAINING or last not in TRAINING:
+        raise ConfigError(f"collect seeds {first_seed}..{last} must lie in {TRAINING}")
+    if k < 1:
+        raise ConfigError(f"--k must be >= 1, got {k}")
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in range(first_seed, last + 1) if not (out / f"ep_{s}.npz").exists()]
+    start = time.perf_counter()
+    greedy, teacher, decisions = [], [], 0
+    ctx = multiprocessing.get_context("spawn")
+    init = (str(model), profile, density)
+    with ctx.Pool(workers, initializer=_worker_init, initargs=init) as pool:
+        for i, (seed, g, t, n) in enumerate(
+            pool.imap_unordered(_worker_episode, [(s, k, str(out)) for s in todo]), 1
+        ):
+            greedy.append(g)
+            teacher.append(t)
+            decisions += n
+            say(
+                f"[{i}/{len(todo)}] seed {seed}: greedy {g:.2f} m, teacher {t:.2f} m, {n} decisions"
+            )
+    summary = {
+        "episodes": len(todo),
+        "decisions": decisions,
+        "mean_greedy_path_m": float(np.mean(greedy)) if greedy else None,
+        "mean_teacher_path_m": float(np.mean(teacher)) if teacher else None,
+        "wall_s": time.perf_counter() - start,
+        "model": str(model), "k": k, "first_seed": first_seed, "profile": profile,
+        "density": density,
+    }  # fmt: skip
+    (out / "collect_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+# ----------------------------------------------------------------------------- targets
+
+
+def soft_targets(
+    cand: npt.NDArray[np.int64], cost: FloatArray, slots: int, tau_m: float
+) -> npt.NDArray[np.float32]:
+    """(N, slots) target distributions: ``softmax(-(cost - min) / tau)`` over the candidates.
+
+    Args:
+        cand: (N, k) candidate slots, -1 padding.
+        cost: (N, k) their episode paths, m, NaN padding.
+        slots: K, the observation's frontier slots.
+        tau_m: Temperature, m (> 0).
+
+    Raises:
+        ConfigError: ``tau_m`` not positive, or a row with no candidate.
+    """
+    if not tau_m > 0:
+        raise ConfigError(f"tau must be > 0 m, got {tau_m}")
+    valid = cand >= 0
+    if not valid.any(axis=1).all():
+        raise ConfigError("a recorded decision has no candidate")
+    c = np.where(valid, cost, np.inf)
+    w = np.exp(-(c - c.min(axis=1, keepdims=True)) / tau_m)
+    w /= w.sum(axis=1, keepdims=True)
+    out = np.zeros((cand.shape[0], slots), dtype=np.float32)
+    rows = np.repeat(np.arange(cand.shape[0])[:, None], cand.shape[1], axis=1)
+    np.add.at(out, (rows[valid], cand[valid]), w[valid].astype(np.float32))
+    return out
+
+
+@dataclass
+class Dataset:
+    """All recorded decisions, in memory (uint8 maps: ~200 kB a decision at 200x200)."""
+
+    maps: npt.NDArray[np.uint8]
+    frontiers: npt.NDArray[np.float32]
+    masks: npt.NDArray[np.bool_]
+    targets: npt.NDArray[np.float32]
+    episodes: int
+
+    def __len__(self) -> int:
+        return int(self.maps.shape[0])
+
+
+def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dataset:
+    """Read every ``ep_*.npz`` of ``directory`` (sorted by seed; the first ``limit``).
+
+    Raises:
+        ConfigError: No episode there.
+    """
+    files = sorted(directory.glob("ep_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
+    files = [f for f in files if ".partial" not in f.name][:limit]
+    if not files:
+        raise ConfigError(f"no teacher episodes (ep_*.npz) in {directory}")
+    parts: dict[str, list[Any]] = {n: [] for n in ("map", "frontiers", "mask", "target")}
+    for f in files:
+        with np.load(f) as z:
+            slots = z["mask"].shape[1]
+            parts["map"].append(z["map"])
+            parts["frontiers"].append(z["frontiers"])
+            parts["mask"].append(z["mask"])
+            parts["target"].append(soft_targets(z["cand"], z["cost"], slots, tau_m))
+    return Dataset(
+        maps=np.concatenate(parts["map"]),
+        frontiers=np.concatenate(parts["frontiers"]),
+        masks=np.concatenate(parts["mask"]),
+        targets=np.concatenate(parts["target"]),
+        episodes=len(files),
+    )
+
+
+# ----------------------------------------------------------------------------- fit
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """One distillation fine-tune.
+
+    Attributes:
+        data: Directory of teacher episodes.
+        out_dir: Run directory (``best.zip``, ``last.zip``, ``run_config.json``, logs).
+        init_from: Starting weights (SB3 zip or fp16 ``.pt``).
+        epochs: Passes over the data.
+        batch_size: Decisions per gradient step.
+        learning_rate: Adam learning rate, decayed by a cosine to 10 % over the run.
+        tau_m: Soft-target temperature, m.
+        eval_episodes: Validation worlds after each epoch (and before the first).
+        seed: Shuffling and initialisation seed.
+        threads: torch intra-op threads.
+        limit_episodes: Use only the first N episodes of ``data`` (None: all).
+        max_grad_norm: Gradient clipping, as PPO's.
+    """
+
+    data: Path
+    out_dir: Path
+    init_from: Path
+    epochs: int = 3
+    batch_size: int = 64
+    learning_rate: float = 1e-4
+    tau_m: float = 1.0
+    eval_episodes: int = 100
+    seed: int = 0
+    threads: int = dataclasses.field(default_factory=lambda: os.cpu_count() or 1)
+    limit_episodes: int | None = None
+    max_grad_norm: float = 0.5
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (paths as strings)."""
+        return {
+            k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(self).items()
+        }
+
+
+def _batches(n: int, size: int, rng: np.random.Generator) -> Iterator[npt.NDArray[np.int64]]:
+    order = rng.permutation(n)
+    for i in range(0, n, size):
+        yield order[i : i + size]
+
+
+def soft_cross_entropy(logits: Any, targets: Any) -> Any:
+    """Mean over the batch of ``-sum(target * log_softmax(logits))`` (masked logits are -inf).
+
+    Slots with target 0 contribute nothing even where the logit is ``-inf``.
+    """
+    import torch
+
+    logp = torch.log_softmax(logits, dim=-1)
+    logp = torch.where(targets > 0, logp, torch.zeros_like(logp))
+    return -(targets * logp).sum(dim=-1).mean()
+
+
+def _model_for(cfg: FitConfig) -> Any:
+    """A MaskablePPO with the frontier policy (default profile) and ``init_from`` loaded."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from training.config import TrainConfig
+    from training.train import load_initial_weights, make_env, new_model, write_run_config
+
+    tcfg = TrainConfig(out_dir=cfg.out_dir, n_envs=1, seed=cfg.seed, threads=cfg.threads,
+                       init_from=cfg.init_from, total_steps=1, eval_every=0)  # fmt: skip
+    venv = DummyVecEnv([lambda: make_env("real", tcfg.profile, tcfg.density)])
+    import torch
+
+    model = new_model(tcfg, venv, torch.device("cpu"))
+    load_initial_weights(model, cfg.init_from)
+    write_run_config(tcfg, model)
+    return model
+
+
+def _validate(model: Any, episodes: int) -> Any:
+    from training import callbacks as cb
+    from training.train import make_env
+
+    env = make_env("real", "default", "mixed")
+    return cb.evaluate(model, lambda _s: env, validation_seeds(episodes))
+
+
+def fit(cfg: FitConfig) -> dict[str, Any]:
+    """Fine-tune the actor on the teacher's records; keep the best validated checkpoint.
+
+    Returns:
+        The run summary (also written as ``summary.json``).
+    """
+    import torch
+
+    from training import callbacks as cb
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    data = load_dataset(cfg.data, cfg.tau_m, cfg.limit_episodes)
+    say(f"{len(data)} decisions from {data.episodes} teacher episodes")
+    model = _model_for(cfg)
+    base_steps = int(model.num_timesteps)
+    policy = model.policy
+    params = [p for p in policy.parameters() if p.requires_grad]
+    optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=1e-5)
+    total = cfg.epochs * math.ceil(len(data) / cfg.batch_size)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda i: 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(i, total) / total))
+    )
+    rng = np.random.default_rng(cfg.seed)
+    history: list[dict[str, Any]] = []
+    start = time.perf_counter()
+
+    def validate(epoch: int, loss: float | None) -> float:
+        policy.set_training_mode(False)
+        s = _validate(model, cfg.eval_episodes)
+        row = {"epoch": epoch, "train_loss": loss, "mean_path_m": s.mean_path_m,
+               "wall_s": time.perf_counter() - start}  # fmt: skip
+        history.append(row)
+        say(json.dumps(row))
+        return float(s.mean_path_m if s.mean_path_m is not None else math.inf)
+
+    best = validate(0, None)
+    best_epoch = 0
+    model.save(cfg.out_dir / cb.BEST_ZIP)
+    for epoch in range(1, cfg.epochs + 1):
+        policy.set_training_mode(True)
+        losses = []
+        for idx in _batches(len(data), cfg.batch_size, rng):
+            grid = torch.as_tensor(data.maps[idx])
+            fr = torch.as_tensor(data.frontiers[idx])
+            mask = torch.as_tensor(data.masks[idx])
+            target = torch.as_tensor(data.targets[idx])
+            logits, _value = policy.logits_and_value(grid, fr, mask)
+            loss = soft_cross_entropy(logits, target)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            optimizer.step()
+            schedule.step()
+            losses.append(float(loss.detach()))
+        path = validate(epoch, float(np.mean(losses)))
+        model.save(cfg.out_dir / cb.LAST_ZIP)
+        if path < best:
+            best, best_epoch = path, epoch
+            model.save(cfg.out_dir / cb.BEST_ZIP)
+    summary = {
+        "config": cfg.to_json_dict(), "decisions": len(data), "episodes": data.episodes,
+        "base_num_timesteps": base_steps, "history": history, "best_epoch": best_epoch,
+        "best_mean_path_m": best, "wall_s": time.perf_counter() - start,
+    }  # fmt: skip
+    cb.write_json_atomic(cfg.out_dir / "summary.json", summary)
+    best_eval = {"mean_path_m": best, "episodes": cfg.eval_episodes, "epoch": best_epoch,
+                 "num_timesteps": base_steps, "distilled_from": str(cfg.data)}  # fmt: skip
+    cb.write_json_atomic(cfg.out_dir / cb.BEST_EVAL, best_eval)
+    _note_distill(cfg, data)
+    return summary
+
+
+def _note_distill(cfg: FitConfig, data: Dataset) -> None:
+    """Add the distillation's settings to ``run_config.json`` (they go into the ONNX metadata)."""
+    path = cfg.out_dir / "run_config.json"
+    record = json.loads(path.read_text())
+    collected = cfg.data / "collect_summary.json"
+    record["train"]["distill"] = {
+        **cfg.to_json_dict(),
+        "decisions": len(data),
+        "episodes": data.episodes,
+        "collect": json.loads(collected.read_text()) if collected.is_file() else None,
+    }
+    path.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(
+        prog="python -m training.distill", description=__doc__.split("\n")[0]
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("collect", help="record rollout-teacher episodes on training worlds")
+    c.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
+    c.add_argument("--first-seed", type=int, default=1_500_000)
+    c.add_argument("--episodes", type=int, default=800)
+    c.add_argument("--k", type=int, default=4, help="candidates tried per decision")
+    c.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    c.add_argument("--out", type=Path, required=True)
+    f = sub.add_parser("fit", help="fine-tune the actor on recorded teacher episodes")
+    f.add_argument("--data", type=Path, required=True)
+    f.add_argument("--init-from", type=Path, required=True)
+    f.add_argument("--out", type=Path, required=True)
+    f.add_argument("--epochs", type=int, default=3)
+    f.add_argument("--batch-size", type=int, default=64)
+    f.add_argument("--lr", type=float, default=1e-4)
+    f.add_argument("--tau", type=float, default=1.0, help="soft-target temperature, m")
+    f.add_argument("--eval-episodes", type=int, default=100)
+    f.add_argument("--limit-episodes", type=int, default=None)
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "collect":
+            s = collect(args.model, args.first_seed, args.episodes, args.out, args.k, args.workers)
+            say(json.dumps(s))
+        else:
+            cfg = FitConfig(data=args.data, out_dir=args.out, init_from=args.init_from,
+                            epochs=args.epochs, batch_size=args.batch_size,
+                            learning_rate=args.lr, tau_m=args.tau,
+                            eval_episodes=args.eval_episodes, seed=args.seed,
+                            threads=args.threads, limit_episodes=args.limit_episodes)  # fmt: skip
+            s = fit(cfg)
+            say(f"best epoch {s['best_epoch']}: {s['best_mean_path_m']:.2f} m; wrote {args.out}")
+    except ConfigError as e:
+        say(f"distill failed: {e}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
