@@ -294,16 +294,31 @@ def soft_targets(
 
 @dataclass
 class Dataset:
-    """All recorded decisions, in memory (uint8 maps: ~200 kB a decision at 200x200)."""
+    """All recorded decisions, in memory (uint8 maps: ~200 kB a decision at 200x200).
+
+    ``targets`` are the soft targets, ``actions`` the teacher's slots, ``overruled`` where
+    the teacher left the policy's first choice, ``episode`` each decision's episode index.
+    """
 
     maps: npt.NDArray[np.uint8]
     frontiers: npt.NDArray[np.float32]
     masks: npt.NDArray[np.bool_]
     targets: npt.NDArray[np.float32]
+    actions: npt.NDArray[np.int64]
+    overruled: npt.NDArray[np.bool_]
+    episode: npt.NDArray[np.int64]
     episodes: int
 
     def __len__(self) -> int:
         return int(self.maps.shape[0])
+
+    def take(self, rows: npt.NDArray[np.int64], episodes: int) -> Dataset:
+        """The decisions ``rows`` (from ``episodes`` episodes)."""
+        return Dataset(
+            maps=self.maps[rows], frontiers=self.frontiers[rows], masks=self.masks[rows],
+            targets=self.targets[rows], actions=self.actions[rows],
+            overruled=self.overruled[rows], episode=self.episode[rows], episodes=episodes,
+        )  # fmt: skip
 
 
 def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dataset:
@@ -316,21 +331,79 @@ def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dat
     files = [f for f in files if ".partial" not in f.name][:limit]
     if not files:
         raise ConfigError(f"no teacher episodes (ep_*.npz) in {directory}")
-    parts: dict[str, list[Any]] = {n: [] for n in ("map", "frontiers", "mask", "target")}
-    for f in files:
+    names = ("map", "frontiers", "mask", "target", "action", "overruled", "episode")
+    parts: dict[str, list[Any]] = {n: [] for n in names}
+    for i, f in enumerate(files):
         with np.load(f) as z:
             slots = z["mask"].shape[1]
             parts["map"].append(z["map"])
             parts["frontiers"].append(z["frontiers"])
             parts["mask"].append(z["mask"])
             parts["target"].append(soft_targets(z["cand"], z["cost"], slots, tau_m))
+            parts["action"].append(z["action"])
+            # the teacher left the policy's own first choice (candidate 0)
+            parts["overruled"].append(z["action"] != z["cand"][:, 0])
+            parts["episode"].append(np.full(z["action"].shape[0], i))
     return Dataset(
         maps=np.concatenate(parts["map"]),
         frontiers=np.concatenate(parts["frontiers"]),
         masks=np.concatenate(parts["mask"]),
         targets=np.concatenate(parts["target"]),
+        actions=np.concatenate(parts["action"]).astype(np.int64),
+        overruled=np.concatenate(parts["overruled"]).astype(bool),
+        episode=np.concatenate(parts["episode"]).astype(np.int64),
         episodes=len(files),
     )
+
+
+def split_holdout(data: Dataset, holdout_episodes: int) -> tuple[Dataset, Dataset | None]:
+    """(training part, held-out part): the last ``holdout_episodes`` episodes are held out.
+
+    Raises:
+        ConfigError: Holding out would leave nothing to train on.
+    """
+    if holdout_episodes <= 0:
+        return data, None
+    if holdout_episodes >= data.episodes:
+        raise ConfigError(
+            f"--holdout-episodes {holdout_episodes} leaves no training episode of {data.episodes}"
+        )
+    held = data.episode >= data.episodes - holdout_episodes
+    train_rows, held_rows = np.nonzero(~held)[0], np.nonzero(held)[0]
+    return (
+        data.take(train_rows, data.episodes - holdout_episodes),
+        data.take(held_rows, holdout_episodes),
+    )
+
+
+def agreement(policy: Any, data: Dataset, batch_size: int = 64) -> dict[str, float]:
+    """How the policy's argmax and loss compare with the teacher on ``data``.
+
+    Returns:
+        ``loss`` (soft cross-entropy), ``agree`` (argmax = the teacher's action, fraction)
+        and ``agree_overruled`` (the same on the decisions where the teacher did not take
+        the policy's first choice; 0 for the policy the teacher played with).
+    """
+    import torch
+
+    hits, losses = [], []
+    with torch.no_grad():
+        for i in range(0, len(data), batch_size):
+            sl = slice(i, i + batch_size)
+            logits, _ = policy.logits_and_value(
+                torch.as_tensor(data.maps[sl]), torch.as_tensor(data.frontiers[sl]),
+                torch.as_tensor(data.masks[sl]),
+            )  # fmt: skip
+            target = torch.as_tensor(data.targets[sl])
+            losses.append(float(soft_cross_entropy(logits, target)) * logits.shape[0])
+            hits.append(logits.argmax(dim=-1).numpy() == data.actions[sl])
+    hit = np.concatenate(hits)
+    over = data.overruled
+    return {
+        "loss": float(np.sum(losses) / len(data)),
+        "agree": float(hit.mean()),
+        "agree_overruled": float(hit[over].mean()) if over.any() else math.nan,
+    }
 
 
 # ----------------------------------------------------------------------------- fit
@@ -353,6 +426,8 @@ class FitConfig:
         threads: torch intra-op threads.
         limit_episodes: Use only the first N episodes of ``data`` (None: all).
         max_grad_norm: Gradient clipping, as PPO's.
+        holdout_episodes: The last N episodes are not trained on; the teacher agreement is
+            measured on them after every epoch.
     """
 
     data: Path
@@ -367,6 +442,7 @@ class FitConfig:
     threads: int = dataclasses.field(default_factory=lambda: os.cpu_count() or 1)
     limit_episodes: int | None = None
     max_grad_norm: float = 0.5
+    holdout_episodes: int = 0
 
     def to_json_dict(self) -> dict[str, Any]:
         """JSON-ready fields (paths as strings)."""
@@ -403,6 +479,7 @@ def _model_for(cfg: FitConfig) -> Any:
     tcfg = TrainConfig(out_dir=cfg.out_dir, n_envs=1, seed=cfg.seed, threads=cfg.threads,
                        init_from=cfg.init_from, total_steps=1, eval_every=0)  # fmt: skip
     venv = DummyVecEnv([lambda: make_env("real", tcfg.profile, tcfg.density)])
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
     import torch
 
     model = new_model(tcfg, venv, torch.device("cpu"))
@@ -432,8 +509,10 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    data = load_dataset(cfg.data, cfg.tau_m, cfg.limit_episodes)
-    say(f"{len(data)} decisions from {data.episodes} teacher episodes")
+    data, held = split_holdout(load_dataset(cfg.data, cfg.tau_m, cfg.limit_episodes),
+                               cfg.holdout_episodes)  # fmt: skip
+    say(f"{len(data)} decisions from {data.episodes} teacher episodes"
+        + (f", {len(held)} held out ({held.episodes} episodes)" if held is not None else ""))  # fmt: skip
     model = _model_for(cfg)
     base_steps = int(model.num_timesteps)
     policy = model.policy
@@ -452,6 +531,8 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
         s = _validate(model, cfg.eval_episodes)
         row = {"epoch": epoch, "train_loss": loss, "mean_path_m": s.mean_path_m,
                "wall_s": time.perf_counter() - start}  # fmt: skip
+        if held is not None:
+            row["holdout"] = agreement(policy, held)
         history.append(row)
         say(json.dumps(row))
         return float(s.mean_path_m if s.mean_path_m is not None else math.inf)
@@ -533,6 +614,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--tau", type=float, default=1.0, help="soft-target temperature, m")
     f.add_argument("--eval-episodes", type=int, default=100)
     f.add_argument("--limit-episodes", type=int, default=None)
+    f.add_argument("--holdout-episodes", type=int, default=0)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
@@ -545,7 +627,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                             epochs=args.epochs, batch_size=args.batch_size,
                             learning_rate=args.lr, tau_m=args.tau,
                             eval_episodes=args.eval_episodes, seed=args.seed,
-                            threads=args.threads, limit_episodes=args.limit_episodes)  # fmt: skip
+                            threads=args.threads, limit_episodes=args.limit_episodes,
+                            holdout_episodes=args.holdout_episodes)  # fmt: skip
             s = fit(cfg)
             say(f"best epoch {s['best_epoch']}: {s['best_mean_path_m']:.2f} m; wrote {args.out}")
     except ConfigError as e:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -112,3 +113,31 @@ def test_fit_writes_an_exportable_run_that_keeps_the_best_validation(tmp_path, s
     record = json.loads((run / "run_config.json").read_text())
     assert record["train"]["distill"]["decisions"] == summary["decisions"] > 0
     assert record["obs_spec_fingerprint"]
+
+
+def test_the_policy_agrees_with_its_teacher_exactly_where_it_was_not_overruled(tmp_path, scorer):
+    data = tmp_path / "data"
+    data.mkdir()
+    env = make_env("real", "arena", "mixed")
+    rec = distill.teacher_episode(env, ARENA_SEED, scorer, k=3)
+    rec.save(data)
+    dataclasses.replace(rec, seed=ARENA_SEED + 1).save(data)  # a second "episode"
+    full = distill.load_dataset(data, tau_m=1.0)
+    train, held = distill.split_holdout(full, 1)
+    assert held is not None
+    assert train.episodes == 1
+    assert len(train) + len(held) == len(full)
+    assert set(held.episode.tolist()) == {1}
+    cfg = distill.FitConfig(data=data, out_dir=tmp_path / "run", init_from=WEIGHTS, threads=1)
+    before = torch.get_num_threads()
+    try:
+        model = distill._model_for(cfg)
+    finally:
+        torch.set_num_threads(before)
+    got = distill.agreement(model.policy, full)
+    # The teacher's first candidate is this very policy's argmax (ONNX = torch argmax).
+    assert got["agree"] == pytest.approx(1.0 - full.overruled.mean())
+    if full.overruled.any():
+        assert got["agree_overruled"] == 0.0
+    with pytest.raises(ConfigError, match="no training episode"):
+        distill.split_holdout(full, 2)
