@@ -292,12 +292,40 @@ def soft_targets(
     return out
 
 
+def cost_spread(cost: FloatArray) -> FloatArray:
+    """(N,) worst minus best candidate path per decision, m (0 with a single candidate)."""
+    finite = np.isfinite(cost)
+    hi = np.where(finite, cost, -np.inf).max(axis=1)
+    lo = np.where(finite, cost, np.inf).min(axis=1)
+    return np.where(finite.any(axis=1), hi - lo, 0.0)
+
+
+def sample_weights(spread: FloatArray, mode: str, cap: float = 10.0) -> FloatArray:
+    """Per-decision loss weights: ``none`` all 1; ``spread`` the spread over its mean (<= cap).
+
+    Weighting by the spread spends the fit on the decisions whose outcome depends on the
+    choice (a decision whose candidates all lead to the same path teaches nothing).
+
+    Raises:
+        ConfigError: Unknown mode.
+    """
+    if mode == "none":
+        return np.ones_like(spread)
+    if mode != "spread":
+        raise ConfigError(f"weighting must be 'none' or 'spread', got {mode!r}")
+    mean = float(spread.mean()) if spread.size else 0.0
+    if mean <= 0.0:
+        return np.ones_like(spread)
+    return np.minimum(spread / mean, cap)
+
+
 @dataclass
 class Dataset:
     """All recorded decisions, in memory (uint8 maps: ~200 kB a decision at 200x200).
 
     ``targets`` are the soft targets, ``actions`` the teacher's slots, ``overruled`` where
-    the teacher left the policy's first choice, ``episode`` each decision's episode index.
+    the teacher left the policy's first choice, ``episode`` each decision's episode index,
+    ``spread`` the worst minus the best candidate's path, m (how much the choice mattered).
     """
 
     maps: npt.NDArray[np.uint8]
@@ -307,6 +335,7 @@ class Dataset:
     actions: npt.NDArray[np.int64]
     overruled: npt.NDArray[np.bool_]
     episode: npt.NDArray[np.int64]
+    spread: FloatArray
     episodes: int
 
     def __len__(self) -> int:
@@ -317,7 +346,8 @@ class Dataset:
         return Dataset(
             maps=self.maps[rows], frontiers=self.frontiers[rows], masks=self.masks[rows],
             targets=self.targets[rows], actions=self.actions[rows],
-            overruled=self.overruled[rows], episode=self.episode[rows], episodes=episodes,
+            overruled=self.overruled[rows], episode=self.episode[rows],
+            spread=self.spread[rows], episodes=episodes,
         )  # fmt: skip
 
 
@@ -331,7 +361,7 @@ def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dat
     files = [f for f in files if ".partial" not in f.name][:limit]
     if not files:
         raise ConfigError(f"no teacher episodes (ep_*.npz) in {directory}")
-    names = ("map", "frontiers", "mask", "target", "action", "overruled", "episode")
+    names = ("map", "frontiers", "mask", "target", "action", "overruled", "episode", "spread")
     parts: dict[str, list[Any]] = {n: [] for n in names}
     for i, f in enumerate(files):
         with np.load(f) as z:
@@ -344,6 +374,7 @@ def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dat
             # the teacher left the policy's own first choice (candidate 0)
             parts["overruled"].append(z["action"] != z["cand"][:, 0])
             parts["episode"].append(np.full(z["action"].shape[0], i))
+            parts["spread"].append(cost_spread(z["cost"]))
     return Dataset(
         maps=np.concatenate(parts["map"]),
         frontiers=np.concatenate(parts["frontiers"]),
@@ -352,6 +383,7 @@ def load_dataset(directory: Path, tau_m: float, limit: int | None = None) -> Dat
         actions=np.concatenate(parts["action"]).astype(np.int64),
         overruled=np.concatenate(parts["overruled"]).astype(bool),
         episode=np.concatenate(parts["episode"]).astype(np.int64),
+        spread=np.concatenate(parts["spread"]).astype(np.float64),
         episodes=len(files),
     )
 
@@ -421,6 +453,7 @@ class FitConfig:
         batch_size: Decisions per gradient step.
         learning_rate: Adam learning rate, decayed by a cosine to 10 % over the run.
         tau_m: Soft-target temperature, m.
+        weighting: Per-decision loss weights (``sample_weights``): ``none`` or ``spread``.
         eval_episodes: Validation worlds after each epoch (and before the first).
         seed: Shuffling and initialisation seed.
         threads: torch intra-op threads.
@@ -437,6 +470,7 @@ class FitConfig:
     batch_size: int = 64
     learning_rate: float = 1e-4
     tau_m: float = 1.0
+    weighting: str = "none"
     eval_episodes: int = 100
     seed: int = 0
     threads: int = dataclasses.field(default_factory=lambda: os.cpu_count() or 1)
@@ -457,16 +491,20 @@ def _batches(n: int, size: int, rng: np.random.Generator) -> Iterator[npt.NDArra
         yield order[i : i + size]
 
 
-def soft_cross_entropy(logits: Any, targets: Any) -> Any:
-    """Mean over the batch of ``-sum(target * log_softmax(logits))`` (masked logits are -inf).
+def soft_cross_entropy(logits: Any, targets: Any, weights: Any = None) -> Any:
+    """Mean over the batch of ``-w * sum(target * log_softmax(logits))`` (masked logits -inf).
 
-    Slots with target 0 contribute nothing even where the logit is ``-inf``.
+    Slots with target 0 contribute nothing even where the logit is ``-inf``; ``weights``
+    (B,) default to 1.
     """
     import torch
 
     logp = torch.log_softmax(logits, dim=-1)
     logp = torch.where(targets > 0, logp, torch.zeros_like(logp))
-    return -(targets * logp).sum(dim=-1).mean()
+    per_sample = -(targets * logp).sum(dim=-1)
+    if weights is not None:
+        per_sample = per_sample * weights
+    return per_sample.mean()
 
 
 def _model_for(cfg: FitConfig) -> Any:
@@ -511,8 +549,8 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     data, held = split_holdout(load_dataset(cfg.data, cfg.tau_m, cfg.limit_episodes),
                                cfg.holdout_episodes)  # fmt: skip
-    say(f"{len(data)} decisions from {data.episodes} teacher episodes"
-        + (f", {len(held)} held out ({held.episodes} episodes)" if held is not None else ""))  # fmt: skip
+    extra = "" if held is None else f", {len(held)} held out ({held.episodes} episodes)"
+    say(f"{len(data)} decisions from {data.episodes} teacher episodes{extra}")
     model = _model_for(cfg)
     base_steps = int(model.num_timesteps)
     policy = model.policy
@@ -523,6 +561,7 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
         optimizer, lambda i: 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(i, total) / total))
     )
     rng = np.random.default_rng(cfg.seed)
+    weights = sample_weights(data.spread, cfg.weighting).astype(np.float32)
     history: list[dict[str, Any]] = []
     start = time.perf_counter()
 
@@ -549,7 +588,7 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
             mask = torch.as_tensor(data.masks[idx])
             target = torch.as_tensor(data.targets[idx])
             logits, _value = policy.logits_and_value(grid, fr, mask)
-            loss = soft_cross_entropy(logits, target)
+            loss = soft_cross_entropy(logits, target, torch.as_tensor(weights[idx]))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
@@ -612,6 +651,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--batch-size", type=int, default=64)
     f.add_argument("--lr", type=float, default=1e-4)
     f.add_argument("--tau", type=float, default=1.0, help="soft-target temperature, m")
+    f.add_argument("--weighting", choices=("none", "spread"), default="none")
     f.add_argument("--eval-episodes", type=int, default=100)
     f.add_argument("--limit-episodes", type=int, default=None)
     f.add_argument("--holdout-episodes", type=int, default=0)
@@ -625,7 +665,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             cfg = FitConfig(data=args.data, out_dir=args.out, init_from=args.init_from,
                             epochs=args.epochs, batch_size=args.batch_size,
-                            learning_rate=args.lr, tau_m=args.tau,
+                            learning_rate=args.lr, tau_m=args.tau, weighting=args.weighting,
                             eval_episodes=args.eval_episodes, seed=args.seed,
                             threads=args.threads, limit_episodes=args.limit_episodes,
                             holdout_episodes=args.holdout_episodes)  # fmt: skip
