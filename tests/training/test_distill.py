@@ -141,3 +141,19 @@ def test_the_policy_agrees_with_its_teacher_exactly_where_it_was_not_overruled(t
         assert got["agree_overruled"] == 0.0
     with pytest.raises(ConfigError, match="no training episode"):
         distill.split_holdout(full, 2)
+
+
+def test_the_spread_weighting_spends_the_fit_where_the_choice_mattered():
+    cost = np.array([[10.0, 14.0, math.nan], [7.0, 7.0, 7.0], [5.0, math.nan, math.nan]])
+    spread = distill.cost_spread(cost)
+    np.testing.assert_allclose(spread, [4.0, 0.0, 0.0])
+    np.testing.assert_allclose(distill.sample_weights(spread, "none"), [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(distill.sample_weights(spread, "spread"), [3.0, 0.0, 0.0])
+    np.testing.assert_allclose(distill.sample_weights(spread, "spread", cap=2.0), [2.0, 0.0, 0.0])
+    np.testing.assert_allclose(distill.sample_weights(np.zeros(2), "spread"), [1.0, 1.0])
+    with pytest.raises(ConfigError, match="weighting"):
+        distill.sample_weights(spread, "bogus")
+    logits = torch.tensor([[0.0, 0.0], [0.0, 0.0]])
+    target = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+    weighted = distill.soft_cross_entropy(logits, target, torch.tensor([2.0, 0.0]))
+    assert float(weighted) == pytest.approx(math.log(2.0))
