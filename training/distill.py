@@ -13,6 +13,9 @@ lead to, and the teacher is never worse than the greedy policy on the same world
 teacher sees the true world through its rollouts, so it is a *training-time* expert only:
 the flight runtime never runs it. Each decision is recorded: the observation, the valid
 mask, the candidates and their episode path lengths (one ``.npz`` per episode).
+With ``--sampled-worlds M`` the rollouts run instead in M worlds drawn at each decision to
+agree with the map (``sample_consistent_world``), so the teacher knows no more than the
+policy could; its cost estimates are then noisy, and it needs many worlds (model card).
 
 ``fit``: fine-tune the actor of the starting checkpoint on those records with a soft
 cross-entropy: the target spreads over the candidates as ``softmax(-(cost - min) / tau)``
@@ -49,6 +52,9 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
+from flightstack.core.types import GridSpec
+from flightstack.mapping import CellState
+from sim_hil.world import World, WorldProfile
 from training.seeds import TRAINING, validation_seeds
 
 FloatArray = npt.NDArray[np.float64]
@@ -114,15 +120,87 @@ def finish_greedy(env: Any, obs: dict[str, Any], scorer: OnnxScorer) -> float:
     return float(info.get("total_path_m", math.inf))
 
 
-def candidate_costs(env: Any, slots: Sequence[int], scorer: OnnxScorer) -> list[float]:
-    """For each slot: the total path of the episode that goes there, then plays greedily, m."""
+def candidate_costs(
+    env: Any, slots: Sequence[int], scorer: OnnxScorer, worlds: Sequence[World] | None = None
+) -> list[float]:
+    """For each slot: the total path of the episode that goes there, then plays greedily, m.
+
+    Args:
+        env: The env at the decision (copied, never stepped).
+        slots: Candidate slots.
+        scorer: The greedy policy of the rollouts.
+        worlds: None: roll out in the env's own (true) world. Else the rollouts of every
+            candidate run in each of these worlds and its cost is their mean (the same
+            worlds for every candidate, so the comparison is paired).
+    """
     costs = []
     for slot in slots:
-        branch = copy.deepcopy(env)  # world, map, pose and the sensor-noise generator
-        obs, _r, terminated, truncated, info = branch.step(slot)
-        done = terminated or truncated
-        costs.append(float(info["total_path_m"]) if done else finish_greedy(branch, obs, scorer))
+        runs = []
+        for world in worlds if worlds is not None else [None]:
+            branch = copy.deepcopy(env)  # world, map, pose and the sensor-noise generator
+            if world is not None:
+                ep = branch.unwrapped.episode
+                ep.world, ep.true_occupied = world, None
+            obs, _r, terminated, truncated, info = branch.step(slot)
+            done = terminated or truncated
+            runs.append(float(info["total_path_m"]) if done else finish_greedy(branch, obs, scorer))
+        costs.append(float(np.mean(runs)))
     return costs
+
+
+def sample_consistent_world(
+    world: World, states: npt.NDArray[np.int8], spec: GridSpec, profile: WorldProfile,
+    rng: np.random.Generator,
+) -> World:  # fmt: skip
+    """A forest that agrees with the map: the seen poles kept, the unseen ones redrawn.
+
+    A pole counts as seen when a known occupied cell lies within its radius plus 1.5 cells of
+    its centre. The others are replaced by as many poles drawn uniformly where the map allows
+    one: the centre on an unknown cell, the disc clear of every known free cell, inside the
+    profile's edge margin and at least its spacing from every other pole (rejection
+    sampling; a pole that finds no place after ``profile.max_attempts`` tries is dropped).
+
+    Args:
+        world: The true world (its pole count, radius and start are kept).
+        states: (rows, cols) int8 ``CellState`` map of the episode.
+        spec: The map's geometry.
+        profile: The world generator's profile (edge margin, spacing).
+        rng: The draw's generator.
+
+    Returns:
+        The sampled world.
+    """
+    from scipy import ndimage
+
+    res, radius = spec.resolution_m, world.pole_radius_m
+    occupied = states == CellState.OCCUPIED
+    free = states == CellState.FREE
+    poles = world.poles_xy
+    rows, cols = spec.world_to_cell(poles[:, 0], poles[:, 1])
+    rows = np.clip(rows, 0, spec.rows - 1)
+    cols = np.clip(cols, 0, spec.cols - 1)
+    to_occupied = ndimage.distance_transform_edt(~occupied) * res
+    seen = to_occupied[rows, cols] <= radius + 1.5 * res
+    kept = [tuple(p) for p in poles[seen]]
+    to_free = ndimage.distance_transform_edt(~free) * res
+    allowed = (states == CellState.UNKNOWN) & (to_free > radius)
+    limit = world.half_side_m - profile.pole_edge_margin_m
+    spacing_sq = profile.min_pole_spacing_m**2
+    placed = list(kept)
+    for _ in range(int((~seen).sum())):
+        for _attempt in range(profile.max_attempts):
+            x, y = rng.uniform(-limit, limit, size=2)
+            r, c = spec.world_to_cell(x, y)
+            if not (0 <= int(r) < spec.rows and 0 <= int(c) < spec.cols and allowed[r, c]):
+                continue
+            if spacing_sq > 0 and any(
+                (x - px) ** 2 + (y - py) ** 2 < spacing_sq for px, py in placed
+            ):
+                continue
+            placed.append((float(x), float(y)))
+            break
+    xy = np.asarray(placed, dtype=np.float64).reshape(-1, 2)
+    return dataclasses.replace(world, poles_xy=xy, seed=None)
 
 
 @dataclass(frozen=True)
@@ -164,19 +242,40 @@ class EpisodeRecord:
         return path
 
 
-def teacher_episode(env: Any, seed: int, scorer: OnnxScorer, k: int) -> EpisodeRecord:
-    """Play world ``seed`` with the rollout teacher (see the module docstring)."""
+def teacher_episode(
+    env: Any, seed: int, scorer: OnnxScorer, k: int, sampled_worlds: int = 0
+) -> EpisodeRecord:
+    """Play world ``seed`` with the rollout teacher (see the module docstring).
+
+    Args:
+        env: A ``FrontierSelectionEnv`` (reset here).
+        seed: The world seed.
+        scorer: The policy (candidates and greedy rollouts).
+        k: Candidates per decision.
+        sampled_worlds: 0: roll out in the true world. M > 0: in M worlds drawn at each
+            decision to agree with the map (``sample_consistent_world``), so the teacher knows
+            no more than the map shows; their generator derives from ``seed``.
+    """
     obs, _info = env.reset(seed=seed)
     masks = env.get_wrapper_attr("action_masks")
     rows: dict[str, list[Any]] = {n: [] for n in ("map", "fr", "mask", "cand", "cost", "act")}
-    greedy = math.nan
+    greedy = finish_greedy(copy.deepcopy(env), obs, scorer)
+    inner = env.unwrapped
+    rng = np.random.default_rng([seed, 7])
     info: dict[str, Any] = {}
-    for step in range(MAX_DECISIONS):
+    for _step in range(MAX_DECISIONS):
         mask = masks()
         slots = candidates(scorer.logits(obs, mask), k)
-        costs = candidate_costs(env, slots, scorer)
-        if step == 0:
-            greedy = costs[0]
+        worlds = None
+        if sampled_worlds > 0:
+            ep = inner.episode
+            worlds = [
+                sample_consistent_world(
+                    ep.world, ep.grid.states(), ep.grid.spec, inner.config.world, rng
+                )
+                for _ in range(sampled_worlds)
+            ]
+        costs = candidate_costs(env, slots, scorer, worlds)
         best = slots[int(np.argmin(costs))]
         pad = k - len(slots)
         for name, value in (("map", obs["map"]), ("fr", obs["frontiers"]), ("mask", mask),
@@ -209,16 +308,16 @@ def _worker_init(model_path: str, profile: str, density: str) -> None:
     _WORKER["env"] = make_env("real", profile, density)
 
 
-def _worker_episode(job: tuple[int, int, str]) -> tuple[int, float, float, int]:
-    seed, k, out = job
-    rec = teacher_episode(_WORKER["env"], seed, _WORKER["scorer"], k)
+def _worker_episode(job: tuple[int, int, int, str]) -> tuple[int, float, float, int]:
+    seed, k, sampled, out = job
+    rec = teacher_episode(_WORKER["env"], seed, _WORKER["scorer"], k, sampled)
     rec.save(Path(out))
     return seed, rec.greedy_path_m, rec.teacher_path_m, int(rec.actions.shape[0])
 
 
 def collect(
     model: Path, first_seed: int, episodes: int, out: Path, k: int = 4, workers: int = 2,
-    profile: str = "default", density: str = "mixed",
+    profile: str = "default", density: str = "mixed", sampled_worlds: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
     """Record ``episodes`` teacher episodes on training worlds ``first_seed``.. into ``out``.
 
@@ -240,7 +339,8 @@ def collect(
     init = (str(model), profile, density)
     with ctx.Pool(workers, initializer=_worker_init, initargs=init) as pool:
         for i, (seed, g, t, n) in enumerate(
-            pool.imap_unordered(_worker_episode, [(s, k, str(out)) for s in todo]), 1
+            pool.imap_unordered(_worker_episode, [(s, k, sampled_worlds, str(out)) for s in todo]),
+            1,
         ):
             greedy.append(g)
             teacher.append(t)
@@ -255,7 +355,7 @@ def collect(
         "mean_teacher_path_m": float(np.mean(teacher)) if teacher else None,
         "wall_s": time.perf_counter() - start,
         "model": str(model), "k": k, "first_seed": first_seed, "profile": profile,
-        "density": density,
+        "density": density, "sampled_worlds": sampled_worlds,
     }  # fmt: skip
     (out / "collect_summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
@@ -642,6 +742,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     c.add_argument("--episodes", type=int, default=800)
     c.add_argument("--k", type=int, default=4, help="candidates tried per decision")
     c.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    worlds_help = "0: roll out in the true world; M: in M worlds that agree with the map"
+    c.add_argument("--sampled-worlds", type=int, default=0, help=worlds_help)
     c.add_argument("--out", type=Path, required=True)
     f = sub.add_parser("fit", help="fine-tune the actor on recorded teacher episodes")
     f.add_argument("--data", type=Path, required=True)
@@ -660,7 +762,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "collect":
-            s = collect(args.model, args.first_seed, args.episodes, args.out, args.k, args.workers)
+            s = collect(args.model, args.first_seed, args.episodes, args.out, args.k, args.workers,
+                        sampled_worlds=args.sampled_worlds)  # fmt: skip
             say(json.dumps(s))
         else:
             cfg = FitConfig(data=args.data, out_dir=args.out, init_from=args.init_from,

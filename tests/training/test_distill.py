@@ -157,3 +157,34 @@ def test_the_spread_weighting_spends_the_fit_where_the_choice_mattered():
     target = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
     weighted = distill.soft_cross_entropy(logits, target, torch.tensor([2.0, 0.0]))
     assert float(weighted) == pytest.approx(math.log(2.0))
+
+
+def test_a_sampled_world_keeps_the_seen_poles_and_hides_the_others_in_unknown_space():
+    from flightstack.mapping import CellState
+
+    env = make_env("real", "default", "mixed")
+    env.reset(seed=ARENA_SEED)
+    inner = env.unwrapped
+    ep = inner.episode
+    states, spec = ep.grid.states(), ep.grid.spec
+    rng = np.random.default_rng(0)
+    world = distill.sample_consistent_world(ep.world, states, spec, inner.config.world, rng)
+    assert world.n_poles == ep.world.n_poles
+    true = {tuple(p) for p in ep.world.poles_xy.tolist()}
+    new = [p for p in world.poles_xy.tolist() if tuple(p) not in true]
+    kept = world.n_poles - len(new)
+    assert 0 < kept < ep.world.n_poles  # the first scan sees some poles, not all
+    free = states == CellState.FREE
+    rows, cols = np.nonzero(free)
+    fx, fy = spec.cell_to_world(rows, cols)
+    for x, y in new:
+        r, c = spec.world_to_cell(x, y)
+        assert states[r, c] == CellState.UNKNOWN
+        # no known free cell inside the new pole's disc
+        assert np.min(np.hypot(fx - x, fy - y)) > world.pole_radius_m - spec.resolution_m
+    spacing = inner.config.world.min_pole_spacing_m
+    xy = world.poles_xy
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    moved = [i for i, p in enumerate(xy.tolist()) if tuple(p) not in true]
+    assert all(d[i].min() >= spacing - 1e-9 for i in moved)
