@@ -51,8 +51,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.types import GridSpec
+from flightstack.exploration.observation import ObservationSpec
 from flightstack.mapping import CellState
 from sim_hil.world import World, WorldProfile
 from training.seeds import TRAINING, validation_seeds
@@ -72,34 +73,29 @@ def say(message: str) -> None:
 
 
 class OnnxScorer:
-    """The exported policy's masked logits for one env observation (onnxruntime, 1 thread).
+    """The exported policy's masked logits for one env observation (the flight runtime's loader).
 
     Args:
         model_path: An ONNX file written by ``training.export``.
+        obs_spec: The env's observation spec; the model must have been trained for it.
+
+    Raises:
+        PolicyError: Missing or damaged file, or not a frontier-policy model.
+        PolicySpecMismatch: The model was trained for another observation spec.
     """
 
-    def __init__(self, model_path: Path) -> None:
-        import onnxruntime as ort  # only the teacher needs it
+    def __init__(self, model_path: Path, obs_spec: ObservationSpec | None = None) -> None:
+        from flightstack.policy import OnnxPolicyModel  # onnxruntime: only the teacher needs it
 
-        if not model_path.is_file():
-            raise ConfigError(f"teacher model {model_path} does not exist")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 1
-        options.inter_op_num_threads = 1
-        self._session = ort.InferenceSession(
-            str(model_path), options, providers=["CPUExecutionProvider"]
-        )
+        self._model = OnnxPolicyModel(model_path, threads=1)
+        self._model.check_spec(obs_spec if obs_spec is not None else ObservationSpec())
 
     def logits(self, obs: dict[str, Any], mask: npt.NDArray[np.bool_]) -> FloatArray:
         """(K,) float64 logits, ``-inf`` where ``mask`` is False."""
-        feed = {
-            "map": obs["map"][None],
-            "frontiers": obs["frontiers"][None],
-            "mask": mask[None].astype(bool),
-        }
-        out, _value = self._session.run(None, feed)
+        valid = mask.astype(bool)
+        out, _value = self._model.run(obs["map"][None], obs["frontiers"][None], valid[None])
         logits = np.asarray(out[0], dtype=np.float64)
-        logits[~mask.astype(bool)] = -np.inf
+        logits[~valid] = -np.inf
         return logits
 
 
@@ -302,10 +298,11 @@ _WORKER: dict[str, Any] = {}
 
 
 def _worker_init(model_path: str, profile: str, density: str) -> None:
-    from training.train import make_env
+    from training.train import make_env, obs_spec_of
 
-    _WORKER["scorer"] = OnnxScorer(Path(model_path))
-    _WORKER["env"] = make_env("real", profile, density)
+    env = make_env("real", profile, density)
+    _WORKER["env"] = env
+    _WORKER["scorer"] = OnnxScorer(Path(model_path), obs_spec_of(env))
 
 
 def _worker_episode(job: tuple[int, int, int, str]) -> tuple[int, float, float, int]:
@@ -331,6 +328,10 @@ def collect(
         raise ConfigError(f"collect seeds {first_seed}..{last} must lie in {TRAINING}")
     if k < 1:
         raise ConfigError(f"--k must be >= 1, got {k}")
+    from training.train import make_env, obs_spec_of
+
+    # Load the model here first: a bad file must fail once, clearly, not in every worker.
+    OnnxScorer(model, obs_spec_of(make_env("real", profile, density)))
     out.mkdir(parents=True, exist_ok=True)
     todo = [s for s in range(first_seed, last + 1) if not (out / f"ep_{s}.npz").exists()]
     start = time.perf_counter()
@@ -774,7 +775,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                             holdout_episodes=args.holdout_episodes)  # fmt: skip
             s = fit(cfg)
             say(f"best epoch {s['best_epoch']}: {s['best_mean_path_m']:.2f} m; wrote {args.out}")
-    except ConfigError as e:
+    except (ConfigError, PolicyError) as e:
         say(f"distill failed: {e}")
         return 1
     return 0

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from flightstack.core.errors import ConfigError
+from flightstack.core.errors import ConfigError, PolicyError
 from training import distill
 from training.train import make_env
 
@@ -188,3 +188,15 @@ def test_a_sampled_world_keeps_the_seen_poles_and_hides_the_others_in_unknown_sp
     np.fill_diagonal(d, np.inf)
     moved = [i for i, p in enumerate(xy.tolist()) if tuple(p) not in true]
     assert all(d[i].min() >= spacing - 1e-9 for i in moved)
+
+
+def test_a_damaged_teacher_model_is_refused_once_with_its_name(tmp_path, capsys):
+    bad = tmp_path / "broken.onnx"
+    bad.write_bytes(MODEL.read_bytes()[:5000])
+    with pytest.raises(PolicyError, match=r"broken\.onnx"):
+        distill.OnnxScorer(bad)
+    out = tmp_path / "data"
+    argv = ["collect", "--model", str(bad), "--episodes", "2", "--workers", "1", "--out", str(out)]
+    assert distill.main(argv) == 1
+    assert "broken.onnx" in capsys.readouterr().out
+    assert not out.exists()  # nothing started
