@@ -623,8 +623,27 @@ def _model_for(cfg: FitConfig) -> Any:
 
     model = new_model(tcfg, venv, torch.device("cpu"))
     load_initial_weights(model, cfg.init_from)
+    model.num_timesteps = _steps_behind(cfg.init_from, model)
     write_run_config(tcfg, model)
     return model
+
+
+def _steps_behind(init_from: Path, model: Any) -> int:
+    """PPO env steps behind the starting weights.
+
+    A zip's own count, else the count in the ``meta.json`` or ``last_meta.json`` beside fp16
+    weights (the model's own, 0, when there is none).
+    """
+    if init_from.suffix != ".pt":
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        data, _, _ = load_from_zip_file(init_from, device="cpu", load_data=True)
+        return int((data or {}).get("num_timesteps", 0))
+    for name in ("meta.json", "last_meta.json"):
+        meta = init_from.parent / name
+        if meta.is_file():
+            return int(json.loads(meta.read_text()).get("num_timesteps", 0))
+    return int(model.num_timesteps)
 
 
 def _validate(model: Any, episodes: int) -> Any:
