@@ -27,6 +27,11 @@ with a ``run_config.json``, so ``training.export`` exports it as it does a PPO r
 Seeds: ``collect`` takes its worlds from ``training.seeds.TRAINING``; validation and the
 final evaluation seeds never overlap it.
 
+Measured (``models/MODEL_CARD.md``, "Fine-tuning"): on 538 training worlds the true-world
+teacher flew 0.871x the greedy policy's path, but the fitted actor learned almost none of
+its deviations (validation within 1 m of the starting model), so it is not behind the
+shipped model.
+
     python -m training.distill collect --model models/frontier_policy.onnx \
         --first-seed 1500000 --episodes 800 --workers 2 --out runs/distill_data
     python -m training.distill fit --data runs/distill_data \
