@@ -651,14 +651,6 @@ def _steps_behind(init_from: Path, model: Any) -> int:
     return int(model.num_timesteps)
 
 
-def _validate(model: Any, episodes: int) -> Any:
-    from training import callbacks as cb
-    from training.train import make_env
-
-    env = make_env("real", "default", "mixed")
-    return cb.evaluate(model, lambda _s: env, validation_seeds(episodes))
-
-
 def fit(cfg: FitConfig) -> dict[str, Any]:
     """Fine-tune the actor on the teacher's records; keep the best validated checkpoint.
 
@@ -689,11 +681,15 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
     weights = sample_weights(data.spread, cfg.weighting).astype(np.float32)
     history: list[dict[str, Any]] = []
     start = time.perf_counter()
+    from training.train import make_env
+
+    validation_env = make_env("real", "default", "mixed")  # one env, reset per seed
+    seeds = validation_seeds(cfg.eval_episodes)
 
     def validate(epoch: int, loss: float | None) -> float:
         policy.set_training_mode(False)
-        s = _validate(model, cfg.eval_episodes)
-        row = {"epoch": epoch, "train_loss": loss, "mean_path_m": s.mean_path_m,
+        s = cb.evaluate(model, lambda _s: validation_env, seeds)
+        row: dict[str, Any] = {"epoch": epoch, "train_loss": loss, "mean_path_m": s.mean_path_m,
                "wall_s": time.perf_counter() - start}  # fmt: skip
         if held is not None:
             row["holdout"] = agreement(policy, held)
