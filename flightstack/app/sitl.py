@@ -64,6 +64,11 @@ SAFETY_MARGIN_M = 0.12
 """Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""
 UNKNOWN_MARGIN_M = 0.15
 """Flight paths keep the airframe radius plus this from unknown cells (unseen poles), m."""
+AIRFRAME_STOPPING = {"crazyflie": (0.4, 1.6), "generic": (0.5, 1.5)}
+"""Stopping model of the emulated airframes, (``stop_reaction_s``, ``brake_decel_m_s2``):
+it covers the stopping distance ``sim_hil`` measures on both firmwares up to its 1 m/s
+speed limit plus 0.15 s of flight-stack latency (``tests/unit/app/test_stopping_model.py``;
+the generic quad overshoots a hold commanded at 1 m/s by 0.61 m on ArduCopter)."""
 
 
 @dataclass(frozen=True)
@@ -273,7 +278,13 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     base = MissionConfig.for_profile(opts.profile)
     body = AIRFRAME_RADIUS_M[opts.airframe]
     radius = planner_radius_m(opts.profile, opts.airframe)
-    safety = dataclasses.replace(base.failsafe, safety_distance_m=body + SAFETY_MARGIN_M)
+    reaction, decel = AIRFRAME_STOPPING[opts.airframe]
+    safety = dataclasses.replace(
+        base.failsafe,
+        safety_distance_m=body + SAFETY_MARGIN_M,
+        stop_reaction_s=reaction,
+        brake_decel_m_s2=decel,
+    )
     overrides: dict[str, Any] = {
         "map": MapConfig(side_m=world.arena_side_m),
         "selection": selection,

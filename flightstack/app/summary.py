@@ -83,6 +83,8 @@ def build_summary(
         "decisions": ctx.decisions,
         "scans_fused": ctx.scans_fused,
         "fill_rays_fused": ctx.fill_rays_fused,
+        "settle_s": _clean(ctx.settle_s_total),
+        "settle_timeouts": ctx.settle_timeouts,
         "selector_used": ctx.selector.name,
         "selector_note": ctx.selector.load_note or ctx.selector.policy_failure,
         "selectors": dict(recorder.memory.selectors),

@@ -137,6 +137,13 @@ class FailsafeConfig:
         battery_reserve_frac: State of charge always kept on top of the way home (0..1).
         battery_margin: Safety factor on the energy the way home needs.
         safety_distance_m: A range reading below this stops the vehicle and replans, m.
+        stop_reaction_s: Stopping model, linear term: time from a map update to the vehicle
+            braking (tick, link) plus the lag of its position loop, s. A mapped obstacle on
+            the line of motion closer than ``safety_distance_m + v * stop_reaction_s +
+            v^2 / (2 * brake_decel_m_s2)`` stops the vehicle. The defaults cover the
+            Crazyflie airframe in ``sim_hil`` on both firmwares (measured stopping distances
+            in ``tests/unit/app/test_stopping_model.py``); measure a real vehicle's.
+        brake_decel_m_s2: Stopping model, quadratic term: the deceleration, m/s^2.
         land_timeout_s: Deadline for a normal landing, s.
         emergency_timeout_s: Give up on a lost vehicle after this long, s.
         emergency_descent_m_s: Descent rate commanded by the emergency landing, m/s.
@@ -151,6 +158,8 @@ class FailsafeConfig:
     battery_reserve_frac: float = 0.1
     battery_margin: float = 1.5
     safety_distance_m: float = 0.12
+    stop_reaction_s: float = 0.4
+    brake_decel_m_s2: float = 1.6
     land_timeout_s: float = 25.0
     emergency_timeout_s: float = 30.0
     emergency_descent_m_s: float = 0.3
@@ -166,6 +175,8 @@ class FailsafeConfig:
             "geofence_land_m",
             "battery_margin",
             "safety_distance_m",
+            "stop_reaction_s",
+            "brake_decel_m_s2",
             "land_timeout_s",
             "emergency_timeout_s",
             "emergency_descent_m_s",
@@ -305,6 +316,8 @@ class MissionConfig:
             this before they survey and plan, m/s: a path planned while the vehicle still
             carries its old path's speed starts where it no longer is, and the braking
             overshoot plus the look-ahead's corner cut eat the planner's clearance.
+        settle_radius_m: ... and until it is within this of its hold point, m (a heavy
+            vehicle braking hard is slowest at the far end of its overshoot).
         settle_timeout_s: They wait for that at most this long, s.
         preflight_timeout_s: Deadline for the preflight checks, s.
         arm_timeout_s: Deadline for arming, s.
@@ -342,6 +355,7 @@ class MissionConfig:
     replan_check_period_s: float = 0.25
     path_check_margin_m: float = 0.1
     settle_speed_m_s: float = 0.2
+    settle_radius_m: float = 0.15
     settle_timeout_s: float = 3.0
     preflight_timeout_s: float = 30.0
     arm_timeout_s: float = 10.0

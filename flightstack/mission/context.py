@@ -143,6 +143,10 @@ class MissionContext:
         self.scan_ms_total = 0.0
         self.scans_since_decision = 0
         self.scans_fused = 0
+        self.settle_s_total = 0.0
+        """Vehicle time SELECT and PLAN spent waiting for the vehicle to settle, s."""
+        self.settle_timeouts = 0
+        """Settling waits that ended on ``settle_timeout_s`` rather than settled."""
         self.fill_rays_fused = 0
         """Free rays the sweep fill added between successive readings of a beam."""
         self.reading_interval_s: float | None = None

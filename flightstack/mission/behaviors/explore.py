@@ -136,27 +136,44 @@ def known_around(ctx: MissionContext, radius_m: float) -> float:
 
 
 class Settle:
-    """Hover until the vehicle has slowed to ``settle_speed_m_s`` (or ``settle_timeout_s``).
+    """Hover until the vehicle is slow and back at its held position (or ``settle_timeout_s``).
 
     A decision taken at speed plans from a place the vehicle is about to leave: it goes on
     for its stopping distance along the old path, then the follower cuts back towards the
     new one. Next to a pole that overshoot has eaten the whole planner clearance (a SITL
-    collision at 0.9 m/s, seed 4 with Nearest). Waiting costs a fraction of a second.
+    collision at 0.9 m/s, seed 4 with Nearest). Speed alone is not enough: a heavy vehicle
+    braking from 1 m/s overshoots its hold point by half a metre and is slowest at the far
+    end of the overshoot, from where its position loop pulls it back. A path planned there
+    starts where the vehicle will not be; flown from the hold point, the look-ahead's chord
+    kept that offset and grazed a pole whose near face was still unknown (the generic
+    airframe's collision, CRTP seed 1). So the wait ends once the speed is below
+    ``settle_speed_m_s`` and the vehicle is within ``settle_radius_m`` of the hold point.
     """
 
     def __init__(self) -> None:
         self._since_s = 0.0
+        self._counted = False
 
     def start(self, ctx: MissionContext) -> None:
         """Start the wait now."""
         self._since_s = ctx.now_s
+        self._counted = False
 
     def done(self, ctx: MissionContext) -> bool:
-        """True once slow enough or waited long enough (hovering meanwhile)."""
+        """True once settled or waited long enough (hovering meanwhile)."""
         cfg = ctx.config
         est = ctx.estimate
         speed = math.hypot(est.twist.vx, est.twist.vy) if est is not None else 0.0
-        if speed < cfg.settle_speed_m_s or ctx.now_s - self._since_s >= cfg.settle_timeout_s:
+        hold = ctx.hold_position
+        off_m = math.dist(hold[:2], ctx.pose.xy) if hold is not None else 0.0
+        waited = ctx.now_s - self._since_s
+        if (speed < cfg.settle_speed_m_s and off_m <= cfg.settle_radius_m) or (
+            waited >= cfg.settle_timeout_s
+        ):
+            if not self._counted:
+                self._counted = True
+                ctx.settle_s_total += waited
+                ctx.settle_timeouts += waited >= cfg.settle_timeout_s
             return True
         ctx.hover()
         return False

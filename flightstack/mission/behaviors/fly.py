@@ -50,11 +50,7 @@ _FACE_MIN_M = 0.2
 _YAW_LEAD_S = 0.5
 _MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
-_REACTION_S = 0.2
-"""Time from a map update to the vehicle braking (tick, link, autopilot), s."""
-_BRAKE_M_S2 = 2.0
-"""Deceleration a multirotor's position loop achieves when told to hold, m/s^2."""
-_MAX_STOP_EXTRA_M = 1.0
+_MAX_STOP_EXTRA_M = 2.0
 """The stopping distance beyond the safety distance is looked for this far at most, m."""
 
 
@@ -170,14 +166,23 @@ class PathTracker:
         ctx.hold_position = (x, y, ctx.cruise_z, self._yaw)
 
     def _map_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
-        """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals)."""
+        """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals).
+
+        Moving fast, the vehicle needs more than the safety distance to stop: an obstacle on
+        its line of motion (laterally within the safety distance) inside the stopping
+        distance of ``FailsafeConfig``'s model stops it too.
+        """
         speed = math.hypot(*velocity_xy)
         if speed < _MOVING_M_S:
             return False
         spec = ctx.spec
-        safety = ctx.config.failsafe.safety_distance_m
+        fs = ctx.config.failsafe
+        safety = fs.safety_distance_m
         pose = ctx.pose
-        reach = safety + _MAX_STOP_EXTRA_M
+        est = ctx.estimate
+        v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
+        stop_m = safety + v * fs.stop_reaction_s + v * v / (2.0 * fs.brake_decel_m_s2)
+        reach = min(stop_m, safety + _MAX_STOP_EXTRA_M)
         r = math.ceil(reach / spec.resolution_m)
         row, col = spec.cell_of(pose.x, pose.y)
         r0, c0 = max(0, row - r), max(0, col - r)
@@ -190,15 +195,9 @@ class PathTracker:
         dist = np.hypot(dx, dy)
         along = (dx * velocity_xy[0] + dy * velocity_xy[1]) / speed
         ahead = along / np.maximum(dist, 1e-6)
-        near = (dist < safety) & (ahead > _MOTION_COS)
-        # Moving fast, the vehicle needs more than the safety distance to stop: an obstacle
-        # on its line of motion (laterally within the safety distance) inside the stopping
-        # distance stops it too.
-        est = ctx.estimate
-        v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
-        stop_m = safety + v * _REACTION_S + v * v / (2.0 * _BRAKE_M_S2)
         lateral = np.abs(dx * velocity_xy[1] - dy * velocity_xy[0]) / speed
-        near |= (along > 0.0) & (along < stop_m) & (lateral < safety)
+        near = (dist < safety) & (ahead > _MOTION_COS)
+        near |= (along > 0.0) & (along < reach) & (lateral < safety)
         if np.any(near):
             k = int(np.argmin(np.where(near, dist, np.inf)))
             self._obstacle = (float(dx[k]), float(dy[k]), float(dist[k]))

@@ -18,8 +18,11 @@ def _airborne(make_harness: Callable[..., Any]) -> Any:
     return h
 
 
-def _moving(h: Any, speed: float) -> None:
-    h.ctx.estimate = FilteredPose(Pose(0.0, 0.0, 1.0), Twist(speed, 0.0, 0.0), 0.01)
+def _moving(h: Any, speed: float, dx: float = 0.0) -> None:
+    """Set the estimate: moving at ``speed`` along x, ``dx`` m from the held position."""
+    hold = h.ctx.hold_position
+    x, y = (hold[0], hold[1]) if hold is not None else (0.0, 0.0)
+    h.ctx.estimate = FilteredPose(Pose(x + dx, y, 1.0), Twist(speed, 0.0, 0.0), 0.01)
 
 
 def test_select_hovers_until_the_vehicle_is_slow(make_harness: Callable[..., Any]) -> None:
@@ -59,3 +62,24 @@ def test_a_replan_waits_but_a_fresh_choice_does_not(make_harness: Callable[..., 
     assert ctx.goal is not None
     _moving(h, 0.0)
     assert plan.update(ctx, 0.05) is not None
+
+
+def test_slow_at_the_far_end_of_an_overshoot_is_not_settled(
+    make_harness: Callable[..., Any],
+) -> None:
+    """Braking from speed, the vehicle passes its hold point and stops for an instant there."""
+    h = _airborne(make_harness)
+    ctx = h.ctx
+    select = SelectBehavior(TerminationMonitor(ctx.config.budget))
+    _moving(h, 1.0)
+    ctx.capture_hold()  # the hold is taken at speed
+    select.on_enter(ctx)
+    _moving(h, 0.05, dx=0.45)  # turning point of the overshoot: slow, 0.45 m past the hold
+    ctx.now_s += 0.5
+    assert select.update(ctx, 0.05) is None  # it would plan from where it is about to leave
+    assert ctx.goal is None
+    _moving(h, 0.05, dx=ctx.config.settle_radius_m * 0.5)  # back at the hold point
+    ctx.now_s += 0.5
+    assert select.update(ctx, 0.05) is not None
+    assert ctx.settle_timeouts == 0
+    assert abs(ctx.settle_s_total - 1.0) < 1e-9  # 1 s of vehicle time spent waiting
