@@ -316,8 +316,8 @@ class MissionConfig:
             this before they survey and plan, m/s: a path planned while the vehicle still
             carries its old path's speed starts where it no longer is, and the braking
             overshoot plus the look-ahead's corner cut eat the planner's clearance.
-        settle_radius_m: ... and until it is within this of its hold point, m (a heavy
-            vehicle braking hard is slowest at the far end of its overshoot).
+        settle_radius_m: ... and until it is within this of its hold point, m (``Settle``:
+            a heavy vehicle braking hard is slowest at the far end of its overshoot).
         settle_timeout_s: They wait for that at most this long, s.
         preflight_timeout_s: Deadline for the preflight checks, s.
         arm_timeout_s: Deadline for arming, s.

@@ -135,6 +135,9 @@ class MissionContext:
         self.hold_cause = ""
         self.failure = ""
         self.hold_position: tuple[float, float, float, float] | None = None
+        self.hold_pinned = False
+        """The hold point is a place to go to (backed off from an obstacle), not just the
+        place where the vehicle was told to stop: settling waits to be back there."""
         self.pending: tuple[Survey, Choice] | None = None
         # Wall and thread CPU time of the pending decision's survey + choice, ms.
         self.pending_wall_ms = 0.0
@@ -206,7 +209,13 @@ class MissionContext:
         """Hold where the vehicle is now (at cruise height), with ``yaw`` or the present one."""
         pose = self.pose
         self.hold_position = (pose.x, pose.y, self.cruise_z, pose.yaw if yaw is None else yaw)
+        self.hold_pinned = False
         return self.hold_position
+
+    def pin_hold(self, x: float, y: float, yaw: float) -> None:
+        """Hold at (x, y), m (at cruise height, heading ``yaw``, rad): a place to go to."""
+        self.hold_position = (x, y, self.cruise_z, yaw)
+        self.hold_pinned = True
 
     def hover(self) -> Setpoint:
         """Send one station-keeping setpoint at the held position (captured when unset)."""
@@ -223,6 +232,7 @@ class MissionContext:
         self.path = path
         self.follower = PathFollower(path.waypoints, follower_cfg or self.config.follower)
         self.hold_position = None
+        self.hold_pinned = False
 
     def survey(self) -> Survey:
         """The map as a decision sees it now (inside the geofence)."""

@@ -141,7 +141,7 @@ def _build() -> dict[tuple[MissionState, Outcome], MissionState]:
                 O.SUCCEEDED: S.SPIN_SCAN,
                 O.BLOCKED: S.PLAN,
                 O.UNREACHABLE: S.SELECT,
-                O.SEEN: S.SELECT,
+                O.SEEN: S.SPIN_SCAN,
                 O.EXPLORED: S.RETURN_HOME,
             },
         )

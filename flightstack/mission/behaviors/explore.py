@@ -136,18 +136,20 @@ def known_around(ctx: MissionContext, radius_m: float) -> float:
 
 
 class Settle:
-    """Hover until the vehicle is slow and back at its held position (or ``settle_timeout_s``).
+    """Hover until the vehicle is slow and at its hold point (or ``settle_timeout_s``).
 
     A decision taken at speed plans from a place the vehicle is about to leave: it goes on
     for its stopping distance along the old path, then the follower cuts back towards the
     new one. Next to a pole that overshoot has eaten the whole planner clearance (a SITL
-    collision at 0.9 m/s, seed 4 with Nearest). Speed alone is not enough: a heavy vehicle
-    braking from 1 m/s overshoots its hold point by half a metre and is slowest at the far
-    end of the overshoot, from where its position loop pulls it back. A path planned there
-    starts where the vehicle will not be; flown from the hold point, the look-ahead's chord
-    kept that offset and grazed a pole whose near face was still unknown (the generic
-    airframe's collision, CRTP seed 1). So the wait ends once the speed is below
-    ``settle_speed_m_s`` and the vehicle is within ``settle_radius_m`` of the hold point.
+    collision at 0.9 m/s, seed 4 with Nearest). Speed alone is not enough either: a heavy
+    vehicle braking from 1 m/s overshoots the point where it was told to stop by half a
+    metre and is slowest at the far end, from where its position loop pulls it back. A path
+    planned there starts where the vehicle will not be; flown from the hold point, the
+    look-ahead's chord kept that offset and grazed a pole whose near face was still unknown
+    (the generic airframe's collision, CRTP seed 1). So once the vehicle is slow, the hold
+    moves to where it is (flying back would only add path), and the wait ends when it is
+    slow and within ``settle_radius_m`` of the hold. A pinned hold (a back-off from an
+    obstacle, ``MissionContext.pin_hold``) is not moved: the vehicle goes back there first.
     """
 
     def __init__(self) -> None:
@@ -165,11 +167,13 @@ class Settle:
         est = ctx.estimate
         speed = math.hypot(est.twist.vx, est.twist.vy) if est is not None else 0.0
         hold = ctx.hold_position
+        slow = speed < cfg.settle_speed_m_s
+        overshot = hold is not None and math.dist(hold[:2], ctx.pose.xy) > cfg.settle_radius_m
+        if slow and overshot and hold is not None and not ctx.hold_pinned:
+            hold = ctx.capture_hold(yaw=hold[3])  # stay where the braking ended
         off_m = math.dist(hold[:2], ctx.pose.xy) if hold is not None else 0.0
         waited = ctx.now_s - self._since_s
-        if (speed < cfg.settle_speed_m_s and off_m <= cfg.settle_radius_m) or (
-            waited >= cfg.settle_timeout_s
-        ):
+        if (slow and off_m <= cfg.settle_radius_m) or waited >= cfg.settle_timeout_s:
             if not self._counted:
                 self._counted = True
                 ctx.settle_s_total += waited

@@ -163,7 +163,7 @@ class PathTracker:
             gap = ctx.config.failsafe.safety_distance_m - dist
             if gap > 0.0 and dist > 1e-6:
                 x, y = x - ox / dist * gap, y - oy / dist * gap
-        ctx.hold_position = (x, y, ctx.cruise_z, self._yaw)
+        ctx.pin_hold(x, y, self._yaw)
 
     def _map_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
         """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals).
@@ -275,9 +275,11 @@ class FlyBehavior(BaseBehavior):
         ):
             return None
         if track is Track.RUNNING and self._goal_seen(ctx, goal.goal_xy):
-            # Mapped on the way (the beams sweep ahead): flying on and scanning there would
-            # find nothing new, so choose again from here.
-            ctx.message(logging.INFO, f"goal {goal.goal_xy} seen on the way: choosing again")
+            # Mapped on the way (the beams sweep ahead): flying on would find nothing new, so
+            # scan here and choose again. The scan matters: a choice made straight from the
+            # flight's map had up to 5 m2 unseen around the vehicle that a turn maps (the
+            # policy was trained on maps taken after a full scan at the decision point).
+            ctx.message(logging.INFO, f"goal {goal.goal_xy} seen on the way: scanning here")
             ctx.goal = ctx.committed_xy = None
             ctx.capture_hold()
             return Outcome.SEEN

@@ -64,22 +64,47 @@ def test_a_replan_waits_but_a_fresh_choice_does_not(make_harness: Callable[..., 
     assert plan.update(ctx, 0.05) is not None
 
 
-def test_slow_at_the_far_end_of_an_overshoot_is_not_settled(
+def test_a_stop_overshot_is_held_where_the_braking_ended(
     make_harness: Callable[..., Any],
 ) -> None:
-    """Braking from speed, the vehicle passes its hold point and stops for an instant there."""
+    """Braking from speed, the vehicle passes its hold point; slow there, it stays there.
+
+    Planning from the far end of the overshoot while the hold pulls the vehicle back would
+    start the path where the vehicle is not (the generic airframe's collision).
+    """
     h = _airborne(make_harness)
     ctx = h.ctx
     select = SelectBehavior(TerminationMonitor(ctx.config.budget))
     _moving(h, 1.0)
-    ctx.capture_hold()  # the hold is taken at speed
+    ctx.capture_hold()  # told to stop at speed
     select.on_enter(ctx)
-    _moving(h, 0.05, dx=0.45)  # turning point of the overshoot: slow, 0.45 m past the hold
-    ctx.now_s += 0.5
-    assert select.update(ctx, 0.05) is None  # it would plan from where it is about to leave
-    assert ctx.goal is None
-    _moving(h, 0.05, dx=ctx.config.settle_radius_m * 0.5)  # back at the hold point
-    ctx.now_s += 0.5
-    assert select.update(ctx, 0.05) is not None
+    _moving(h, 0.5, dx=0.3)  # still braking, past the hold: wait
+    ctx.now_s += 0.3
+    assert select.update(ctx, 0.05) is None
+    assert ctx.hold_position is not None
+    assert abs(ctx.hold_position[0] - ctx.pose.x) > 0.25  # not moved while fast
+    _moving(h, 0.05, dx=0.45)  # the turning point of the overshoot
+    x_end = ctx.pose.x
+    ctx.now_s += 0.2
+    assert select.update(ctx, 0.05) is not None  # settled where it is
+    assert ctx.hold_position[0] == x_end  # and held there, not pulled back 0.45 m
     assert ctx.settle_timeouts == 0
-    assert abs(ctx.settle_s_total - 1.0) < 1e-9  # 1 s of vehicle time spent waiting
+    assert abs(ctx.settle_s_total - 0.5) < 1e-9
+
+
+def test_a_backed_off_hold_is_waited_for(make_harness: Callable[..., Any]) -> None:
+    """After a proximity stop the hold lies back from the obstacle: go back there first."""
+    h = _airborne(make_harness)
+    ctx = h.ctx
+    plan = PlanBehavior()
+    ctx.goal = Frontier((10, 10), (0.5, 0.5), (0.5, 0.5), 3)
+    ctx.committed_xy = (0.5, 0.5)
+    pose = ctx.pose
+    ctx.pin_hold(pose.x - 0.4, pose.y, pose.yaw)  # 0.4 m back from where it stopped
+    back = ctx.hold_position
+    plan.on_enter(ctx)
+    _moving(h, 0.05, dx=0.4)  # slow, but still at the obstacle
+    assert plan.update(ctx, 0.05) is None
+    assert ctx.hold_position == back  # the back-off is kept
+    _moving(h, 0.05, dx=0.05)
+    assert plan.update(ctx, 0.05) is not None

@@ -104,7 +104,7 @@ def test_nominal_mission_flow() -> None:
         (S.PLAN, O.SUCCEEDED, S.FLY),
         (S.FLY, O.SUCCEEDED, S.SPIN_SCAN),
         (S.FLY, O.BLOCKED, S.PLAN),
-        (S.FLY, O.SEEN, S.SELECT),
+        (S.FLY, O.SEEN, S.SPIN_SCAN),
         (S.PLAN, O.UNREACHABLE, S.SELECT),
         (S.SELECT, O.EXPLORED, S.RETURN_HOME),
         (S.RETURN_HOME, O.SUCCEEDED, S.LAND),
