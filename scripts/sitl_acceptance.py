@@ -3,7 +3,8 @@
 
     python scripts/sitl_acceptance.py [--seeds 0-9] [--links mavlink crazyflie]
         [--vehicle crazyflie] [--selector policy] [--model models/frontier_policy.onnx]
-        [--speedup 10] [--env-draws 8] [--out runs/acceptance]
+        [--speedup 10] [--env-draws 8] [--env-cache runs/env_reference_cache.json]
+        [--out runs/acceptance]
 
 Every (link, seed) is one ``flightstack sitl`` run in its own process (so a crash of one
 cannot hide in another). A row passes when the mission ended landed, with termination reason
@@ -24,11 +25,19 @@ issue's wording); both ratios are printed and saved. Each env path is the median
 0.89-1.15x of the seed's own stream), so a single episode is a noisy yardstick. The
 seed's own episode is kept as ``env_draw0_path_m`` with its ratio. Prints the table, writes
 ``acceptance.json`` and exits 0 only if every row passes.
+
+The env episodes take about half of a run's time and depend only on the seed, the
+selector, the model file, the planner radius and the code the env runs, so
+``--env-cache`` keeps them in a JSON file keyed by all of these (the code as a digest of
+the sources of ``training``, ``sim_hil`` and the flight stack's core, mapping, exploration,
+planning and policy packages): a change to any of them misses the cache. ``--env-cache ''``
+turns it off.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import statistics
 import subprocess
@@ -96,12 +105,83 @@ def env_path_m(
     return float(value) if value is not None else None
 
 
+ENV_SOURCES = (
+    "training",
+    "sim_hil",
+    "flightstack/core",
+    "flightstack/mapping",
+    "flightstack/exploration",
+    "flightstack/planning",
+    "flightstack/policy",
+)
+"""The code an env episode runs (relative to the repository root)."""
+
+
+def env_code_digest(root: Path) -> str:
+    """SHA-256 over the paths and contents of the ``*.py`` files of ``ENV_SOURCES``."""
+    h = hashlib.sha256()
+    for folder in ENV_SOURCES:
+        for path in sorted((root / folder).rglob("*.py")):
+            h.update(str(path.relative_to(root)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _file_digest(path: Path | None) -> str:
+    if path is None or not path.exists():
+        return "none"
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class EnvCache:
+    """Env paths already computed, in a JSON file (see the module docstring).
+
+    Args:
+        path: The cache file (created on the first store); None: no caching.
+        code: ``env_code_digest`` of the tree the episodes run.
+        model: The model file (its content is part of the key).
+    """
+
+    def __init__(self, path: Path | None, code: str, model: Path | None) -> None:
+        self.path = path
+        self._prefix = f"{code[:16]}/{_file_digest(model)[:16]}"
+        self._data: dict[str, float | None] = {}
+        if path is not None and path.exists():
+            try:
+                self._data = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                print(f"env cache {path} unreadable ({e}): starting afresh", file=sys.stderr)
+        self.hits = 0
+
+    def key(self, seed: int, selector: str, radius: float | None, draw: int) -> str:
+        """The entry of one episode."""
+        return f"{self._prefix}/{selector}/{seed}/{radius}/{draw}"
+
+    def get(self, key: str) -> tuple[bool, float | None]:
+        """(found, path m)."""
+        if key in self._data:
+            self.hits += 1
+            return True, self._data[key]
+        return False, None
+
+    def put(self, key: str, value: float | None) -> None:
+        """Store one episode's path and write the file."""
+        if self.path is None:
+            return
+        self._data[key] = value
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self._data, indent=0, sort_keys=True) + "\n")
+        tmp.replace(self.path)
+
+
 def env_reference(
     seed: int,
     selector: str,
     model: Path | None,
     draws: int,
     robot_radius_m: float | None = None,
+    cache: EnvCache | None = None,
 ) -> dict[str, Any]:
     """The env's path for ``seed`` over ``draws`` lidar-noise streams, m.
 
@@ -110,7 +190,15 @@ def env_reference(
     frontiers flips, and the explorations part). The reference is the median over the
     streams; ``draw0`` is the seed's own stream (the single episode of ``--env-draws 1``).
     """
-    paths = [env_path_m(seed, selector, model, robot_radius_m, k) for k in range(draws)]
+    paths: list[float | None] = []
+    for k in range(draws):
+        key = cache.key(seed, selector, robot_radius_m, k) if cache is not None else ""
+        found, value = cache.get(key) if cache is not None else (False, None)
+        if not found:
+            value = env_path_m(seed, selector, model, robot_radius_m, k)
+            if cache is not None and value is not None:
+                cache.put(key, value)
+        paths.append(value)
     got = [p for p in paths if p is not None]
     if not got:
         return {"median": None, "draw0": None, "min": None, "max": None, "paths": paths}
@@ -195,6 +283,8 @@ def main() -> int:
                    help="the env path of the verdict: profile or airframe planner")  # fmt: skip
     p.add_argument("--env-draws", type=int, default=8,
                    help="lidar-noise streams of the env path (median); 1: one episode")  # fmt: skip
+    p.add_argument("--env-cache", default="runs/env_reference_cache.json",
+                   help="file of env paths already computed ('' = none)")  # fmt: skip
     args = p.parse_args()
     if args.env_draws < 1:
         p.error("--env-draws must be >= 1")
@@ -206,16 +296,19 @@ def main() -> int:
     print(header)
     from flightstack.app.sitl import SitlOptions, planner_radius_m
 
+    root = Path(__file__).resolve().parent.parent
+    cache = EnvCache(Path(args.env_cache) if args.env_cache else None,
+                     env_code_digest(root), args.model)  # fmt: skip
     veh_env: dict[tuple[int, float], dict[str, Any]] = {}
     for seed in parse_seeds(args.seeds):
-        env = env_reference(seed, args.selector, args.model, args.env_draws)
+        env = env_reference(seed, args.selector, args.model, args.env_draws, cache=cache)
         env_m = env["median"]
         for link in args.links:
             airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
             radius = planner_radius_m("default", airframe)
             if (seed, radius) not in veh_env:
                 veh_env[seed, radius] = env_reference(
-                    seed, args.selector, args.model, args.env_draws, radius
+                    seed, args.selector, args.model, args.env_draws, radius, cache
                 )
             veh_m = veh_env[seed, radius]["median"]
             row = run_one(link, seed, args)
@@ -248,6 +341,8 @@ def main() -> int:
                   f"{env_txt:>8}{spread:>14}{ratio:>7}{veh_txt:>8}{veh_ratio:>7}"
                   f"{(row.get('wall_time_s') or 0):>8.1f}  {result}", flush=True)  # fmt: skip
     passed = sum(r["pass"] for r in rows)
+    if cache.path is not None:
+        print(f"env episodes from the cache {cache.path}: {cache.hits}")
     print(f"{passed}/{len(rows)} rows pass (path compared with the {args.compare} env)")
     for kind in ("profile", "vehicle", "draw0"):
         ok = sum(_path_ok(r.get(f"{kind}_path_ratio")) for r in rows)

@@ -64,3 +64,48 @@ def test_env_reference_is_the_median_over_noise_streams(monkeypatch: pytest.Monk
     assert one["median"] == one["draw0"] == 118.8
     monkeypatch.setattr(acc, "env_path_m", lambda *a: None)
     assert acc.env_reference(3, "policy", None, 2)["median"] is None
+
+
+def test_env_cache_reuses_episodes_and_misses_on_other_code_or_model(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    acc = _acceptance()
+    calls: list[int] = []
+
+    def fake(seed: int, selector: str, model: Any, radius: float | None, draw: int) -> Any:
+        calls.append(draw)
+        return 100.0 + draw
+
+    monkeypatch.setattr(acc, "env_path_m", fake)
+    file = tmp_path / "cache.json"
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"weights")
+    first = acc.env_reference(3, "policy", model, 3, 0.55, acc.EnvCache(file, "abc", model))
+    assert calls == [0, 1, 2]
+    again = acc.EnvCache(file, "abc", model)  # a later run, same code and model
+    assert acc.env_reference(3, "policy", model, 3, 0.55, again) == first
+    assert calls == [0, 1, 2]
+    assert again.hits == 3
+    acc.env_reference(3, "policy", model, 3, 0.3, again)  # another planner radius
+    assert calls == [0, 1, 2, 0, 1, 2]
+    acc.env_reference(3, "policy", model, 3, 0.55, acc.EnvCache(file, "abd", model))
+    assert len(calls) == 9  # other code
+    model.write_bytes(b"retrained")
+    acc.env_reference(3, "policy", model, 3, 0.55, acc.EnvCache(file, "abc", model))
+    assert len(calls) == 12  # another model
+    file.write_text("{not json")
+    broken = acc.EnvCache(file, "abc", model)  # a damaged cache is ignored, not fatal
+    assert acc.env_reference(3, "policy", model, 1, 0.55, broken)["median"] == 100.0
+
+
+def test_env_code_digest_follows_the_env_sources(tmp_path: Path) -> None:
+    acc = _acceptance()
+    for folder in acc.ENV_SOURCES:
+        (tmp_path / folder).mkdir(parents=True)
+        (tmp_path / folder / "a.py").write_text("x = 1\n")
+    (tmp_path / "flightstack" / "mission").mkdir()
+    before = acc.env_code_digest(tmp_path)
+    (tmp_path / "flightstack" / "mission" / "b.py").write_text("y = 2\n")
+    assert acc.env_code_digest(tmp_path) == before  # the flight code is not the env's
+    (tmp_path / "training" / "a.py").write_text("x = 2\n")
+    assert acc.env_code_digest(tmp_path) != before
