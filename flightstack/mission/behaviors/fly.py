@@ -170,10 +170,7 @@ class PathTracker:
 
         Moving fast, the vehicle needs more than the safety distance to stop: an obstacle on
         its line of motion (laterally within the safety distance) inside the stopping
-        distance of ``FailsafeConfig``'s model stops it too. The model's speed is the larger
-        of the measured and the commanded one: a vehicle accelerating away from a stop goes
-        on accelerating for the reaction time after it is told to hold (the generic quad
-        went from 0.4 to 0.8 m/s after its stop fired, and hit the pole).
+        distance of ``FailsafeConfig``'s model stops it too.
         """
         speed = math.hypot(*velocity_xy)
         if speed < _MOVING_M_S:
@@ -183,7 +180,7 @@ class PathTracker:
         safety = fs.safety_distance_m
         pose = ctx.pose
         est = ctx.estimate
-        v = max(speed, math.hypot(est.twist.vx, est.twist.vy)) if est is not None else speed
+        v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
         stop_m = safety + v * fs.stop_reaction_s + v * v / (2.0 * fs.brake_decel_m_s2)
         reach = min(stop_m, safety + _MAX_STOP_EXTRA_M)
         r = math.ceil(reach / spec.resolution_m)

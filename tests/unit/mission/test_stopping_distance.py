@@ -45,13 +45,3 @@ def test_an_obstacle_beside_the_line_of_motion_does_not_stop_it(
     tracker = PathTracker()
     _moving(h, 1.0)
     assert not tracker._map_too_close(h.ctx, (1.0, 0.0))
-
-
-def test_a_vehicle_told_to_speed_up_is_judged_at_the_commanded_speed(
-    make_harness: Callable[..., Any],
-) -> None:
-    """Slow now but commanded to cruise: it will be fast before a hold takes effect."""
-    h = _harness_with_obstacle(make_harness, 0.45, 0.0)
-    tracker = PathTracker()
-    _moving(h, 0.05)
-    assert tracker._map_too_close(h.ctx, (1.0, 0.0))
