@@ -58,6 +58,8 @@ def test_flight_file_is_read_onto_the_profile_defaults(tmp_path: Path) -> None:
         ({"spin": {"yaw_rate": 1.0}}, "unknown key"),
         ({"spin": {"yaw_rate_rad_s": "fast"}}, "number"),
         ({"spin": {"yaw_rate_rad_s": -1.0}}, "> 0"),
+        ({"failsafe": {"brake_decel_m_s2": 0.0}}, "brake_decel_m_s2"),
+        ({"settle_radius_m": -0.1}, "settle_radius_m"),
         ({"selection": {"selector": "magic"}}, "selector"),
         ({"profile": "moon"}, "profile"),
     ],
@@ -90,3 +92,11 @@ def test_the_sweep_fill_is_set_from_toml_and_checked() -> None:
         mission_from_table({"sweep_fill": {"max_gapm": 0.2}})
     with pytest.raises(ConfigError, match="SweepFillConfig"):
         mission_from_table({"sweep_fill": {"max_gap_m": -0.2}})
+
+
+def test_the_example_flight_file_loads_with_its_stopping_model() -> None:
+    example = Path(__file__).resolve().parents[3] / "docs" / "examples" / "flight_arena_sitl.toml"
+    cfg = load_flight_config(example)
+    fs = cfg.mission.failsafe
+    assert (fs.stop_reaction_s, fs.brake_decel_m_s2) == (0.4, 1.6)
+    assert fs.safety_distance_m == pytest.approx(0.17)
