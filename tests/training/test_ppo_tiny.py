@@ -337,7 +337,17 @@ def test_ctrl_c_saves_a_checkpoint_and_says_how_to_resume(tmp_path):
                             start_new_session=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 120.0
-        while not (out / "logs" / "progress.csv").exists() and time.monotonic() < deadline:
+        progress = out / "logs" / "progress.csv"
+
+        def _rows() -> int:
+            # SB3's CSV logger creates the file when it is configured and writes the header
+            # and the first row after the first rollout: wait for that row, not the file.
+            try:
+                return len(progress.read_text().splitlines())
+            except OSError:
+                return 0
+
+        while _rows() < 2 and time.monotonic() < deadline:
             time.sleep(0.2)  # a first rollout and update are done
         assert proc.poll() is None, proc.communicate()[0]
         os.killpg(proc.pid, signal.SIGINT)
