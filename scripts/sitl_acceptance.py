@@ -190,13 +190,14 @@ def env_reference(
     frontiers flips, and the explorations part). The reference is the median over the
     streams; ``draw0`` is the seed's own stream (the single episode of ``--env-draws 1``).
     """
+    cache = cache if cache is not None else EnvCache(None, "", None)  # stores nothing
     paths: list[float | None] = []
     for k in range(draws):
-        key = cache.key(seed, selector, robot_radius_m, k) if cache is not None else ""
-        found, value = cache.get(key) if cache is not None else (False, None)
+        key = cache.key(seed, selector, robot_radius_m, k)
+        found, value = cache.get(key)
         if not found:
             value = env_path_m(seed, selector, model, robot_radius_m, k)
-            if cache is not None and value is not None:
+            if value is not None:
                 cache.put(key, value)
         paths.append(value)
     got = [p for p in paths if p is not None]

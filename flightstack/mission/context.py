@@ -134,10 +134,8 @@ class MissionContext:
         self.termination_reason = ""
         self.hold_cause = ""
         self.failure = ""
-        self.hold_position: tuple[float, float, float, float] | None = None
-        self.hold_pinned = False
-        """The hold point is a place to go to (backed off from an obstacle), not just the
-        place where the vehicle was told to stop: settling waits to be back there."""
+        self._hold: tuple[float, float, float, float] | None = None
+        self._hold_pinned = False
         self.pending: tuple[Survey, Choice] | None = None
         # Wall and thread CPU time of the pending decision's survey + choice, ms.
         self.pending_wall_ms = 0.0
@@ -208,14 +206,32 @@ class MissionContext:
     def capture_hold(self, yaw: float | None = None) -> tuple[float, float, float, float]:
         """Hold where the vehicle is now (at cruise height), with ``yaw`` or the present one."""
         pose = self.pose
-        self.hold_position = (pose.x, pose.y, self.cruise_z, pose.yaw if yaw is None else yaw)
-        self.hold_pinned = False
-        return self.hold_position
+        hold = (pose.x, pose.y, self.cruise_z, pose.yaw if yaw is None else yaw)
+        self.hold_position = hold
+        return hold
+
+    @property
+    def hold_position(self) -> tuple[float, float, float, float] | None:
+        """Where ``hover`` holds: (x, y, z, yaw), m and rad, ENU; None = capture on use."""
+        return self._hold
+
+    @hold_position.setter
+    def hold_position(self, hold: tuple[float, float, float, float] | None) -> None:
+        self._hold = hold
+        self._hold_pinned = False  # a new hold is a stop point unless pinned
+
+    @property
+    def hold_pinned(self) -> bool:
+        """True when the hold is a place to go to, not just where the vehicle was told to stop.
+
+        Set by ``pin_hold`` (a back-off from an obstacle): settling waits to be back there.
+        """
+        return self._hold_pinned
 
     def pin_hold(self, x: float, y: float, yaw: float) -> None:
         """Hold at (x, y), m (at cruise height, heading ``yaw``, rad): a place to go to."""
         self.hold_position = (x, y, self.cruise_z, yaw)
-        self.hold_pinned = True
+        self._hold_pinned = True
 
     def hover(self) -> Setpoint:
         """Send one station-keeping setpoint at the held position (captured when unset)."""
@@ -232,7 +248,6 @@ class MissionContext:
         self.path = path
         self.follower = PathFollower(path.waypoints, follower_cfg or self.config.follower)
         self.hold_position = None
-        self.hold_pinned = False
 
     def survey(self) -> Survey:
         """The map as a decision sees it now (inside the geofence)."""

@@ -168,10 +168,10 @@ class Settle:
         speed = math.hypot(est.twist.vx, est.twist.vy) if est is not None else 0.0
         hold = ctx.hold_position
         slow = speed < cfg.settle_speed_m_s
-        overshot = hold is not None and math.dist(hold[:2], ctx.pose.xy) > cfg.settle_radius_m
-        if slow and overshot and hold is not None and not ctx.hold_pinned:
-            hold = ctx.capture_hold(yaw=hold[3])  # stay where the braking ended
         off_m = math.dist(hold[:2], ctx.pose.xy) if hold is not None else 0.0
+        if hold is not None and slow and off_m > cfg.settle_radius_m and not ctx.hold_pinned:
+            ctx.capture_hold(yaw=hold[3])  # stay where the braking ended
+            off_m = 0.0
         waited = ctx.now_s - self._since_s
         if (slow and off_m <= cfg.settle_radius_m) or waited >= cfg.settle_timeout_s:
             if not self._counted:

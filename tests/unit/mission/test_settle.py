@@ -108,3 +108,16 @@ def test_a_backed_off_hold_is_waited_for(make_harness: Callable[..., Any]) -> No
     assert ctx.hold_position == back  # the back-off is kept
     _moving(h, 0.05, dx=0.05)
     assert plan.update(ctx, 0.05) is not None
+
+
+def test_a_new_hold_is_not_pinned(make_harness: Callable[..., Any]) -> None:
+    """The pin belongs to the hold it was set with: any other hold is a plain stop point."""
+    h = _airborne(make_harness)
+    ctx = h.ctx
+    ctx.pin_hold(1.0, 2.0, 0.0)
+    assert ctx.hold_pinned
+    ctx.hold_position = (3.0, 4.0, ctx.cruise_z, 0.0)  # e.g. the take-off's hold at home
+    assert not ctx.hold_pinned
+    ctx.pin_hold(1.0, 2.0, 0.0)
+    ctx.capture_hold()
+    assert not ctx.hold_pinned
