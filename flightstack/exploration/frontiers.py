@@ -7,7 +7,9 @@ clustering and splitting numbers of the reference allocator (reference_spec.md 3
    8-adjacent to an OCCUPIED cell nor within ``obstacle_clearance_m`` (centre to centre) of
    one. Beyond the map edge there is nothing unknown, so the edge makes no frontier.
 2. Frontier cells are grouped into 8-connected clusters; clusters with fewer than
-   ``min_cells`` cells are dropped.
+   ``min_cells`` cells are dropped, and so are clusters whose largest bordering UNKNOWN
+   region (4-connected) has fewer than ``min_unknown_cells`` cells: a closed pocket, such as
+   the shadow of a pole against the map edge, that cannot repay the trip (off at 0).
 3. A cluster of ``n`` cells is cut into ``floor(n / max_cells)`` chunks when that is >= 2
    (else it stays whole): its cells are ordered along the boundary and cut into consecutive
    runs of ``ceil(n / n_parts)`` cells. The order is a breadth-first walk inside the
@@ -70,11 +72,14 @@ class FrontierConfig:
     obstacle_clearance_m: float = 0.2
     require_reachable: bool = True
     reach_connectivity: int = 4
+    min_unknown_cells: int = 0
 
     def __post_init__(self) -> None:
         """Validate; raise ``ConfigError``."""
         if self.min_cells < 1 or self.max_cells < 1:
             raise ConfigError("FrontierConfig needs min_cells >= 1 and max_cells >= 1")
+        if self.min_unknown_cells < 0:
+            raise ConfigError(f"min_unknown_cells must be >= 0: {self.min_unknown_cells}")
         if not (math.isfinite(self.obstacle_clearance_m) and self.obstacle_clearance_m >= 0.0):
             raise ConfigError(f"obstacle_clearance_m must be >= 0: {self.obstacle_clearance_m}")
         if self.reach_connectivity not in (4, 8):
@@ -83,6 +88,12 @@ class FrontierConfig:
     @classmethod
     def for_profile(cls, name: str) -> FrontierConfig:
         """Settings of a profile: paper 25/35/0 m, default 10/35/0.2 m, arena 8/20/0.25 m.
+
+        ``default`` also drops frontiers whose unknown side is a closed pocket of fewer than
+        40 cells (0.4 m² at 0.1 m): in its 20 m forest such pockets, mostly pole shadows
+        against the map edge, held about 0.1 % of the map and cost every method 3-6 % of
+        its path (``docs/reproduction.md``). ``paper`` keeps the reference's rule; ``arena``
+        (a 5 m arena, 1 m range) keeps every pocket.
 
         Args:
             name: ``paper``, ``default`` or ``arena``.
@@ -98,7 +109,7 @@ class FrontierConfig:
             return cls(min_cells=25, max_cells=35, obstacle_clearance_m=0.0, reach_connectivity=8)
         if profile == "arena":
             return cls(min_cells=8, max_cells=20, obstacle_clearance_m=0.25)
-        return cls()
+        return cls(min_unknown_cells=40)
 
 
 def frontier_cells(
@@ -174,6 +185,8 @@ def detect_frontiers(
         raise InvalidInput(f"traversable shape {traversable.shape} != spec shape {spec.shape}")
     cells = frontier_cells(states, spec, config.obstacle_clearance_m)
     cell_r, cell_c, starts = label_regions(cells, config.min_cells)
+    if config.min_unknown_cells > 0 and starts.shape[0] > 1:
+        cell_r, cell_c, starts = _drop_pockets(states, cell_r, cell_c, starts, config)
     if starts.shape[0] <= 1:
         return []
     # Only clusters that will be split (n_parts >= 2) need the walk order.
@@ -181,6 +194,26 @@ def detect_frontiers(
     goal_ok = np.ascontiguousarray(_goal_mask(traversable, spec, config, robot_xy))
     chunks = _chunk_kernel(cell_r, cell_c, starts, config.max_cells, goal_ok)
     return _to_frontiers(spec, *chunks)
+
+
+def _drop_pockets(
+    states: npt.NDArray[np.integer],
+    cell_r: IntArray,
+    cell_c: IntArray,
+    starts: IntArray,
+    config: FrontierConfig,
+) -> tuple[IntArray, IntArray, IntArray]:
+    """Remove the clusters whose bordering unknown regions are all smaller than the limit."""
+    unknown = np.ascontiguousarray(states == _UNKNOWN)
+    reach = _largest_unknown_neighbour(unknown, cell_r, cell_c, starts)
+    keep = reach >= config.min_unknown_cells
+    if keep.all():
+        return cell_r, cell_c, starts
+    counts = np.diff(starts)
+    cells_kept = np.repeat(keep, counts)
+    new_starts = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
+    np.cumsum(counts[keep], out=new_starts[1:])
+    return cell_r[cells_kept], cell_c[cells_kept], new_starts
 
 
 def _goal_mask(
@@ -272,6 +305,54 @@ def _frontier_mask(
                     break
             mask[r, c] = clear
     return mask
+
+
+@_jit
+def _largest_unknown_neighbour(
+    unknown: npt.NDArray[np.bool_],
+    cell_r: npt.NDArray[np.int64],
+    cell_c: npt.NDArray[np.int64],
+    starts: npt.NDArray[np.int64],
+) -> IntArray:
+    """Per cluster, the cell count of the largest 4-connected unknown region it touches.
+
+    Regions are measured lazily, one breadth-first fill per region a cluster touches, so a
+    map whose unknown space is one big region costs one fill.
+    """
+    rows, cols = unknown.shape
+    label = np.full((rows, cols), -1, dtype=np.int64)
+    sizes = np.empty(rows * cols, dtype=np.int64)
+    queue = np.empty((rows * cols, 2), dtype=np.int64)
+    n_regions = 0
+    out = np.zeros(starts.shape[0] - 1, dtype=np.int64)
+    for k in range(starts.shape[0] - 1):
+        for i in range(starts[k], starts[k + 1]):
+            for d in range(4):
+                r = cell_r[i] + (-1 if d == 0 else 1 if d == 1 else 0)
+                c = cell_c[i] + (-1 if d == 2 else 1 if d == 3 else 0)
+                if not (0 <= r < rows and 0 <= c < cols) or not unknown[r, c]:
+                    continue
+                if label[r, c] < 0:
+                    label[r, c] = n_regions
+                    queue[0, 0] = r
+                    queue[0, 1] = c
+                    head, tail = 0, 1
+                    while head < tail:
+                        qr, qc = queue[head, 0], queue[head, 1]
+                        head += 1
+                        for e in range(4):
+                            nr = qr + (-1 if e == 0 else 1 if e == 1 else 0)
+                            nc = qc + (-1 if e == 2 else 1 if e == 3 else 0)
+                            if 0 <= nr < rows and 0 <= nc < cols and unknown[nr, nc]:
+                                if label[nr, nc] < 0:
+                                    label[nr, nc] = n_regions
+                                    queue[tail, 0] = nr
+                                    queue[tail, 1] = nc
+                                    tail += 1
+                    sizes[n_regions] = tail
+                    n_regions += 1
+                out[k] = max(out[k], sizes[label[r, c]])
+    return out
 
 
 @_jit

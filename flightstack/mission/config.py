@@ -28,6 +28,11 @@ from flightstack.planning import PlannerConfig
 # with 4 beams, so our default turns 0.15 rad further: the sweep is >= 91.15 degrees.
 REFERENCE_SPIN_RAD = math.pi / 2.0 + 0.02
 REFERENCE_SPIN_THRESHOLD_RAD = 0.15
+# The widest wedge between a beam's successive rays that may be filled as free, m: the
+# forest's poles have 0.25 m radius, so none hides in a 0.2 m wedge. The spin turns no faster
+# than keeps its wedges this narrow at the sensor range, and the sweep fill uses the same
+# bound for the wedges flown past.
+FOREST_WEDGE_M = 0.2
 
 
 def _positive(obj: object, *names: str) -> None:
@@ -413,9 +418,14 @@ class MissionConfig:
         # the link's reading rate only for 0.2 m between rays at 3 m (0.67 rad/s with the
         # Multi-ranger's 10 Hz; it was 0.33 rad/s for one cell, half a Crazyflie's battery).
         spin = SpinConfig(
-            yaw_rate_rad_s=0.7, skip_if_known_frac=0.95, max_ray_gap_m=0.2, min_yaw_rate_rad_s=0.15
+            yaw_rate_rad_s=0.7,
+            skip_if_known_frac=0.95,
+            max_ray_gap_m=FOREST_WEDGE_M,
+            min_yaw_rate_rad_s=0.15,
         )
-        sweep = SweepFillConfig(max_gap_m=0.2) if profile == "default" else SweepFillConfig()
+        sweep = (
+            SweepFillConfig(max_gap_m=FOREST_WEDGE_M) if profile == "default" else SweepFillConfig()
+        )
         follower = FollowerConfig(speed_m_s=1.0, lookahead_m=1.0)
         if profile == "paper":
             spin = SpinConfig(angle_rad=REFERENCE_SPIN_RAD)

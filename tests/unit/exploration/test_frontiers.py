@@ -188,6 +188,9 @@ def test_profiles_and_validation() -> None:
     assert (paper.min_cells, paper.max_cells, paper.obstacle_clearance_m) == (25, 35, 0.0)
     default = FrontierConfig.for_profile("default")
     assert (default.min_cells, default.max_cells, default.obstacle_clearance_m) == (10, 35, 0.2)
+    assert default.min_unknown_cells == 40
+    assert FrontierConfig.for_profile("paper").min_unknown_cells == 0
+    assert FrontierConfig.for_profile("arena").min_unknown_cells == 0
     arena = FrontierConfig.for_profile("arena")
     assert (arena.min_cells, arena.max_cells, arena.obstacle_clearance_m) == (8, 20, 0.25)
     with pytest.raises(ConfigError):
@@ -301,3 +304,65 @@ def test_region_touching_only_diagonally_is_reachable_only_with_corner_cutting(
     far = [f for f in found if f.goal_cell[0] >= 10 and f.goal_cell[1] >= 10]
     assert bool(far) is reached
     assert any(f.goal_cell[0] < 10 for f in found)
+
+
+def pocket_map() -> np.ndarray:
+    """Free 30x30 map; a 12-cell unknown pocket at the top edge and a 10x10 unknown block.
+
+    The pocket (rows 27-29, cols 3-6) touches the map edge: only its 4-neighbouring free
+    cells see it. The block (rows 10-19, cols 15-24) is 100 unknown cells.
+    """
+    states = np.full((30, 30), FREE, dtype=np.int8)
+    states[27:30, 3:7] = UNK
+    states[10:20, 15:25] = UNK
+    return states
+
+
+def test_frontier_of_a_small_unknown_pocket_is_dropped_at_min_unknown_cells() -> None:
+    states, spec = pocket_map(), spec_for(30, 30)
+    every = detect_frontiers(states, spec, cfg(min_cells=5))
+    assert sorted(f.size_cells for f in every) == [10, 40]  # pocket rim, block rim
+    for limit, sizes in ((12, [10, 40]), (13, [40]), (100, [40]), (101, [])):
+        config = FrontierConfig(5, 1000, 0.0, min_unknown_cells=limit)
+        assert sorted(f.size_cells for f in detect_frontiers(states, spec, config)) == sizes
+    with pytest.raises(ConfigError):
+        FrontierConfig(min_unknown_cells=-1)
+
+
+def test_a_cluster_bordering_a_pocket_and_a_large_region_is_kept() -> None:
+    states, spec = pocket_map(), spec_for(30, 30)
+    states[26, 4:16] = UNK  # a 1-cell-wide unknown corridor joins the pocket ...
+    states[20:26, 15] = UNK  # ... to the block
+    config = FrontierConfig(5, 1000, 0.0, min_unknown_cells=50)
+    found = detect_frontiers(states, spec, config)
+    assert sum(f.size_cells for f in found) == int(frontier_cells(states, spec, 0.0).sum())
+
+
+@given(st.integers(0, 10_000), st.integers(1, 400))
+@settings(max_examples=30, deadline=None)
+def test_pocket_rule_matches_a_labelling_reference(seed: int, limit: int) -> None:
+    states, spec, pose = scanned_map(seed)
+    base = FrontierConfig(10, 35, 0.2)  # the default profile's sizes, every pocket kept
+    kept = detect_frontiers(
+        states, spec, FrontierConfig(10, 35, 0.2, min_unknown_cells=limit), robot_xy=pose.xy
+    )
+    labels, _ = ndimage.label(states == UNK)  # 4-connected by default
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    padded = np.pad(labels, 1)
+    cells = frontier_cells(states, spec, base.obstacle_clearance_m)
+    clusters, _ = ndimage.label(cells, structure=EIGHT)
+    expected = set()
+    for cid in range(1, int(clusters.max()) + 1):
+        rr, cc = np.nonzero(clusters == cid)
+        if rr.size < base.min_cells:
+            continue
+        near = [padded[rr + 1 + dr, cc + 1 + dc] for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]
+        if sizes[np.concatenate(near)].max() >= limit:
+            expected.add((int(rr[0]), int(cc[0])))
+    # Cluster ids are renumbered after the drop: compare the reference's cluster labels.
+    every = detect_frontiers(states, spec, base, robot_xy=pose.xy)
+    assert {f.goal_cell for f in kept} <= {f.goal_cell for f in every}
+    kept_ids = {int(clusters[f.goal_cell]) for f in kept}
+    reachable_ids = {int(clusters[f.goal_cell]) for f in every}
+    assert kept_ids == {int(clusters[rc]) for rc in expected} & reachable_ids
