@@ -44,6 +44,9 @@ from flightstack.mapping.regions import flood_fill, label_regions, order_along
 
 _F = TypeVar("_F", bound=Callable[..., object])
 _UNKNOWN, _FREE, _OCCUPIED = -1, 0, 1
+# The 4-neighbourhood as row and column offsets (numba reads module-level arrays as constants).
+_DR4 = np.array([-1, 1, 0, 0], dtype=np.int64)
+_DC4 = np.array([0, 0, -1, 1], dtype=np.int64)
 
 
 def _jit(func: _F) -> _F:
@@ -308,6 +311,32 @@ def _frontier_mask(
 
 
 @_jit
+def _fill_unknown(
+    unknown: npt.NDArray[np.bool_],
+    label: npt.NDArray[np.int64],
+    queue: npt.NDArray[np.int64],
+    row: int,
+    col: int,
+    region: int,
+) -> int:
+    """Label the 4-connected unknown region of (row, col) as ``region``; return its size."""
+    rows, cols = unknown.shape
+    label[row, col] = region
+    queue[0, 0], queue[0, 1] = row, col
+    head, tail = 0, 1
+    while head < tail:
+        r, c = queue[head, 0], queue[head, 1]
+        head += 1
+        for k in range(4):
+            nr, nc = r + _DR4[k], c + _DC4[k]
+            if 0 <= nr < rows and 0 <= nc < cols and unknown[nr, nc] and label[nr, nc] < 0:
+                label[nr, nc] = region
+                queue[tail, 0], queue[tail, 1] = nr, nc
+                tail += 1
+    return tail
+
+
+@_jit
 def _largest_unknown_neighbour(
     unknown: npt.NDArray[np.bool_],
     cell_r: npt.NDArray[np.int64],
@@ -316,8 +345,8 @@ def _largest_unknown_neighbour(
 ) -> IntArray:
     """Per cluster, the cell count of the largest 4-connected unknown region it touches.
 
-    Regions are measured lazily, one breadth-first fill per region a cluster touches, so a
-    map whose unknown space is one big region costs one fill.
+    Regions are filled lazily, when a cluster first touches them, so a map whose unknown
+    space is one big region costs one fill.
     """
     rows, cols = unknown.shape
     label = np.full((rows, cols), -1, dtype=np.int64)
@@ -328,28 +357,11 @@ def _largest_unknown_neighbour(
     for k in range(starts.shape[0] - 1):
         for i in range(starts[k], starts[k + 1]):
             for d in range(4):
-                r = cell_r[i] + (-1 if d == 0 else 1 if d == 1 else 0)
-                c = cell_c[i] + (-1 if d == 2 else 1 if d == 3 else 0)
-                if not (0 <= r < rows and 0 <= c < cols) or not unknown[r, c]:
+                r, c = cell_r[i] + _DR4[d], cell_c[i] + _DC4[d]
+                if not (0 <= r < rows and 0 <= c < cols and unknown[r, c]):
                     continue
                 if label[r, c] < 0:
-                    label[r, c] = n_regions
-                    queue[0, 0] = r
-                    queue[0, 1] = c
-                    head, tail = 0, 1
-                    while head < tail:
-                        qr, qc = queue[head, 0], queue[head, 1]
-                        head += 1
-                        for e in range(4):
-                            nr = qr + (-1 if e == 0 else 1 if e == 1 else 0)
-                            nc = qc + (-1 if e == 2 else 1 if e == 3 else 0)
-                            if 0 <= nr < rows and 0 <= nc < cols and unknown[nr, nc]:
-                                if label[nr, nc] < 0:
-                                    label[nr, nc] = n_regions
-                                    queue[tail, 0] = nr
-                                    queue[tail, 1] = nc
-                                    tail += 1
-                    sizes[n_regions] = tail
+                    sizes[n_regions] = _fill_unknown(unknown, label, queue, r, c, n_regions)
                     n_regions += 1
                 out[k] = max(out[k], sizes[label[r, c]])
     return out
