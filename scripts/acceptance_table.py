@@ -1,3 +1,4 @@
+# ruff: noqa: T201 (a command-line script: it prints its table)
 """Print the Markdown table and summary of an acceptance run (``docs/acceptance.md``'s format).
 
     python scripts/acceptance_table.py runs/NAME/acceptance.json
@@ -17,7 +18,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sitl_acceptance import verdict  # noqa: E402  (a sibling script, not a package)
+from sitl_acceptance import verdict  # a sibling script, not a package
 
 HEADER = (
     "| link | seed | landed | reason | coverage | collisions | explored m | env m (median of 8) "
@@ -60,7 +61,8 @@ def summary(rows: list[dict[str, Any]]) -> str:
     p99 = [r["latency_ms"]["total_ms"]["p99"] for r in rows if r.get("latency_ms")]
     return (
         f"{passing}/{len(rows)} rows pass; path ratio mean {statistics.mean(ratios):.3f}, "
-        f"range {min(ratios):.2f}-{max(ratios):.2f}; explored mean {statistics.mean(explored):.1f} m; "
+        f"range {min(ratios):.2f}-{max(ratios):.2f}; "
+        f"explored mean {statistics.mean(explored):.1f} m; "
         f"coverage >= {100 * min(r.get('coverage') or 0.0 for r in rows):.1f} %; "
         f"collisions {sum(r.get('collisions') or 0 for r in rows)}; "
         f"wall <= {max(r.get('wall_time_s') or 0.0 for r in rows):.1f} s; "
