@@ -94,7 +94,7 @@ class FrontierConfig:
 
         ``default`` also drops frontiers whose unknown side is a closed pocket of fewer than
         40 cells (0.4 m² at 0.1 m): in its 20 m forest such pockets, mostly pole shadows
-        against the map edge, held about 0.1 % of the map and cost every method 3-6 % of
+        against the map edge, held about 0.1 % of the map and cost every method 3-8 % of
         its path (``docs/reproduction.md``). ``paper`` keeps the reference's rule; ``arena``
         (a 5 m arena, 1 m range) keeps every pocket.
 
