@@ -40,13 +40,10 @@ import numpy.typing as npt
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.profiles import check_profile
 from flightstack.core.types import BoolArray, Frontier, GridSpec, IntArray
-from flightstack.mapping.regions import flood_fill, label_regions, order_along
+from flightstack.mapping.regions import flood_fill, label_regions, order_along, region_sizes
 
 _F = TypeVar("_F", bound=Callable[..., object])
 _UNKNOWN, _FREE, _OCCUPIED = -1, 0, 1
-# The 4-neighbourhood as row and column offsets (numba reads module-level arrays as constants).
-_DR4 = np.array([-1, 1, 0, 0], dtype=np.int64)
-_DC4 = np.array([0, 0, -1, 1], dtype=np.int64)
 
 
 def _jit(func: _F) -> _F:
@@ -207,9 +204,12 @@ def _drop_pockets(
     config: FrontierConfig,
 ) -> tuple[IntArray, IntArray, IntArray]:
     """Remove the clusters whose bordering unknown regions are all smaller than the limit."""
-    unknown = np.ascontiguousarray(states == _UNKNOWN)
-    reach = _largest_unknown_neighbour(unknown, cell_r, cell_c, starts)
-    keep = reach >= config.min_unknown_cells
+    # Padded by one cell all round, so that every frontier cell has four neighbours.
+    sizes = np.pad(region_sizes(states == _UNKNOWN, connectivity=4), 1)
+    touched = np.zeros(cell_r.shape[0], dtype=np.int64)
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        touched = np.maximum(touched, sizes[cell_r + 1 + dr, cell_c + 1 + dc])
+    keep = np.maximum.reduceat(touched, starts[:-1]) >= config.min_unknown_cells
     if keep.all():
         return cell_r, cell_c, starts
     counts = np.diff(starts)
@@ -308,63 +308,6 @@ def _frontier_mask(
                     break
             mask[r, c] = clear
     return mask
-
-
-@_jit
-def _fill_unknown(
-    unknown: npt.NDArray[np.bool_],
-    label: npt.NDArray[np.int64],
-    queue: npt.NDArray[np.int64],
-    row: int,
-    col: int,
-    region: int,
-) -> int:
-    """Label the 4-connected unknown region of (row, col) as ``region``; return its size."""
-    rows, cols = unknown.shape
-    label[row, col] = region
-    queue[0, 0], queue[0, 1] = row, col
-    head, tail = 0, 1
-    while head < tail:
-        r, c = queue[head, 0], queue[head, 1]
-        head += 1
-        for k in range(4):
-            nr, nc = r + _DR4[k], c + _DC4[k]
-            if 0 <= nr < rows and 0 <= nc < cols and unknown[nr, nc] and label[nr, nc] < 0:
-                label[nr, nc] = region
-                queue[tail, 0], queue[tail, 1] = nr, nc
-                tail += 1
-    return tail
-
-
-@_jit
-def _largest_unknown_neighbour(
-    unknown: npt.NDArray[np.bool_],
-    cell_r: npt.NDArray[np.int64],
-    cell_c: npt.NDArray[np.int64],
-    starts: npt.NDArray[np.int64],
-) -> IntArray:
-    """Per cluster, the cell count of the largest 4-connected unknown region it touches.
-
-    Regions are filled lazily, when a cluster first touches them, so a map whose unknown
-    space is one big region costs one fill.
-    """
-    rows, cols = unknown.shape
-    label = np.full((rows, cols), -1, dtype=np.int64)
-    sizes = np.empty(rows * cols, dtype=np.int64)
-    queue = np.empty((rows * cols, 2), dtype=np.int64)
-    n_regions = 0
-    out = np.zeros(starts.shape[0] - 1, dtype=np.int64)
-    for k in range(starts.shape[0] - 1):
-        for i in range(starts[k], starts[k + 1]):
-            for d in range(4):
-                r, c = cell_r[i] + _DR4[d], cell_c[i] + _DC4[d]
-                if not (0 <= r < rows and 0 <= c < cols and unknown[r, c]):
-                    continue
-                if label[r, c] < 0:
-                    sizes[n_regions] = _fill_unknown(unknown, label, queue, r, c, n_regions)
-                    n_regions += 1
-                out[k] = max(out[k], sizes[label[r, c]])
-    return out
 
 
 @_jit

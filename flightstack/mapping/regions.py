@@ -26,7 +26,8 @@ from flightstack.core.errors import InvalidInput
 from flightstack.core.types import BoolArray, IntArray
 
 _F = TypeVar("_F", bound=Callable[..., object])
-# The 8-neighbourhood, 4-neighbours first so that walks prefer straight steps.
+# The 8-neighbourhood, 4-neighbours first so that walks prefer straight steps (and the first
+# four rows are the 4-neighbourhood).
 OFFSETS_8 = np.array(
     [[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [-1, 1], [1, -1], [1, 1]], dtype=np.int64
 )
@@ -37,21 +38,48 @@ def _jit(func: _F) -> _F:
     return cast(_F, numba.njit(cache=True, nogil=True)(func))
 
 
-def label_regions(mask: BoolArray, min_cells: int = 1) -> tuple[IntArray, IntArray, IntArray]:
-    """8-connected regions of ``mask``, numbered in raster order of their first cell.
+def label_regions(
+    mask: BoolArray, min_cells: int = 1, connectivity: int = 8
+) -> tuple[IntArray, IntArray, IntArray]:
+    """Connected regions of ``mask``, numbered in raster order of their first cell.
 
-    Same partition and numbering as ``scipy.ndimage.label`` with a 3x3 structure, but the
-    cells come grouped by region, and regions smaller than ``min_cells`` are dropped.
+    Same partition and numbering as ``scipy.ndimage.label`` (with a 3x3 structure for 8,
+    its default cross for 4), but the cells come grouped by region, and regions smaller
+    than ``min_cells`` are dropped.
 
     Args:
         mask: (rows, cols) bool.
         min_cells: Smallest region kept.
+        connectivity: 8, or 4.
 
     Returns:
         (rows, cols, starts): the kept cells grouped by region (breadth-first from the
         region's first raster cell) and each region's offset (length n_regions + 1).
+
+    Raises:
+        InvalidInput: For a connectivity other than 4 or 8.
     """
-    return _label(np.ascontiguousarray(mask, dtype=np.bool_), int(min_cells), OFFSETS_8)
+    if connectivity not in (4, 8):
+        raise InvalidInput(f"label_regions connectivity must be 4 or 8, got {connectivity}")
+    offsets = OFFSETS_8 if connectivity == 8 else OFFSETS_8[:4]
+    return _label(np.ascontiguousarray(mask, dtype=np.bool_), int(min_cells), offsets)
+
+
+def region_sizes(mask: BoolArray, connectivity: int = 8) -> IntArray:
+    """Each cell's region size: the cell count of its connected region of ``mask``.
+
+    Args:
+        mask: (rows, cols) bool.
+        connectivity: 8, or 4.
+
+    Returns:
+        (rows, cols) int64, 0 outside ``mask``.
+
+    Raises:
+        InvalidInput: For a connectivity other than 4 or 8.
+    """
+    cell_r, cell_c, starts = label_regions(mask, 1, connectivity)
+    return np.asarray(_paint_sizes(mask.shape[0], mask.shape[1], cell_r, cell_c, starts))
 
 
 def flood_fill(passable: BoolArray, seeds_rc: IntArray, connectivity: int = 8) -> BoolArray:
@@ -177,6 +205,22 @@ def _flood(
 
 
 @_jit
+def _paint_sizes(
+    rows: int,
+    cols: int,
+    cell_r: npt.NDArray[np.int64],
+    cell_c: npt.NDArray[np.int64],
+    starts: npt.NDArray[np.int64],
+) -> IntArray:
+    """Kernel of ``region_sizes``: write each region's size on its cells."""
+    sizes = np.zeros((rows, cols), dtype=np.int64)
+    for k in range(starts.shape[0] - 1):
+        for i in range(starts[k], starts[k + 1]):
+            sizes[cell_r[i], cell_c[i]] = starts[k + 1] - starts[k]
+    return sizes
+
+
+@_jit
 def _label(
     mask: npt.NDArray[np.bool_], min_cells: int, offsets: npt.NDArray[np.int64]
 ) -> tuple[IntArray, IntArray, IntArray]:
@@ -207,7 +251,7 @@ def _label(
                 cr = cell_r[head]
                 cc = cell_c[head]
                 head += 1
-                for k in range(8):
+                for k in range(offsets.shape[0]):
                     nr = cr + offsets[k, 0]
                     nc = cc + offsets[k, 1]
                     if 0 <= nr < rows and 0 <= nc < cols and mask[nr, nc] and not seen[nr, nc]:

@@ -16,12 +16,13 @@ from flightstack.mapping.regions import flood_fill, label_regions, order_along
 EIGHT = np.ones((3, 3), dtype=bool)
 
 
-@given(st.integers(0, 10_000), st.floats(0.2, 0.7), st.integers(1, 5))
+@given(st.integers(0, 10_000), st.floats(0.2, 0.7), st.integers(1, 5), st.sampled_from([4, 8]))
 @settings(max_examples=40, deadline=None)
-def test_labels_match_scipy(seed: int, density: float, min_cells: int) -> None:
+def test_labels_match_scipy(seed: int, density: float, min_cells: int, connectivity: int) -> None:
     mask = np.random.default_rng(seed).random((23, 31)) < density
-    cell_r, cell_c, starts = label_regions(mask, min_cells)
-    labels, _ = ndimage.label(mask, structure=EIGHT)
+    cell_r, cell_c, starts = label_regions(mask, min_cells, connectivity)
+    # scipy's default structure is the 4-neighbour cross.
+    labels, _ = ndimage.label(mask, structure=EIGHT if connectivity == 8 else None)
     sizes = np.bincount(labels.ravel())[1:]
     assert np.array_equal(np.diff(starts), sizes[sizes >= min_cells])
     firsts = []
@@ -30,6 +31,14 @@ def test_labels_match_scipy(seed: int, density: float, min_cells: int) -> None:
         assert np.all(got == got[0])
         firsts.append(int(got[0]))
     assert firsts == sorted(firsts)  # scipy numbers regions in raster order too
+
+
+def test_diagonal_neighbours_join_only_with_eight_connectivity() -> None:
+    mask = np.eye(4, dtype=bool)
+    assert label_regions(mask)[2].tolist() == [0, 4]
+    assert label_regions(mask, connectivity=4)[2].tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(InvalidInput, match="connectivity"):
+        label_regions(mask, connectivity=6)
 
 
 def test_empty_mask_has_no_regions() -> None:
