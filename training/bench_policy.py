@@ -3,15 +3,17 @@
 Usage::
 
     python -m training.bench_policy [--model models/frontier_policy.onnx] [--iters 300]
+        [--views 2]
 
 Without ``--model`` a freshly initialised 200x200 policy is exported to a temporary file
 (latency does not depend on the weights). The observation is a realistic 200x200 grid (a
 20 m arena at 0.1 m: a mapped disc with poles, the rest unknown) with 40 frontiers, encoded
 by ``flightstack.exploration.observation.encode`` exactly as in flight. Everything runs on
 one thread (onnxruntime intra-op 1, ``torch.set_num_threads(1)``) and, with ``--pin``
-(default), on one core. Prints p50/p99 in milliseconds of: encode, ORT inference, the ORT
-decision (``OnnxPolicySelector.select``: encode + inference + argmax) and torch eager
-inference, all in the same run; the budget is 10 ms p99 for the ORT decision.
+(default), on one core. Prints p50/p99 in milliseconds of: encode, ORT inference and the
+ORT decision (``OnnxPolicySelector.select``: encode + inference + argmax) with one view and
+with ``--views`` symmetric views (the runtime's default), and torch eager inference, all in
+the same run; the budget is 10 ms p99 for the ORT decision with ``--views``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 import torch
 
 from flightstack.core.types import Frontier, GridSpec, Pose
-from flightstack.exploration.observation import ObservationSpec, encode
+from flightstack.exploration.observation import DEFAULT_VIEWS, ObservationSpec, check_views, encode
 from flightstack.exploration.selectors import SelectionContext
 from flightstack.mapping import CellState
 from flightstack.policy import OnnxPolicySelector
@@ -83,14 +85,17 @@ def _random_model(spec: ObservationSpec, directory: Path) -> Path:
     return path
 
 
-def run(model: Path | None, iters: int) -> list[tuple[str, float, float]]:
-    """Measure every stage; returns (name, p50 ms, p99 ms) rows."""
+def run(
+    model: Path | None, iters: int, views: int = DEFAULT_VIEWS
+) -> list[tuple[str, float, float]]:
+    """Measure every stage; returns (name, p50 ms, p99 ms) rows, the budgeted decision last."""
     torch.set_num_threads(1)
     spec = ObservationSpec()
     ctx = synthetic_scene(np.random.default_rng(0))
     with tempfile.TemporaryDirectory() as tmp:
         path = model if model is not None else _random_model(spec, Path(tmp))
-        selector = OnnxPolicySelector(path, spec, threads=1)
+        single = OnnxPolicySelector(path, spec, threads=1, views=1)
+        selector = OnnxPolicySelector(path, spec, threads=1, views=views)
         obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, spec)
         policy = build_policy(spec.size, spec.max_frontiers)
         tensors = (
@@ -110,12 +115,14 @@ def run(model: Path | None, iters: int) -> list[tuple[str, float, float]]:
                     lambda: encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, spec), iters
                 ),
             ),
-            ("ORT inference", *percentiles_ms(lambda: selector.scores(obs), iters)),
+            ("ORT inference, 1 view", *percentiles_ms(lambda: single.scores(obs), iters)),
+            ("torch eager inference, 1 view", *percentiles_ms(torch_eager, iters)),
+            ("ORT decision, 1 view", *percentiles_ms(lambda: single.select(ctx), iters)),
+            (f"ORT inference, {views} views", *percentiles_ms(lambda: selector.scores(obs), iters)),
             (
-                "ORT decision (encode + inference)",
+                f"ORT decision (encode + inference), {views} views",
                 *percentiles_ms(lambda: selector.select(ctx), iters),
             ),
-            ("torch eager inference", *percentiles_ms(torch_eager, iters)),
         ]
     return rows
 
@@ -129,15 +136,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--model", type=Path, default=None, help="exported .onnx (default: random init)"
     )
     parser.add_argument("--iters", type=int, default=300)
+    parser.add_argument(
+        "--views", type=int, default=DEFAULT_VIEWS, help="symmetric views of the budgeted decision"
+    )
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
     args = parser.parse_args(argv)
     if not args.no_pin and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    rows = run(args.model, args.iters)
+    rows = run(args.model, args.iters, check_views(args.views))
     print(f"{'stage (200x200, K=64, 40 frontiers, 1 thread)':<48s} {'p50 ms':>8s} {'p99 ms':>8s}")
     for name, p50, p99 in rows:
         print(f"{name:<48s} {p50:8.2f} {p99:8.2f}")
-    decision_p99 = rows[2][2]
+    decision_p99 = rows[-1][2]
     verdict = "within" if decision_p99 <= BUDGET_MS else "OVER"
     print(f"ORT decision p99 {decision_p99:.2f} ms: {verdict} the {BUDGET_MS:.0f} ms budget")
     return 0 if decision_p99 <= BUDGET_MS else 1

@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.profiles import DENSITIES, check_density, check_profile
+from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
 from flightstack.exploration.selectors import REFERENCE_NAMES, SELECTOR_NAMES, make_selector
 from training import eval_plots
 from training.env import FrontierSelectionEnv
@@ -73,6 +74,7 @@ class EvalTask:
     profile: str
     max_steps: int | None = None
     model_path: str | None = None
+    policy_views: int = DEFAULT_VIEWS
     record_trajectory: bool = False
     arena_side_m: float | None = None
 
@@ -101,7 +103,9 @@ def _env(
 
 def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
     """Run ``task.method`` for one episode on ``env`` (reset with ``task.seed``)."""
-    kwargs = {"model_path": task.model_path} if task.method == "policy" else {}
+    kwargs: dict[str, Any] = {}
+    if task.method == "policy":
+        kwargs = {"model_path": task.model_path, "views": task.policy_views}
     rng = np.random.default_rng([task.seed, 2])
     start = time.perf_counter()
     env.reset(seed=task.seed, options={"density": task.density})
@@ -303,6 +307,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in-process)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--model", default=None, help="ONNX model for the 'policy' method")
+    p.add_argument(
+        "--policy-views",
+        type=int,
+        default=DEFAULT_VIEWS,
+        help="symmetric views the policy averages over: 1, 2, 4 or 8",
+    )
     p.add_argument("--max-steps", type=int, default=None, help="step cap (profile's if omitted)")
     p.add_argument(
         "--arena-side-m",
@@ -333,6 +343,7 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
         profile,
         max_steps=args.max_steps,
         model_path=args.model,
+        policy_views=check_views(args.policy_views),
         arena_side_m=args.arena_side_m,
     )
     start = time.perf_counter()

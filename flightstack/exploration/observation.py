@@ -284,3 +284,98 @@ def encode(
     mask = index >= 0
     mask.flags.writeable = False
     return Observation(map_u8=map_u8, features=features, mask=mask, frontier_index=index)
+
+
+# --- Symmetric views ----------------------------------------------------------------------
+#
+# The forest worlds are drawn from a distribution that the square's symmetries (the dihedral
+# group D4: four rotations, four reflections) leave unchanged: poles and start are uniform in a
+# square arena centred on the grid. A symmetry applied to an encoded observation gives the
+# observation of the mirrored or rotated world (exactly, for a square grid whose points lie
+# inside pixels rather than on their edges), whose best frontier is the same frontier. A
+# policy that averages its logits over a few such views decides on what the views agree on
+# rather than on one view's idiosyncrasies.
+
+#: A D4 element as (transpose, flip_cols, flip_rows), applied in that order: ``transpose``
+#: swaps x and y, ``flip_cols`` maps x to L - x, ``flip_rows`` maps y to L - y.
+ViewElement = tuple[bool, bool, bool]
+
+IDENTITY: Final[ViewElement] = (False, False, False)
+ROT90: Final[ViewElement] = (True, True, False)  # (x, y) -> (L - y, x), counter-clockwise
+ROT180: Final[ViewElement] = (False, True, True)
+ROT270: Final[ViewElement] = (True, False, True)
+
+#: The view sets a policy may average over, by size: each is a subgroup of D4 (identity;
+#: the half turn; the four rotations; all eight symmetries).
+VIEW_SETS: Final[dict[int, tuple[ViewElement, ...]]] = {
+    1: (IDENTITY,),
+    2: (IDENTITY, ROT180),
+    4: (IDENTITY, ROT90, ROT180, ROT270),
+    8: tuple((t, fc, fr) for t in (False, True) for fc in (False, True) for fr in (False, True)),
+}
+
+#: Views the flight runtime and the evaluator average over unless told otherwise: on 300
+#: validation worlds two views were as good as eight at a quarter of the inference cost
+#: (docs/reproduction.md, "Symmetric views").
+DEFAULT_VIEWS: Final[int] = 2
+
+
+def check_views(views: int) -> int:
+    """Return ``views`` if it names a view set, else raise ConfigError."""
+    if isinstance(views, bool) or not isinstance(views, int) or views not in VIEW_SETS:
+        raise ConfigError(f"policy views must be one of {sorted(VIEW_SETS)}, got {views!r}")
+    return views
+
+
+def transform(observation: Observation, element: ViewElement) -> Observation:
+    """The observation of the world mapped by the D4 ``element`` (see ``ViewElement``).
+
+    The map tensor's rows are y and its columns x, so the transpose swaps the two pixel axes
+    and the flips reverse one. Features ``[xf, yf, d, xa, ya]`` (all over L) follow: the
+    transpose swaps the x and y columns, a flip maps a coordinate c to 1 - c, and the
+    distance, an isometry invariant, is kept. Padding rows stay zero; row order, the mask and
+    ``frontier_index`` are unchanged, so slot i is the same frontier in every view.
+    """
+    transpose, flip_cols, flip_rows = element
+    grid = observation.map_u8
+    feats = observation.features.copy()
+    if transpose:
+        grid = grid.transpose(0, 2, 1)
+        feats = feats[:, [1, 0, 2, 4, 3]]
+    if flip_cols:
+        grid = grid[:, :, ::-1]
+        feats[:, [0, 3]] = 1.0 - feats[:, [0, 3]]
+    if flip_rows:
+        grid = grid[:, ::-1, :]
+        feats[:, [1, 4]] = 1.0 - feats[:, [1, 4]]
+    feats[~observation.mask] = 0.0
+    map_u8 = np.ascontiguousarray(grid)
+    for arr in (map_u8, feats):
+        arr.flags.writeable = False
+    return Observation(
+        map_u8=map_u8,
+        features=feats,
+        mask=observation.mask,
+        frontier_index=observation.frontier_index,
+    )
+
+
+def view_batch(
+    observation: Observation, views: int
+) -> tuple[U8Array, npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """The policy inputs of ``views`` symmetric views of one observation, stacked.
+
+    Returns:
+        (maps (V, 5, S, S) uint8, features (V, K, 5) float32, masks (V, K) bool); view 0 is
+        the observation itself.
+
+    Raises:
+        ConfigError: ``views`` is not a key of ``VIEW_SETS``.
+    """
+    elements = VIEW_SETS[check_views(views)]
+    obs = [observation if e == IDENTITY else transform(observation, e) for e in elements]
+    return (
+        np.stack([o.map_u8 for o in obs]),
+        np.stack([o.features for o in obs]),
+        np.stack([o.mask for o in obs]),
+    )

@@ -17,7 +17,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.profiles import check_profile
 from flightstack.estimation import PoseFilterConfig
 from flightstack.exploration.frontiers import FrontierConfig
-from flightstack.exploration.observation import ObservationSpec
+from flightstack.exploration.observation import DEFAULT_VIEWS, ObservationSpec, check_views
 from flightstack.exploration.selectors import SELECTOR_NAMES
 from flightstack.mapping import MapperConfig
 from flightstack.mapping.sweep import SweepFillConfig
@@ -200,6 +200,8 @@ class SelectionConfig:
     Attributes:
         selector: Method name (``flightstack.exploration.selectors.SELECTOR_NAMES``).
         model_path: ONNX model for ``policy``.
+        policy_views: Symmetric views the policy averages its logits over (1, 2, 4 or 8;
+            ``flightstack.exploration.observation.VIEW_SETS``).
         fallback: Selector used when the policy cannot be loaded or fails.
         oscillation_selector: Selector used while the oscillation guard is active.
         oscillation_window: Goals looked at to detect back-and-forth (>= 4).
@@ -216,6 +218,7 @@ class SelectionConfig:
 
     selector: str = "policy"
     model_path: Path | None = Path("models/frontier_policy.onnx")
+    policy_views: int = DEFAULT_VIEWS
     fallback: str = "nearest"
     oscillation_selector: str = "nearest_path"
     oscillation_window: int = 4
@@ -231,6 +234,7 @@ class SelectionConfig:
 
     def __post_init__(self) -> None:
         """Validate."""
+        check_views(self.policy_views)
         for name in ("selector", "fallback", "oscillation_selector"):
             if getattr(self, name) not in SELECTOR_NAMES:
                 raise ConfigError(

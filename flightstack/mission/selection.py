@@ -88,7 +88,10 @@ def load_selector(
     try:
         if cfg.model_path is None:
             raise PolicyError("no model path configured for the policy selector")
-        return factory("policy", model_path=cfg.model_path, obs_spec=obs_spec), ""
+        selector = factory(
+            "policy", model_path=cfg.model_path, obs_spec=obs_spec, views=cfg.policy_views
+        )
+        return selector, ""
     except (PolicyError, ConfigError) as e:
         note = f"policy unavailable ({e}); flying with {cfg.fallback!r} instead"
         logger.warning("%s", note)

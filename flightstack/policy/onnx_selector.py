@@ -7,6 +7,12 @@ missing or damaged file (``PolicyError`` with the path and the cause), and picks
 frontier with the highest logit among the valid ones. One session, one intra-op thread,
 sequential execution: a decision costs a few milliseconds and never competes with the
 flight loop for cores.
+
+Symmetric views: the selector scores ``views`` rotations of the observation in one batch
+(``flightstack.exploration.observation.view_batch``) and averages the logits per frontier.
+The argmax of that mean is the argmax of the product of the views' action distributions (a
+view's log-normaliser is the same for every frontier). Two views, the default, cost one
+extra forward pass (about 1.5 ms on one core at 200x200).
 """
 
 from __future__ import annotations
@@ -23,7 +29,14 @@ import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
 
 from flightstack.core.errors import InvalidInput, PolicyError
-from flightstack.exploration.observation import Observation, ObservationSpec, encode
+from flightstack.exploration.observation import (
+    DEFAULT_VIEWS,
+    Observation,
+    ObservationSpec,
+    check_views,
+    encode,
+    view_batch,
+)
 from flightstack.exploration.selectors import SelectionContext, require_frontiers
 from flightstack.policy import spec as contract
 
@@ -201,28 +214,37 @@ class OnnxPolicySelector:
         obs_spec: The runtime's observation spec (the default spec when None); the model
             must have been trained for the same one.
         threads: onnxruntime intra-op threads (1 on the flight computer).
+        views: Symmetric views whose logits are averaged (1, 2, 4 or 8; 1 scores the
+            observation alone).
 
     Raises:
         PolicyError: The file is missing, damaged, or not a frontier-policy model.
         PolicySpecMismatch: The model was trained for another observation spec.
+        ConfigError: ``views`` is not 1, 2, 4 or 8.
     """
 
     name: str = "policy"
 
     def __init__(
-        self, model_path: str | Path, obs_spec: ObservationSpec | None = None, threads: int = 1
+        self,
+        model_path: str | Path,
+        obs_spec: ObservationSpec | None = None,
+        threads: int = 1,
+        views: int = DEFAULT_VIEWS,
     ) -> None:
+        self.views = check_views(views)
         self.obs_spec = obs_spec if obs_spec is not None else ObservationSpec()
         self.model = OnnxPolicyModel(model_path, threads)
         self.model.check_spec(self.obs_spec)
         self._trial_run()
         meta = self.model.metadata
         logger.info(
-            "loaded policy %s (spec %s, %d steps, rev %s)",
+            "loaded policy %s (spec %s, %d steps, rev %s, %d views)",
             meta.path,
             meta.spec_fingerprint,
             meta.num_timesteps,
             meta.git_revision,
+            self.views,
         )
 
     def _trial_run(self) -> None:
@@ -251,26 +273,26 @@ class OnnxPolicySelector:
         return self.model.metadata
 
     def evaluate(self, observation: Observation) -> tuple[FloatArray, float]:
-        """Logits and state value of one encoded observation.
+        """Logits and state value of one encoded observation, averaged over the views.
 
         Args:
             observation: From ``flightstack.exploration.observation.encode``.
 
         Returns:
-            ((K,) float32 logits, ``-inf`` on masked slots; V(s)).
+            ((K,) float32 mean logits, ``-inf`` on masked slots; mean V(s)).
 
         Raises:
             PolicyError: onnxruntime failed or returned non-finite logits for valid slots.
         """
         mask = np.asarray(observation.mask, dtype=bool)
-        logits_b, values = self.model.run(
-            observation.map_u8[np.newaxis], observation.features[np.newaxis], mask[np.newaxis]
-        )
-        # Belt and braces: the graph already puts masked slots at -inf.
-        logits = np.where(mask, logits_b[0], np.float32(-np.inf)).astype(np.float32)
-        if not np.all(np.isfinite(logits[mask])):
+        logits_b, values = self.model.run(*view_batch(observation, self.views))
+        valid = logits_b[:, mask]
+        if not np.all(np.isfinite(valid)):
             raise PolicyError(f"{self.model.path}: non-finite logits for valid frontiers")
-        return logits, float(values[0])
+        # Belt and braces: the graph already puts masked slots at -inf.
+        logits = np.full(mask.shape, -np.inf, dtype=np.float32)
+        logits[mask] = valid.mean(axis=0)
+        return logits, float(values.mean())
 
     def scores(self, observation: Observation) -> FloatArray:
         """(K,) float32 logits of one observation, ``-inf`` on masked/padded slots."""

@@ -16,9 +16,16 @@ from flightstack.exploration.observation import (
     CH_FRONTIER,
     CH_OCCUPIED,
     CH_UNKNOWN,
+    IDENTITY,
+    ROT180,
+    VIEW_SETS,
     Observation,
     ObservationSpec,
+    ViewElement,
+    check_views,
     encode,
+    transform,
+    view_batch,
 )
 from flightstack.mapping import CellState
 
@@ -276,3 +283,104 @@ def test_fingerprint_is_stable_and_detects_every_change() -> None:
     for name, value in changes.items():
         prints.add(dataclasses.replace(base, **{name: value}).fingerprint())
     assert len(prints) == len(changes) + 1
+
+
+# --- symmetric views ----------------------------------------------------------------------
+
+
+def _moved_cell(element: ViewElement, row: int, col: int, n: int) -> tuple[int, int]:
+    """Where cell (row, col) of an n x n grid lands under ``element`` (rows are y)."""
+    transpose, flip_cols, flip_rows = element
+    if transpose:
+        row, col = col, row
+    if flip_cols:
+        col = n - 1 - col
+    if flip_rows:
+        row = n - 1 - row
+    return row, col
+
+
+def _moved_states(element: ViewElement, states: np.ndarray) -> np.ndarray:
+    transpose, flip_cols, flip_rows = element
+    out = states.T if transpose else states
+    if flip_cols:
+        out = out[:, ::-1]
+    if flip_rows:
+        out = out[::-1, :]
+    return np.ascontiguousarray(out)
+
+
+def _world(rng: np.random.Generator, spec: GridSpec, n_frontiers: int):
+    states = rng.choice([UNK, FREE, OCC], size=spec.shape, p=[0.5, 0.4, 0.1]).astype(np.int8)
+    cells = [tuple(int(v) for v in rng.integers(0, spec.rows, size=2)) for _ in range(n_frontiers)]
+    agent = tuple(int(v) for v in rng.integers(0, spec.rows, size=2))
+    return states, cells, agent
+
+
+@pytest.mark.parametrize("element", VIEW_SETS[8])
+def test_a_view_is_the_observation_of_the_transformed_world(element: ViewElement) -> None:
+    # Points on cell centres of a 200-cell grid lie inside output pixels, so the view must be
+    # exact: the same tensor, features and slots as encoding the mirrored/rotated world.
+    spec = GridSpec.centered(20.0, 0.1)
+    n = spec.rows
+    rng = np.random.default_rng(7)
+    for n_frontiers in (1, 9, 40):
+        states, cells, agent = _world(rng, spec, n_frontiers)
+        obs = encode(states, spec, [frontier_on(spec, *c) for c in cells],
+                     Pose(*spec.center_of(*agent)), SPEC)  # fmt: skip
+        moved = encode(
+            _moved_states(element, states),
+            spec,
+            [frontier_on(spec, *_moved_cell(element, *c, n)) for c in cells],
+            Pose(*spec.center_of(*_moved_cell(element, *agent, n))),
+            SPEC,
+        )
+        view = transform(obs, element)
+        assert np.array_equal(view.map_u8, moved.map_u8)
+        assert np.allclose(view.features, moved.features, atol=1e-6)
+        assert np.array_equal(view.mask, moved.mask)
+        assert np.array_equal(view.frontier_index, moved.frontier_index)
+        assert not view.map_u8.flags.writeable
+        assert not view.features.flags.writeable
+
+
+def test_view_sets_are_closed_groups_of_distinct_views() -> None:
+    spec = GridSpec.centered(20.0, 0.1)
+    states, cells, agent = _world(np.random.default_rng(3), spec, 5)
+    obs = encode(states, spec, [frontier_on(spec, *c) for c in cells],
+                 Pose(*spec.center_of(*agent)), SPEC)  # fmt: skip
+
+    def key(o: Observation) -> bytes:
+        return o.map_u8.tobytes() + np.round(o.features, 5).tobytes()
+
+    for count, elements in VIEW_SETS.items():
+        views = {key(transform(obs, e)) for e in elements}
+        assert len(views) == count
+        for e in elements:  # closure: a member applied to a member stays in the set
+            for f in elements:
+                assert key(transform(transform(obs, e), f)) in views
+
+
+def test_view_batch_stacks_the_observation_first_and_keeps_padding_zero(arena) -> None:
+    states, spec = arena
+    fronts = [frontier_on(spec, 10, 10), frontier_on(spec, 150, 99), frontier_on(spec, 60, 30)]
+    obs = encode(states, spec, fronts, Pose(-3.0, 2.0), SPEC)
+    maps, feats, masks = view_batch(obs, 2)
+    assert maps.shape == (2, 5, 200, 200)
+    assert feats.shape == (2, 64, 5)
+    assert masks.shape == (2, 64)
+    assert np.array_equal(maps[0], obs.map_u8)
+    assert np.array_equal(feats[0], obs.features)
+    assert np.array_equal(maps[1], transform(obs, ROT180).map_u8)
+    assert np.array_equal(maps[1], obs.map_u8[:, ::-1, ::-1])
+    assert np.allclose(feats[1, :3][:, [0, 1, 3, 4]], 1.0 - obs.features[:3][:, [0, 1, 3, 4]])
+    assert np.array_equal(feats[1, :3, 2], obs.features[:3, 2])
+    assert not feats[1, 3:].any()
+    assert (masks == obs.mask).all()
+    assert transform(obs, IDENTITY).map_u8.tobytes() == obs.map_u8.tobytes()
+
+
+@pytest.mark.parametrize("bad", [0, 3, 16, -1, True, 2.0])
+def test_unknown_view_counts_are_refused(bad) -> None:
+    with pytest.raises(ConfigError, match="views"):
+        check_views(bad)

@@ -170,6 +170,22 @@ def test_missing_damaged_or_mismatched_model_falls_back_to_nearest(tmp_path: Pat
         assert "flying with 'nearest'" in note
 
 
+def test_the_configured_view_count_reaches_the_policy_and_a_bad_one_is_refused() -> None:
+    seen: list[dict[str, object]] = []
+
+    def factory(name: str, **kw: object):
+        seen.append({"name": name, **kw})
+        return make_selector("nearest")
+
+    cfg = SelectionConfig(model_path=Path("m.onnx"), policy_views=8)
+    load_selector(cfg, ObservationSpec(), factory)
+    assert seen == [{"name": "policy", "model_path": Path("m.onnx"),
+                     "obs_spec": ObservationSpec(), "views": 8}]  # fmt: skip
+    assert SelectionConfig().policy_views == 2
+    with pytest.raises(ConfigError, match="views"):
+        SelectionConfig(policy_views=3)
+
+
 def test_policy_failing_in_flight_switches_to_the_fallback_for_good() -> None:
     class Broken:
         name = "policy"

@@ -15,9 +15,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flightstack.core.errors import InvalidInput, PolicyError, PolicySpecMismatch
+from flightstack.core.errors import ConfigError, InvalidInput, PolicyError, PolicySpecMismatch
 from flightstack.core.types import Frontier, GridSpec, Pose
-from flightstack.exploration.observation import ObservationSpec, encode
+from flightstack.exploration.observation import (
+    ROT90,
+    ROT180,
+    ROT270,
+    ObservationSpec,
+    encode,
+    transform,
+)
 from flightstack.exploration.selectors import (
     FrontierSelector,
     NearestSelector,
@@ -35,9 +42,15 @@ SPEC = ObservationSpec()
 
 
 def _graph(
-    path: Path, *, size: int = 200, mask_in_graph: bool = True, props: dict[str, str] | None = None
+    path: Path,
+    *,
+    size: int = 200,
+    mask_in_graph: bool = True,
+    props: dict[str, str] | None = None,
+    feature: int = 2,
 ) -> Path:
-    """logits = -frontiers[..., 2] (masked to -inf when ``mask_in_graph``); value = mean(map)."""
+    """logits = -frontiers[..., feature] (masked to -inf when ``mask_in_graph``); value =
+    mean(map). Feature 2, the distance, makes the graph the Euclidean nearest."""
     inputs = [
         helper.make_tensor_value_info("map", TensorProto.UINT8, ["B", 5, size, size]),
         helper.make_tensor_value_info("frontiers", TensorProto.FLOAT, ["B", "M", 5]),
@@ -48,7 +61,7 @@ def _graph(
         helper.make_tensor_value_info("value", TensorProto.FLOAT, ["B", 1]),
     ]
     consts = [
-        helper.make_tensor("two", TensorProto.INT64, [], [2]),
+        helper.make_tensor("two", TensorProto.INT64, [], [feature]),
         helper.make_tensor("ninf", TensorProto.FLOAT, [], [-math.inf]),
         helper.make_tensor("axes", TensorProto.INT64, [3], [1, 2, 3]),
         helper.make_tensor("shape", TensorProto.INT64, [2], [-1, 1]),
@@ -129,9 +142,12 @@ def test_scores_are_minus_inf_on_padding_and_metadata_is_read(model_path):
     assert meta.training_config["ppo"]["n_steps"] == 512
 
 
-def test_padding_is_never_chosen_even_if_the_graph_forgets_the_mask(tmp_path):
-    # Padded rows have distance 0, so an unmasked "-distance" graph scores them highest.
-    selector = OnnxPolicySelector(_graph(tmp_path / "unmasked.onnx", mask_in_graph=False), SPEC)
+@pytest.mark.parametrize("views", [1, 2, 8])
+def test_padding_is_never_chosen_even_if_the_graph_forgets_the_mask(tmp_path, views):
+    # Padded rows have distance 0, so an unmasked "-distance" graph scores them highest; the
+    # views keep padding rows zero, so they would win in every view.
+    model = _graph(tmp_path / "unmasked.onnx", mask_in_graph=False)
+    selector = OnnxPolicySelector(model, SPEC, views=views)
     for seed in range(10):
         ctx = _scene(np.random.default_rng(seed), 3)
         obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, SPEC)
@@ -196,3 +212,39 @@ def test_registry_builds_the_policy_selector(model_path):
     assert isinstance(selector, OnnxPolicySelector)
     assert isinstance(selector, FrontierSelector)
     assert selector.name == "policy"
+
+
+@pytest.mark.parametrize("views", [1, 2, 4, 8])
+def test_views_do_not_change_an_invariant_score(model_path, views):
+    # The distance is the same in every view, so the averaged score is the distance again.
+    selector = OnnxPolicySelector(model_path, SPEC, views=views)
+    for seed in range(5):
+        ctx = _scene(np.random.default_rng(seed), 12)
+        obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, SPEC)
+        assert np.allclose(selector.scores(obs)[obs.mask], -obs.features[obs.mask, 2], atol=1e-6)
+        assert selector.select(ctx) == NearestSelector().select(ctx)
+
+
+def test_the_score_is_the_mean_over_the_views(tmp_path):
+    # logits = -xf/L: the half turn maps xf/L to 1 - xf/L, so two views must average to -0.5,
+    # and four to the mean of -x, -(1 - y), -(1 - x), -y (the rotations' x features).
+    path = _graph(tmp_path / "minus_x.onnx", feature=0)
+    one = OnnxPolicySelector(path, SPEC, views=1)
+    two = OnnxPolicySelector(path, SPEC, views=2)
+    four = OnnxPolicySelector(path, SPEC, views=4)
+    assert (one.views, two.views) == (1, 2)
+    ctx = _scene(np.random.default_rng(11), 20)
+    obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, SPEC)
+    m = obs.mask
+    assert np.allclose(one.scores(obs)[m], -obs.features[m, 0])
+    assert np.allclose(two.scores(obs)[m], -0.5, atol=1e-6)
+    expected = np.mean([one.scores(transform(obs, e))[m] for e in (ROT90, ROT180, ROT270)]
+                       + [one.scores(obs)[m]], axis=0)  # fmt: skip
+    assert np.allclose(four.scores(obs)[m], expected, atol=1e-6)
+    assert np.isneginf(four.scores(obs)[~m]).all()
+
+
+@pytest.mark.parametrize("bad", [0, 3, 5])
+def test_an_unknown_view_count_is_refused(model_path, bad):
+    with pytest.raises(ConfigError, match="views"):
+        OnnxPolicySelector(model_path, SPEC, views=bad)
