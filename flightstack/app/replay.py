@@ -134,7 +134,10 @@ def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> 
     if model is not None:
         spec_json = config.get("observation")
         obs = ObservationSpec(**spec_json) if isinstance(spec_json, dict) else ObservationSpec()
-        return make_selector("policy", model_path=model, obs_spec=obs)
+        # The flight's own view count; logs older than the setting were flown with one view.
+        selection = config.get("selection")
+        views = selection.get("policy_views", 1) if isinstance(selection, dict) else 1
+        return make_selector("policy", model_path=model, obs_spec=obs, views=views)
     if selector is None:
         raise ConfigError("replay needs --selector NAME or --model PATH")
     return make_selector(selector)

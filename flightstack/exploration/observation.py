@@ -320,10 +320,10 @@ VIEW_SETS: Final[dict[int, tuple[ViewElement, ...]]] = {
 DEFAULT_VIEWS: Final[int] = 2
 
 
-def check_views(views: int) -> int:
-    """Return ``views`` if it names a view set, else raise ConfigError."""
+def check_views(views: int, what: str = "policy views") -> int:
+    """Return ``views`` if it names a view set, else raise ConfigError naming ``what``."""
     if isinstance(views, bool) or not isinstance(views, int) or views not in VIEW_SETS:
-        raise ConfigError(f"policy views must be one of {sorted(VIEW_SETS)}, got {views!r}")
+        raise ConfigError(f"{what} must be one of {sorted(VIEW_SETS)}, got {views!r}")
     return views
 
 

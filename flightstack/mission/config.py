@@ -234,7 +234,7 @@ class SelectionConfig:
 
     def __post_init__(self) -> None:
         """Validate."""
-        check_views(self.policy_views)
+        check_views(self.policy_views, "SelectionConfig.policy_views")
         for name in ("selector", "fallback", "oscillation_selector"):
             if getattr(self, name) not in SELECTOR_NAMES:
                 raise ConfigError(

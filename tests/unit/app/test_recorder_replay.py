@@ -123,6 +123,32 @@ def test_replay_of_a_missing_model_says_why(
         replay(log, model=tmp_path / "nope.onnx")
 
 
+def test_replay_scores_the_policy_over_the_flight_s_own_views(
+    flown: tuple[Path, MissionExecutive, FlightRecorder], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from flightstack.app import replay as replay_mod
+
+    log, _, _ = flown
+    with log.open("rb") as f:
+        config = next(
+            json.loads(m.data) for _, c, m in make_reader(f).iter_messages() if c.topic == "/config"
+        )
+    assert config["selection"]["policy_views"] == 2  # the recorder logs the setting
+    made: list[dict[str, object]] = []
+    real = replay_mod.make_selector
+
+    def fake(name: str, **kw: object) -> object:
+        made.append({"name": name, **kw})
+        return real("nearest")
+
+    monkeypatch.setattr(replay_mod, "make_selector", fake)
+    for selection, views in (({"policy_views": 4}, 4), ({}, 1), (None, 1)):
+        made.clear()
+        replay_mod._build(None, Path("m.onnx"), {"selection": selection})
+        assert made[0]["name"] == "policy"
+        assert made[0]["views"] == views
+
+
 def test_plot_and_cli(flown: tuple[Path, MissionExecutive, FlightRecorder], tmp_path: Path,
                       capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     log, _, _ = flown

@@ -182,7 +182,7 @@ def test_the_configured_view_count_reaches_the_policy_and_a_bad_one_is_refused()
     assert seen == [{"name": "policy", "model_path": Path("m.onnx"),
                      "obs_spec": ObservationSpec(), "views": 8}]  # fmt: skip
     assert SelectionConfig().policy_views == 2
-    with pytest.raises(ConfigError, match="views"):
+    with pytest.raises(ConfigError, match=r"SelectionConfig\.policy_views"):
         SelectionConfig(policy_views=3)
 
 
