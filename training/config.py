@@ -135,6 +135,8 @@ class TrainConfig:
             from scratch.
         lr_final: Learning rate at the last step, decayed linearly from
             ``ppo.learning_rate`` over the run; None keeps it constant (Table 2).
+        augment_views: 0 for none, or 2, 4 or 8: each training observation is shown in a
+            random view of that set (``training.augment``); validation is not augmented.
     """
 
     out_dir: Path
@@ -157,9 +159,14 @@ class TrainConfig:
     ppo: PpoConfig = dataclasses.field(default_factory=PpoConfig)
     init_from: Path | None = None
     lr_final: float | None = None
+    augment_views: int = 0
 
     def __post_init__(self) -> None:
         """Validate the run settings."""
+        _require(
+            self.augment_views in (0, 2, 4, 8),
+            f"augment_views must be 0, 2, 4 or 8, got {self.augment_views}",
+        )
         check_profile(self.profile)
         check_variant(self.variant)
         _require(self.total_steps >= 1, f"total_steps must be >= 1, got {self.total_steps}")

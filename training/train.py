@@ -49,6 +49,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from flightstack.core.errors import ConfigError
 from flightstack.exploration.observation import ObservationSpec
 from training import callbacks as cb
+from training.augment import SymmetryAugmentWrapper
 from training.config import DENSITY_CHOICES, PpoConfig, TrainConfig
 from training.policies.policy import FrontierPolicy, parameter_table
 from training.policies.toy_env import NearestFrontierToyEnv
@@ -146,8 +147,12 @@ def git_revision(timeout_s: float = 5.0) -> str:
 
 
 def _training_env(cfg: TrainConfig, index: int, epoch: int) -> gym.Env[Any, Any]:
-    env = make_env(cfg.env_kind, cfg.profile, cfg.density, cfg.toy_size)
-    return TrainingSeedWrapper(env, cfg.seed, index, epoch)
+    env: gym.Env[Any, Any] = make_env(cfg.env_kind, cfg.profile, cfg.density, cfg.toy_size)
+    env = TrainingSeedWrapper(env, cfg.seed, index, epoch)
+    if cfg.augment_views:
+        # Its own stream, distinct per env and epoch so a resumed run draws new views.
+        env = SymmetryAugmentWrapper(env, cfg.augment_views, seed=(cfg.seed, index, epoch))
+    return env
 
 
 def build_vec_env(cfg: TrainConfig, epoch: int) -> VecEnv:
@@ -427,6 +432,12 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     parser.add_argument(
         "--gamma", type=float, default=None, help="discount factor (default: Table 2's 0.99)"
     )
+    parser.add_argument(
+        "--augment-views",
+        type=int,
+        default=0,
+        help="show each training observation in a random symmetric view of this set (2, 4, 8)",
+    )
     args = parser.parse_args(argv)
     ppo = PpoConfig.for_profile(args.profile)
     if args.lr is not None:
@@ -454,6 +465,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         ppo=ppo,
         init_from=args.init_from,
         lr_final=args.lr_final,
+        augment_views=args.augment_views,
     )
 
 

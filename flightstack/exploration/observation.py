@@ -327,18 +327,19 @@ def check_views(views: int, what: str = "policy views") -> int:
     return views
 
 
-def transform(observation: Observation, element: ViewElement) -> Observation:
-    """The observation of the world mapped by the D4 ``element`` (see ``ViewElement``).
+def transform_arrays(
+    map_u8: U8Array,
+    features: npt.NDArray[np.float32],
+    valid: npt.NDArray[np.bool_],
+    element: ViewElement,
+) -> tuple[U8Array, npt.NDArray[np.float32]]:
+    """``transform`` on bare arrays: (5, S, S) map, (K, 5) features, (K,) valid rows.
 
-    The map tensor's rows are y and its columns x, so the transpose swaps the two pixel axes
-    and the flips reverse one. Features ``[xf, yf, d, xa, ya]`` (all over L) follow: the
-    transpose swaps the x and y columns, a flip maps a coordinate c to 1 - c, and the
-    distance, an isometry invariant, is kept. Padding rows stay zero; row order, the mask and
-    ``frontier_index`` are unchanged, so slot i is the same frontier in every view.
+    Returns new, contiguous, writeable arrays; rows that are not ``valid`` come back zero.
     """
     transpose, flip_cols, flip_rows = element
-    grid = observation.map_u8
-    feats = observation.features.copy()
+    grid = map_u8
+    feats = np.array(features, dtype=np.float32)
     if transpose:
         grid = grid.transpose(0, 2, 1)
         feats = feats[:, [1, 0, 2, 4, 3]]
@@ -348,8 +349,22 @@ def transform(observation: Observation, element: ViewElement) -> Observation:
     if flip_rows:
         grid = grid[:, ::-1, :]
         feats[:, [1, 4]] = 1.0 - feats[:, [1, 4]]
-    feats[~observation.mask] = 0.0
-    map_u8 = np.ascontiguousarray(grid)
+    feats[~valid] = 0.0
+    return grid.copy(order="C"), feats
+
+
+def transform(observation: Observation, element: ViewElement) -> Observation:
+    """The observation of the world mapped by the D4 ``element`` (see ``ViewElement``).
+
+    The map tensor's rows are y and its columns x, so the transpose swaps the two pixel axes
+    and the flips reverse one. Features ``[xf, yf, d, xa, ya]`` (all over L) follow: the
+    transpose swaps the x and y columns, a flip maps a coordinate c to 1 - c, and the
+    distance, an isometry invariant, is kept. Padding rows stay zero; row order, the mask and
+    ``frontier_index`` are unchanged, so slot i is the same frontier in every view.
+    """
+    map_u8, feats = transform_arrays(
+        observation.map_u8, observation.features, observation.mask, element
+    )
     for arr in (map_u8, feats):
         arr.flags.writeable = False
     return Observation(
