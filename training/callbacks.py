@@ -36,6 +36,7 @@ LAST_FP16 = "last_weights_fp16.pt"
 LAST_META = "last_meta.json"
 BEST_ZIP = "best.zip"
 BEST_EVAL = "best_eval.json"
+SNAPSHOT_DIR = "snapshots"
 
 #: Safety cap on one validation episode, decisions (the real env ends long before).
 MAX_EPISODE_DECISIONS = 2_000
@@ -222,6 +223,8 @@ class ValidationCallback(BaseCallback):
         env_for_seed: Returns the env to run a validation seed in (built lazily, reused).
         seeds: The validation seeds (``training.seeds.validation_seeds``).
         every_steps: Env steps between validation runs.
+        snapshot_dir: When given, the fp16 weights of every validated model are saved there
+            as ``eval_<steps>.pt`` (with its summary beside it as ``eval_<steps>.json``).
     """
 
     def __init__(
@@ -230,9 +233,11 @@ class ValidationCallback(BaseCallback):
         env_for_seed: Callable[[int], gym.Env[Any, Any]],
         seeds: Sequence[int],
         every_steps: int,
+        snapshot_dir: Path | None = None,
     ) -> None:
         super().__init__()
         self.run_dir = run_dir
+        self.snapshot_dir = snapshot_dir
         self.env_for_seed = env_for_seed
         self.seeds = tuple(seeds)
         self.every_steps = every_steps
@@ -265,6 +270,11 @@ class ValidationCallback(BaseCallback):
         self.logger.record("eval/mean_length", summary.mean_length)
         if summary.mean_path_m is not None:
             self.logger.record("eval/mean_path_m", summary.mean_path_m)
+        if self.snapshot_dir is not None:
+            self.snapshot_dir.mkdir(parents=True, exist_ok=True)
+            stem = f"eval_{summary.num_timesteps:08d}"
+            save_fp16_weights(self.model, self.snapshot_dir / f"{stem}.pt")
+            write_json_atomic(self.snapshot_dir / f"{stem}.json", summary.to_json_dict())
         if summary.mean_return > self.best_return:
             self.best_return = summary.mean_return
             tmp = self.run_dir / "best.partial.zip"

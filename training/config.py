@@ -137,6 +137,9 @@ class TrainConfig:
             ``ppo.learning_rate`` over the run; None keeps it constant (Table 2).
         augment_views: 0 for none, or 2, 4 or 8: each training observation is shown in a
             random view of that set (``training.augment``); validation is not augmented.
+        eval_snapshots: Also save the fp16 weights at every validation run
+            (``snapshots/eval_<steps>.pt``, about 8 MB each), so that the run can be
+            re-selected afterwards on more validation worlds than the callback's.
     """
 
     out_dir: Path
@@ -160,6 +163,7 @@ class TrainConfig:
     init_from: Path | None = None
     lr_final: float | None = None
     augment_views: int = 0
+    eval_snapshots: bool = False
 
     def __post_init__(self) -> None:
         """Validate the run settings."""

@@ -168,21 +168,27 @@ def make_tasks(
 def run_local(
     tasks: Sequence[EvalTask], workers: int, timeout_s: float, progress: bool = True
 ) -> list[EpisodeOutcome]:
-    """Run the tasks in this process (``workers <= 1``) or a spawn-based process pool."""
+    """Run the tasks in this process (``workers <= 1``) or a spawn-based process pool.
+
+    Returns:
+        The outcomes in the order of ``tasks``, whatever order they finished in.
+    """
     bar = tqdm(total=len(tasks), desc="episodes", disable=not progress, file=sys.stderr)
-    out: list[EpisodeOutcome] = []
     if workers <= 1:
+        out: list[EpisodeOutcome] = []
         for t in tasks:
             out.append(run_task(t))
             bar.update()
-    else:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(run_task, t) for t in tasks]
-            for fut in as_completed(futures, timeout=timeout_s):
-                out.append(fut.result())
-                bar.update()
+        bar.close()
+        return out
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+        done: dict[int, EpisodeOutcome] = {}
+        for fut in as_completed(futures, timeout=timeout_s):
+            done[futures[fut]] = fut.result()
+            bar.update()
     bar.close()
-    return out
+    return [done[i] for i in range(len(tasks))]
 
 
 def run_ray(

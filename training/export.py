@@ -4,8 +4,10 @@ Usage::
 
     python -m training.export runs/NAME/best --out models/frontier_policy.onnx
 
-The argument is a checkpoint (``best``, ``best.zip``, ``last.zip``) or a run directory
-(its ``best.zip``, else ``last.zip``); the run directory's ``run_config.json`` supplies the
+The argument is a checkpoint (``best``, ``best.zip``, ``last.zip``), a run directory (its
+``best.zip``, else ``last.zip``), or a run's fp16 weights: ``last_weights_fp16.pt`` or a
+validation snapshot ``snapshots/eval_<steps>.pt`` (``--eval-snapshots``), loaded into the
+network of the run's ``last.zip``. The run directory's ``run_config.json`` supplies the
 observation spec, the training configuration and the git revision.
 
 The graph (contract in ``flightstack.policy.spec``) takes the raw uint8 map, so the flight
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -221,24 +224,81 @@ def compare(
 
 
 def resolve_checkpoint(path: Path) -> Path:
-    """The checkpoint zip named by ``path`` (a zip, a zip without suffix, or a run directory).
+    """The checkpoint named by ``path``.
+
+    ``path`` is a zip, a zip without its suffix, a run directory or fp16 weights (``.pt``).
 
     Raises:
         ConfigError: Nothing loadable there.
     """
-    candidates = (
-        [path / cb.BEST_ZIP, path / cb.LAST_ZIP]
-        if path.is_dir()
-        else [path, path.with_suffix(".zip")]
-    )
+    if path.suffix == ".pt":
+        candidates = [path]
+    elif path.is_dir():
+        candidates = [path / cb.BEST_ZIP, path / cb.LAST_ZIP]
+    else:
+        candidates = [path, path.with_suffix(".zip")]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
     raise ConfigError(f"no checkpoint at {path} (tried {', '.join(map(str, candidates))})")
 
 
+def run_dir_of(checkpoint: Path) -> Path:
+    """The run directory a checkpoint belongs to (a snapshot's is two levels up)."""
+    parent = checkpoint.parent
+    return parent.parent if parent.name == cb.SNAPSHOT_DIR else parent
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: unreadable ({e})") from e
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a JSON object")
+    return data
+
+
+def _fp16_sidecar(weights: Path) -> Path:
+    """The JSON beside fp16 weights that records their step count."""
+    if weights.name == cb.LAST_FP16:
+        return weights.parent / cb.LAST_META
+    return weights.with_suffix(".json")
+
+
+def load_checkpoint(checkpoint: Path) -> MaskablePPO:
+    """Load a checkpoint zip, or fp16 weights into the network of the run's ``last.zip``.
+
+    Raises:
+        ConfigError: The fp16 weights have no step-count sidecar, the run has no zip to take
+            the network from, or the weights do not fit it.
+    """
+    if checkpoint.suffix != ".pt":
+        return MaskablePPO.load(checkpoint, device="cpu")
+    run_dir = run_dir_of(checkpoint)
+    sidecar = _fp16_sidecar(checkpoint)
+    if not sidecar.is_file():
+        raise ConfigError(f"{checkpoint}: no {sidecar.name} beside it to give the step count")
+    steps = _read_json(sidecar).get("num_timesteps")
+    if not isinstance(steps, int):
+        raise ConfigError(f"{sidecar}: no integer num_timesteps")
+    base = next((z for z in (run_dir / cb.LAST_ZIP, run_dir / cb.BEST_ZIP) if z.is_file()), None)
+    if base is None:
+        raise ConfigError(f"{run_dir}: no {cb.LAST_ZIP} or {cb.BEST_ZIP} to build the network")
+    model = MaskablePPO.load(base, device="cpu")
+    try:
+        cb.load_fp16_weights(model, checkpoint)
+    except (OSError, RuntimeError, KeyError, pickle.UnpicklingError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"{checkpoint} does not fit the network of {base}: {first}") from e
+    model.num_timesteps = steps
+    return model
+
+
 def _eval_summary(checkpoint: Path) -> dict[str, Any]:
-    run_dir = checkpoint.parent
+    run_dir = run_dir_of(checkpoint)
+    if checkpoint.suffix == ".pt" and checkpoint.parent.name == cb.SNAPSHOT_DIR:
+        return _read_json(checkpoint.with_suffix(".json"))
     if checkpoint.name == cb.BEST_ZIP and (run_dir / cb.BEST_EVAL).is_file():
         data: dict[str, Any] = json.loads((run_dir / cb.BEST_EVAL).read_text())
         return data
@@ -259,7 +319,9 @@ def build_metadata(
     """
     spec = ObservationSpec.from_json(json.dumps(run_config["obs_spec"]))
     if spec.fingerprint() != run_config.get("obs_spec_fingerprint"):
-        raise ConfigError(f"{checkpoint.parent}/run_config.json: spec and fingerprint disagree")
+        raise ConfigError(
+            f"{run_dir_of(checkpoint)}/run_config.json: spec and fingerprint disagree"
+        )
     training = {k: run_config[k] for k in ("train", "ppo", "env", "policy") if k in run_config}
     return {
         contract.META_FORMAT: contract.FORMAT_VERSION,
@@ -287,11 +349,11 @@ def export_checkpoint(
         ExportParityError: ONNX and torch disagree.
     """
     checkpoint = resolve_checkpoint(checkpoint)
-    run_config_path = checkpoint.parent / "run_config.json"
+    run_config_path = run_dir_of(checkpoint) / "run_config.json"
     if not run_config_path.is_file():
         raise ConfigError(f"{run_config_path} is missing: the export needs the run's provenance")
     run_config = json.loads(run_config_path.read_text())
-    model = MaskablePPO.load(checkpoint, device="cpu")
+    model = load_checkpoint(checkpoint)
     policy = model.policy
     if not isinstance(policy, FrontierPolicy):
         raise ConfigError(f"{checkpoint}: policy is {type(policy).__name__}, not FrontierPolicy")
@@ -312,7 +374,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m training.export", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("checkpoint", type=Path, help="runs/NAME/best, a .zip, or a run directory")
+    parser.add_argument(
+        "checkpoint",
+        type=Path,
+        help="runs/NAME/best, a .zip, a run directory, or fp16 weights (.pt)",
+    )
     parser.add_argument("--out", type=Path, default=Path("models/frontier_policy.onnx"))
     parser.add_argument("--random-obs", type=int, default=16, help="random observations per batch")
     parser.add_argument("--real-obs", type=int, default=16, help="env observations (0: none)")

@@ -336,7 +336,11 @@ def _learn(cfg: TrainConfig, model: MaskablePPO, validation_env: ValidationEnv) 
     validation = None
     if cfg.eval_every > 0:
         validation = cb.ValidationCallback(
-            cfg.out_dir, validation_env.for_seed, validation_env.seeds, cfg.eval_every
+            cfg.out_dir,
+            validation_env.for_seed,
+            validation_env.seeds,
+            cfg.eval_every,
+            snapshot_dir=cfg.out_dir / cb.SNAPSHOT_DIR if cfg.eval_snapshots else None,
         )
         callbacks.append(validation)
     try:
@@ -438,6 +442,11 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         default=0,
         help="show each training observation in a random symmetric view of this set (2, 4, 8)",
     )
+    parser.add_argument(
+        "--eval-snapshots",
+        action="store_true",
+        help="also save the fp16 weights at every validation run (snapshots/eval_<steps>.pt)",
+    )
     args = parser.parse_args(argv)
     ppo = PpoConfig.for_profile(args.profile)
     if args.lr is not None:
@@ -466,6 +475,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         init_from=args.init_from,
         lr_final=args.lr_final,
         augment_views=args.augment_views,
+        eval_snapshots=args.eval_snapshots,
     )
 
 

@@ -148,8 +148,10 @@ def test_process_pool_gives_the_same_episodes_as_in_process() -> None:
     tasks = make_tasks(["nearest", "random"], ["medium"], 1, 4, "paper")
     serial = run_local(tasks, 1, 600.0, progress=False)
     pooled = run_local(tasks, 2, 600.0, progress=False)
-    key = sorted((o.row.method, o.row.path_length_m, o.row.steps) for o in serial)
-    assert key == sorted((o.row.method, o.row.path_length_m, o.row.steps) for o in pooled)
+    # Same episodes, and in the order of the tasks whichever worker finished first.
+    key = [(o.row.method, o.row.path_length_m, o.row.steps) for o in serial]
+    assert key == [(o.row.method, o.row.path_length_m, o.row.steps) for o in pooled]
+    assert [o.row.method for o in pooled] == [t.method for t in tasks]
 
 
 def test_bad_command_lines_raise(tmp_path: Path) -> None:

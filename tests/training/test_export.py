@@ -12,7 +12,7 @@ import torch
 from onnx import numpy_helper
 from sb3_contrib import MaskablePPO
 
-from flightstack.core.errors import PolicySpecMismatch
+from flightstack.core.errors import ConfigError, PolicySpecMismatch
 from flightstack.exploration.observation import ObservationSpec
 from flightstack.policy import OnnxPolicyModel, OnnxPolicySelector
 from flightstack.policy import spec as contract
@@ -39,6 +39,7 @@ def exported(tmp_path_factory) -> tuple[Path, Path]:
         checkpoint_every=64,
         eval_every=64,
         eval_episodes=2,
+        eval_snapshots=True,
         progress_bar=False,
         ppo=PpoConfig(n_steps=64, batch_size=32, n_epochs=1),
     )
@@ -149,4 +150,35 @@ def test_cli_exit_status(exported, tmp_path):
     )
     assert (tmp_path / "cli.onnx").is_file()
     assert main([str(tmp_path / "nowhere"), "--out", str(tmp_path / "x.onnx")]) == 1
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_a_validation_snapshot_exports_with_its_own_step_count_and_summary(exported, tmp_path):
+    run, _ = exported
+    snapshot = run / "snapshots" / "eval_00000064.pt"
+    summary = json.loads(snapshot.with_suffix(".json").read_text())
+    out = tmp_path / "snapshot.onnx"
+    report = export_checkpoint(snapshot, out, random_obs=4, real_obs=4)
+    assert report.passed
+    assert report.argmax_agreement == 1.0
+    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    assert meta[contract.META_NUM_TIMESTEPS] == "64"
+    assert json.loads(meta[contract.META_EVAL_SUMMARY]) == summary
+    assert meta["checkpoint"] == "eval_00000064.pt"
+
+
+def test_fp16_weights_without_a_step_count_or_that_do_not_fit_are_refused(exported, tmp_path):
+    run, _ = exported
+    lone = run / "snapshots" / "lone.pt"
+    lone.write_bytes((run / "snapshots" / "eval_00000064.pt").read_bytes())
+    try:
+        with pytest.raises(ConfigError, match=r"lone\.json"):
+            export_checkpoint(lone, tmp_path / "x.onnx")
+        lone.with_suffix(".json").write_text(json.dumps({"num_timesteps": 1}))
+        lone.write_bytes(b"not a torch file")
+        with pytest.raises(ConfigError, match="does not fit"):
+            export_checkpoint(lone, tmp_path / "x.onnx")
+    finally:
+        lone.unlink(missing_ok=True)
+        lone.with_suffix(".json").unlink(missing_ok=True)
     assert not (tmp_path / "x.onnx").exists()

@@ -1,0 +1,61 @@
+"""Model selection on the validation worlds (``python -m training.validate``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from training.seeds import VALIDATION
+from training.validate import density_of, main, make_tasks, paired
+
+pytestmark = pytest.mark.training
+
+SHIPPED = Path(__file__).resolve().parents[2] / "models" / "frontier_policy.onnx"
+
+
+def test_tasks_are_world_major_and_inside_the_validation_range() -> None:
+    tasks = make_tasks([Path("a.onnx"), Path("b.onnx")], 4, 2)
+    assert [t.model_path for t in tasks[:2]] == ["a.onnx", "b.onnx"]
+    assert [t.seed for t in tasks] == [s for s in range(900_000, 900_004) for _ in range(2)]
+    assert all(t.seed in VALIDATION and t.method == "policy" for t in tasks)
+    assert [density_of(t.seed) for t in tasks[::2]] == ["low", "medium", "high", "low"]
+    assert {t.policy_views for t in tasks} == {2}
+
+
+def test_paired_difference_and_its_standard_error() -> None:
+    mean, se = paired([10.0, 20.0, 30.0], [11.0, 19.0, 33.0])
+    assert mean == pytest.approx(1.0)
+    assert se == pytest.approx(2.0 / math.sqrt(3))  # differences 1, -1, 3: sample std 2
+
+
+def test_two_copies_of_a_model_read_the_same_paths(tmp_path: Path) -> None:
+    copy = tmp_path / "copy.onnx"
+    shutil.copyfile(SHIPPED, copy)
+    out = tmp_path / "val.json"
+    lines: list[str] = []
+    argv = [str(SHIPPED), str(copy), "--worlds", "2", "--views", "1", "--no-progress"]
+    assert main([*argv, "--out", str(out)], lines.append) == 0
+    summary = json.loads(out.read_text())
+    assert summary["seeds"] == [900_000, 900_001]
+    assert summary["densities"] == ["low", "medium"]
+    base, twin = summary["models"][str(SHIPPED)], summary["models"][str(copy)]
+    assert base["path_m"] == twin["path_m"]
+    assert all(p > 10.0 for p in base["path_m"])
+    assert twin["paired_diff_to_first_m"] == 0.0
+    assert len(lines) == 3
+
+
+def test_bad_arguments_are_named(tmp_path: Path) -> None:
+    lines: list[str] = []
+    assert main([str(tmp_path / "none.onnx"), "--worlds", "1"], lines.append) == 1
+    assert "none.onnx" in lines[-1]
+    assert main([str(SHIPPED), str(SHIPPED), "--worlds", "1"], lines.append) == 1
+    assert "twice" in lines[-1]
+    assert main([str(SHIPPED), "--views", "3"], lines.append) == 1
+    assert "--views" in lines[-1]
+    assert main([str(SHIPPED), "--worlds", "0"], lines.append) == 1
+    assert "validation seed count" in lines[-1]

@@ -1,0 +1,151 @@
+r"""Compare exported models on the validation worlds: the model selection step.
+
+Usage::
+
+    python -m training.validate models/frontier_policy.onnx runs/NAME/eval_81920.onnx \\
+        --worlds 300 --views 2 --workers 2 --out runs/NAME/validation.json
+
+Every model runs the same worlds: the first ``--worlds`` seeds of
+``training.seeds.VALIDATION`` (never trained on, never used by the final evaluation), the
+density cycling low / medium / high with the seed, the default profile's env, the
+evaluator's episode (``training.evaluate.run_episode``). It prints each model's mean total
+path (m), per density too, and the paired difference to the first model with its standard
+error, so a checkpoint is chosen here and scored on the test worlds only once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flightstack.core.errors import ConfigError, PolicyError
+from flightstack.core.profiles import DENSITIES, check_profile
+from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
+from training.evaluate import EvalTask, run_local
+from training.seeds import validation_seeds
+
+
+def density_of(seed: int) -> str:
+    """The density a validation world is run at (cycling with the seed)."""
+    return DENSITIES[seed % len(DENSITIES)]
+
+
+def make_tasks(
+    models: Sequence[Path], worlds: int, views: int, profile: str = "default"
+) -> list[EvalTask]:
+    """One policy episode per (world, model), world-major so a partial run stays paired."""
+    return [
+        EvalTask(
+            "policy",
+            density_of(seed),
+            k,
+            seed,
+            profile,
+            model_path=str(model),
+            policy_views=views,
+        )
+        for k, seed in enumerate(validation_seeds(worlds))
+        for model in models
+    ]
+
+
+def paired(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """Mean and standard error of ``b - a`` over paired episodes, m."""
+    d = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else math.nan
+    return float(d.mean()), se
+
+
+def summarise(
+    models: Sequence[Path], seeds: Sequence[int], paths: dict[str, list[float]]
+) -> dict[str, Any]:
+    """The JSON summary: per-model paths, means, per-density means and paired differences."""
+    first = str(models[0])
+    out: dict[str, Any] = {"seeds": list(seeds), "densities": [density_of(s) for s in seeds]}
+    rows = {}
+    for model in map(str, models):
+        by_density = {
+            d: float(
+                np.mean([p for p, s in zip(paths[model], seeds, strict=True) if density_of(s) == d])
+            )
+            for d in DENSITIES
+            if any(density_of(s) == d for s in seeds)
+        }
+        diff, se = paired(paths[first], paths[model])
+        rows[model] = {
+            "path_m": paths[model],
+            "mean_path_m": float(np.mean(paths[model])),
+            "mean_path_m_by_density": by_density,
+            "paired_diff_to_first_m": diff,
+            "paired_diff_se_m": se,
+        }
+    out["models"] = rows
+    return out
+
+
+def report(summary: dict[str, Any], printer: Callable[[str], None] = print) -> None:
+    """Print one line per model."""
+    for model, row in summary["models"].items():
+        dens = " / ".join(f"{v:.2f}" for v in row["mean_path_m_by_density"].values())
+        printer(
+            f"{model}: mean {row['mean_path_m']:.2f} m ({dens}), "
+            f"vs first {row['paired_diff_to_first_m']:+.2f} +- {row['paired_diff_se_m']:.2f} m"
+        )
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line."""
+    parser = argparse.ArgumentParser(
+        prog="python -m training.validate", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("models", type=Path, nargs="+", help="ONNX models; the first is the base")
+    parser.add_argument("--worlds", type=int, default=300, help="validation worlds")
+    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help="1, 2, 4 or 8")
+    parser.add_argument("--profile", default="default")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--timeout-s", type=float, default=7200.0)
+    parser.add_argument("--out", type=Path, default=None, help="write the JSON summary here")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = print) -> int:
+    """Command-line entry point; returns the exit status."""
+    args = parse_args(argv)
+    start = time.perf_counter()
+    try:
+        check_profile(args.profile)
+        check_views(args.views, "--views")
+        missing = [str(m) for m in args.models if not m.is_file()]
+        if missing:
+            raise ConfigError(f"no such model: {', '.join(missing)}")
+        if len(set(map(str, args.models))) != len(args.models):
+            raise ConfigError("a model is named twice")
+        seeds = validation_seeds(args.worlds)
+        tasks = make_tasks(args.models, args.worlds, args.views, args.profile)
+        outcomes = run_local(tasks, args.workers, args.timeout_s, progress=not args.no_progress)
+    except (ConfigError, PolicyError) as e:
+        printer(f"validate: {e}")
+        return 1
+    paths: dict[str, list[float]] = {str(m): [math.nan] * len(seeds) for m in args.models}
+    for task, outcome in zip(tasks, outcomes, strict=True):
+        paths[str(task.model_path)][task.episode] = outcome.row.path_length_m
+    summary = summarise(args.models, seeds, paths)
+    summary.update(views=args.views, profile=args.profile, wall_s=time.perf_counter() - start)
+    report(summary, printer)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(summary, indent=1))
+        printer(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
