@@ -14,7 +14,8 @@ Outputs in ``--out``: ``episodes.csv`` (one row per method x episode), ``summary
 (``{density: {method: {mean, std, n, ci95, ratio_to_nearest, p_vs_nearest}}}``, metres),
 ``summary.md`` (Table 3 layout, the paper's numbers beside ours for ``--profile paper``),
 ``curves.json`` (explored fraction against distance per episode), ``trajectories.json``
-(episode 0 of each density, every method) and the PNG figures of ``training.eval_plots``.
+(episode 0 of each density, every method), ``run.json`` (the methods, model, policy view
+count, seeds and wall time of the run) and the PNG figures of ``training.eval_plots``.
 """
 
 from __future__ import annotations
@@ -286,6 +287,26 @@ def write_outputs(
     return summary
 
 
+def write_run_record(
+    args: argparse.Namespace, methods: Sequence[str], densities: Sequence[str], wall_s: float
+) -> None:
+    """``run.json``: what was evaluated and how (the model, its view count, the seeds)."""
+    record = {
+        "methods": list(methods),
+        "densities": list(densities),
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "profile": args.profile,
+        "model": args.model,
+        "policy_views": args.policy_views if "policy" in methods else None,
+        "max_steps": args.max_steps,
+        "arena_side_m": args.arena_side_m,
+        "workers": args.workers,
+        "wall_s": wall_s,
+    }
+    (args.out / "run.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
+
+
 def _methods(text: str, model: str | None) -> list[str]:
     if text == "all":
         names = list(HEURISTICS) + (["policy"] if model else [])
@@ -359,6 +380,7 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
         outcomes = run_local(tasks, args.workers, args.timeout_s, not args.no_progress)
     wall = time.perf_counter() - start
     write_outputs(outcomes, args.out, profile, plots=not args.no_plots)
+    write_run_record(args, methods, densities, wall)
     printer((args.out / "summary.md").read_text(encoding="utf-8"))
     printer(
         f"{len(tasks)} episodes ({len(methods)} methods x {len(densities)} densities x "

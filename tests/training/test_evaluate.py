@@ -124,6 +124,10 @@ def test_two_episode_evaluation_writes_every_file(tmp_path: Path) -> None:
         assert (out / name).stat().st_size > 0
     for name in ("path_length_bars.png", "coverage_vs_distance.png", "trajectories.png"):
         assert (out / name).read_bytes()[:8] == PNG_MAGIC
+    run = json.loads((out / "run.json").read_text())
+    assert sorted(run["methods"]) == ["ig_ref", "nearest", "omniscient", "random", "tare"]
+    assert (run["episodes"], run["seed"], run["profile"]) == (2, 3, "paper")
+    assert run["policy_views"] is None  # no policy in this run
     with (out / "episodes.csv").open() as fh:
         reader = csv.DictReader(fh)
         assert tuple(reader.fieldnames or ()) == CSV_COLUMNS
@@ -177,3 +181,14 @@ def test_ray_missing_gives_a_clear_error() -> None:
             run_ray([], "local", 1.0)
     else:
         pytest.skip("ray is installed")
+
+
+def test_a_policy_run_records_its_model_and_view_count(tmp_path: Path) -> None:
+    model = Path(__file__).resolve().parents[2] / "models" / "frontier_policy.onnx"
+    out = tmp_path / "eval"
+    argv = ["--methods", "nearest,policy", "--model", str(model), "--policy-views", "1"]
+    argv += ["--densities", "low", "--episodes", "1", "--workers", "1", "--no-plots"]
+    assert main([*argv, "--out", str(out), "--no-progress"], printer=lambda _: None) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert (run["model"], run["policy_views"]) == (str(model), 1)
+    assert json.loads((out / "summary.json").read_text())["low"]["policy"]["n"] == 1
