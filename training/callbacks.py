@@ -28,6 +28,8 @@ import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 
+from flightstack.core.errors import ConfigError
+
 logger = logging.getLogger(__name__)
 
 LAST_ZIP = "last.zip"
@@ -77,11 +79,42 @@ def save_fp16_weights(model: MaskablePPO, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def read_weights(path: Path) -> dict[str, torch.Tensor]:
+    """Read a weights file (``save_fp16_weights``) as a name -> tensor mapping, on the CPU.
+
+    Raises:
+        ConfigError: Naming the file, when it is missing, damaged or holds something else.
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # damaged input raises anything: struct.error, EOFError, pickle's
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"{path}: not a readable weights file ({first})") from e
+    if not isinstance(state, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
+    ):
+        raise ConfigError(f"{path}: holds no name -> tensor mapping")
+    return state
+
+
 def load_fp16_weights(model: MaskablePPO, path: Path) -> None:
-    """Load weights saved by ``save_fp16_weights`` into ``model.policy`` (cast back to fp32)."""
-    state = torch.load(path, map_location=model.device, weights_only=True)
+    """Load weights saved by ``save_fp16_weights`` into ``model.policy`` (cast back to fp32).
+
+    Raises:
+        ConfigError: The file is unreadable (``read_weights``) or its tensors do not fit.
+    """
+    state = read_weights(path)
     reference = model.policy.state_dict()
-    model.policy.load_state_dict({k: v.to(reference[k].dtype) for k, v in state.items()})
+    try:
+        model.policy.load_state_dict(
+            {
+                k: v.to(device=reference[k].device, dtype=reference[k].dtype)
+                for k, v in state.items()
+            }
+        )
+    except (KeyError, RuntimeError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"{path} does not fit this network: {first}") from e
 
 
 def save_checkpoint(model: MaskablePPO, run_dir: Path) -> None:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import pickle
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -288,9 +287,8 @@ def load_checkpoint(checkpoint: Path) -> MaskablePPO:
     model = MaskablePPO.load(base, device="cpu")
     try:
         cb.load_fp16_weights(model, checkpoint)
-    except (OSError, RuntimeError, KeyError, pickle.UnpicklingError) as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ConfigError(f"{checkpoint} does not fit the network of {base}: {first}") from e
+    except ConfigError as e:
+        raise ConfigError(f"{e} (the network of {base})") from e
     model.num_timesteps = steps
     return model
 

@@ -30,7 +30,6 @@ import functools
 import json
 import math
 import os
-import pickle
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -227,9 +226,8 @@ def load_initial_weights(model: MaskablePPO, path: Path) -> None:
     if path.suffix == ".pt":  # the fp16 weights a run commits (``callbacks.save_fp16_weights``)
         try:
             cb.load_fp16_weights(model, path)
-        except (OSError, RuntimeError, KeyError, pickle.UnpicklingError) as e:
-            first = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise ConfigError(f"--init-from: {path} does not fit this policy: {first}") from e
+        except ConfigError as e:
+            raise ConfigError(f"--init-from: {e}") from e
         say(f"initial weights from {path} (fp16, fresh optimizer state)")
         return
     try:

@@ -175,7 +175,11 @@ def test_fp16_weights_without_a_step_count_or_that_do_not_fit_are_refused(export
         with pytest.raises(ConfigError, match=r"lone\.json"):
             export_checkpoint(lone, tmp_path / "x.onnx")
         lone.with_suffix(".json").write_text(json.dumps({"num_timesteps": 1}))
-        lone.write_bytes(b"not a torch file")
+        for junk in (b"not a torch file", b"junk"):
+            lone.write_bytes(junk)
+            with pytest.raises(ConfigError, match="not a readable weights file"):
+                export_checkpoint(lone, tmp_path / "x.onnx")
+        torch.save({"nope": torch.zeros(1)}, lone)
         with pytest.raises(ConfigError, match="does not fit"):
             export_checkpoint(lone, tmp_path / "x.onnx")
     finally:
