@@ -115,7 +115,8 @@ def test_fit_writes_an_exportable_run_that_keeps_the_best_validation(tmp_path, s
     record = json.loads((run / "run_config.json").read_text())
     assert record["train"]["distill"]["decisions"] == summary["decisions"] > 0
     assert record["obs_spec_fingerprint"]
-    assert summary["base_num_timesteps"] == 81_920  # checkpoints/shipped/meta.json
+    shipped = json.loads(Path("checkpoints/shipped/meta.json").read_text())
+    assert summary["base_num_timesteps"] == shipped["num_timesteps"] > 0
 
 
 def test_the_policy_agrees_with_its_teacher_exactly_where_it_was_not_overruled(tmp_path, scorer):
