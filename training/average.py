@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 
 from flightstack.core.errors import ConfigError
-from training.callbacks import read_weights
+from training.callbacks import read_weights, weights_steps
 
 
 def average_states(states: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
@@ -58,22 +58,11 @@ def average_states(states: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch
     return out
 
 
-def _steps(path: Path) -> int:
-    sidecar = path.with_suffix(".json")
-    try:
-        steps = json.loads(sidecar.read_text()).get("num_timesteps")
-    except (OSError, ValueError, AttributeError) as e:
-        raise ConfigError(f"{sidecar}: no step count beside {path.name} ({e})") from e
-    if not isinstance(steps, int):
-        raise ConfigError(f"{sidecar}: no integer num_timesteps")
-    return steps
-
-
 def average_files(inputs: Sequence[Path], out: Path) -> int:
     """Average ``inputs`` into ``out`` (+ its ``.json`` sidecar); returns the step count."""
     if len(set(map(str, inputs))) != len(inputs):
         raise ConfigError("a snapshot is named twice")
-    steps = [_steps(p) for p in inputs]
+    steps = [weights_steps(p) for p in inputs]
     state = average_states([read_weights(p) for p in inputs])
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".partial")

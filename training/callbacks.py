@@ -97,6 +97,34 @@ def read_weights(path: Path) -> dict[str, torch.Tensor]:
     return state
 
 
+def weights_sidecar(weights: Path) -> Path:
+    """The JSON beside fp16 weights that records their step count.
+
+    ``last_weights_fp16.pt`` has ``last_meta.json``; a snapshot or an average ``X.pt`` has
+    ``X.json``.
+    """
+    if weights.name == LAST_FP16:
+        return weights.parent / LAST_META
+    return weights.with_suffix(".json")
+
+
+def weights_steps(weights: Path) -> int:
+    """The step count of fp16 weights, from their sidecar (``weights_sidecar``).
+
+    Raises:
+        ConfigError: The sidecar is missing, unreadable or has no integer ``num_timesteps``.
+    """
+    sidecar = weights_sidecar(weights)
+    try:
+        data = json.loads(sidecar.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{weights}: no {sidecar.name} beside it to give the step count") from e
+    steps = data.get("num_timesteps") if isinstance(data, dict) else None
+    if not isinstance(steps, int):
+        raise ConfigError(f"{sidecar}: no integer num_timesteps")
+    return steps
+
+
 def load_fp16_weights(model: MaskablePPO, path: Path) -> None:
     """Load weights saved by ``save_fp16_weights`` into ``model.policy`` (cast back to fp32).
 

@@ -258,13 +258,6 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def _fp16_sidecar(weights: Path) -> Path:
-    """The JSON beside fp16 weights that records their step count."""
-    if weights.name == cb.LAST_FP16:
-        return weights.parent / cb.LAST_META
-    return weights.with_suffix(".json")
-
-
 def load_checkpoint(checkpoint: Path) -> MaskablePPO:
     """Load a checkpoint zip, or fp16 weights into the network of the run's ``last.zip``.
 
@@ -275,12 +268,7 @@ def load_checkpoint(checkpoint: Path) -> MaskablePPO:
     if checkpoint.suffix != ".pt":
         return MaskablePPO.load(checkpoint, device="cpu")
     run_dir = run_dir_of(checkpoint)
-    sidecar = _fp16_sidecar(checkpoint)
-    if not sidecar.is_file():
-        raise ConfigError(f"{checkpoint}: no {sidecar.name} beside it to give the step count")
-    steps = _read_json(sidecar).get("num_timesteps")
-    if not isinstance(steps, int):
-        raise ConfigError(f"{sidecar}: no integer num_timesteps")
+    steps = cb.weights_steps(checkpoint)
     base = next((z for z in (run_dir / cb.LAST_ZIP, run_dir / cb.BEST_ZIP) if z.is_file()), None)
     if base is None:
         raise ConfigError(f"{run_dir}: no {cb.LAST_ZIP} or {cb.BEST_ZIP} to build the network")
