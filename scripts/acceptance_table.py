@@ -18,7 +18,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sitl_acceptance import verdict  # a sibling script, not a package
+from sitl_acceptance import env_self_agreement, verdict  # a sibling script, not a package
 
 HEADER = (
     "| link | seed | landed | reason | coverage | collisions | explored m | env m (median of 8) "
@@ -59,6 +59,7 @@ def summary(rows: list[dict[str, Any]]) -> str:
     passing = sum(not verdict(r) for r in rows)
     explored = [r.get("exploration_path_m") or 0.0 for r in rows]
     p99 = [r["latency_ms"]["total_ms"]["p99"] for r in rows if r.get("latency_ms")]
+    within, total = env_self_agreement(rows)
     return (
         f"{passing}/{len(rows)} rows pass; path ratio mean {statistics.mean(ratios):.3f}, "
         f"range {min(ratios):.2f}-{max(ratios):.2f}; "
@@ -68,7 +69,8 @@ def summary(rows: list[dict[str, Any]]) -> str:
         f"wall <= {max(r.get('wall_time_s') or 0.0 for r in rows):.1f} s; "
         f"decisions {min(r.get('decisions') or 0 for r in rows)}-"
         f"{max(r.get('decisions') or 0 for r in rows)}; "
-        f"in-flight p99 {min(p99):.1f}-{max(p99):.1f} ms"
+        f"in-flight p99 {min(p99):.1f}-{max(p99):.1f} ms; "
+        f"the env's own draws within 15 % of their median {within}/{total}"
     )
 
 

@@ -258,6 +258,29 @@ def verdict(row: dict[str, Any]) -> list[str]:
     return fails
 
 
+def env_self_agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
+    """How many of the env's own noise draws lie within ``PATH_TOLERANCE`` of their median.
+
+    The yardstick of the path criterion measured on itself: each seed's env episodes (the
+    ``env_paths_m`` of its rows, counted once per seed) against the median they make. A
+    flight can agree with the env no better than the env agrees with itself.
+
+    Returns:
+        (draws within the tolerance, draws counted).
+    """
+    seen: dict[int, list[float]] = {}
+    for r in rows:
+        paths = [p for p in r.get("env_paths_m") or [] if p is not None]
+        if paths and r.get("seed") is not None:
+            seen.setdefault(int(r["seed"]), paths)
+    within = total = 0
+    for paths in seen.values():
+        median = statistics.median(paths)
+        within += sum(_path_ok(p / median) for p in paths)
+        total += len(paths)
+    return within, total
+
+
 def _fmt(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
@@ -348,6 +371,8 @@ def main() -> int:
     for kind in ("profile", "vehicle", "draw0"):
         ok = sum(_path_ok(r.get(f"{kind}_path_ratio")) for r in rows)
         print(f"path within {PATH_TOLERANCE:.0%} of the {kind} env: {ok}/{len(rows)}")
+    within, total = env_self_agreement(rows)
+    print(f"the env's own draws within {PATH_TOLERANCE:.0%} of their median: {within}/{total}")
     (args.out / "acceptance.json").write_text(json.dumps(rows, indent=2, default=str) + "\n")
     return 0 if passed == len(rows) else 1
 

@@ -109,3 +109,17 @@ def test_env_code_digest_follows_the_env_sources(tmp_path: Path) -> None:
     assert acc.env_code_digest(tmp_path) == before  # the flight code is not the env's
     (tmp_path / "training" / "a.py").write_text("x = 2\n")
     assert acc.env_code_digest(tmp_path) != before
+
+
+def test_env_self_agreement_counts_each_seed_once_against_its_own_median() -> None:
+    acc = _acceptance()
+    seed0 = [100.0, 100.0, 100.0, 115.0, 116.0, 84.0, None]  # median 100: 116 and 84 are out
+    seed1 = [50.0, 50.0, 57.0]  # median 50: 57 is 1.14x, in
+    rows = [
+        {"seed": 0, "link": "mavlink", "env_paths_m": seed0},
+        {"seed": 0, "link": "crazyflie", "env_paths_m": seed0},  # same draws, not recounted
+        {"seed": 1, "link": "mavlink", "env_paths_m": seed1},
+        {"seed": 2, "link": "mavlink", "env_paths_m": []},  # no env path: nothing counted
+    ]
+    assert acc.env_self_agreement(rows) == (4 + 3, 6 + 3)
+    assert acc.env_self_agreement([]) == (0, 0)
