@@ -320,6 +320,27 @@ VIEW_SETS: Final[dict[int, tuple[ViewElement, ...]]] = {
 DEFAULT_VIEWS: Final[int] = 2
 
 
+def frontier_scores(
+    observation: Observation, slot_scores: npt.ArrayLike, n_frontiers: int
+) -> npt.NDArray[np.float64]:
+    """Per-slot scores (logits) of ``observation`` back in frontier order.
+
+    Args:
+        observation: The encoding of ``n_frontiers`` frontiers.
+        slot_scores: (K,) scores of its slots.
+        n_frontiers: Length of the frontier list that was encoded.
+
+    Returns:
+        (n_frontiers,) float64, ``-inf`` for frontiers without a valid slot (beyond the K
+        nearest, or masked).
+    """
+    values = np.asarray(slot_scores, dtype=np.float64)
+    out = np.full(n_frontiers, -np.inf)
+    valid = (observation.frontier_index >= 0) & np.asarray(observation.mask, dtype=bool)
+    out[observation.frontier_index[valid]] = values[valid]
+    return out
+
+
 def check_views(views: int, what: str = "policy views") -> int:
     """Return ``views`` if it names a view set, else raise ConfigError naming ``what``."""
     if isinstance(views, bool) or not isinstance(views, int) or views not in VIEW_SETS:

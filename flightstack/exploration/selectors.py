@@ -30,10 +30,10 @@ from typing import Any, Final, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.errors import ConfigError, InvalidInput, NoPathFound
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.visibility import count_visible, make_kernel
-from flightstack.planning import PlannerConfig, distance_field, traversable_mask
+from flightstack.planning import PlannerConfig, astar, distance_field, traversable_mask
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -176,6 +176,98 @@ def path_distances_m(ctx: SelectionContext) -> FloatArray:
     field = ctx.robot_distance_field
     out[inside] = field[cells[inside, 0], cells[inside, 1]] * ctx.spec.resolution_m
     return out
+
+
+def planned_distance_m(ctx: SelectionContext, index: int) -> float:
+    """Planner distance from the robot to frontier ``index``'s goal, m (inf = unreachable).
+
+    Reads the context's distance field when it has one; otherwise runs one A* on its mask,
+    which costs little for a goal nearby (the common case) and is never done for the rest.
+    """
+    if ctx.distance_field is not None:
+        return float(path_distances_m(ctx)[index])
+    goal = (int(ctx.goal_cells[index, 0]), int(ctx.goal_cells[index, 1]))
+    if not ctx.spec.contains_cell(goal[0], goal[1]):
+        return math.inf
+    cut = ctx.planner_config.allow_corner_cutting
+    try:
+        cells = astar(ctx.traversable_mask, ctx.robot_cell, goal, allow_corner_cutting=cut)
+    except NoPathFound:
+        return math.inf
+    steps = np.hypot(*np.diff(cells, axis=0).T) if cells.shape[0] > 1 else np.zeros(0)
+    return float(steps.sum()) * ctx.spec.resolution_m
+
+
+@dataclass(frozen=True, slots=True)
+class DetourRule:
+    """Defer a frontier whose planned path is a long detour round what lies between.
+
+    The policy sees straight-line distances (Eq. 1) and a downsampled map, so a goal a metre
+    away behind a pole next to the map edge looks cheap when the only known-free way there
+    goes round the whole explored loop (a SITL flight, CRTP seed 9: a 50.2 m path to a goal
+    1.1 m away, 32 m over the env's median for that world). Such a frontier is usually seen
+    from elsewhere on the way; it is taken only when every frontier is a detour.
+
+    Attributes:
+        factor: A path longer than ``factor`` times the straight distance plus ``margin_m``
+            is a detour.
+        margin_m: See ``factor``, m.
+    """
+
+    factor: float = 5.0
+    margin_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        """Validate: a factor below 1 would defer every frontier with a path at all."""
+        if not (math.isfinite(self.factor) and self.factor >= 1.0):
+            raise ConfigError(f"DetourRule.factor must be >= 1, got {self.factor}")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0.0):
+            raise ConfigError(f"DetourRule.margin_m must be >= 0, got {self.margin_m}")
+
+    def is_detour(self, path_m: float, straight_m: float) -> bool:
+        """True when ``path_m`` exceeds ``factor * straight_m + margin_m`` (m).
+
+        A goal with no path at all (inf) is not a detour: reachability is the frontier
+        filter's and the planner's business (the ``paper`` profile keeps such goals).
+        """
+        return math.isfinite(path_m) and path_m > self.factor * straight_m + self.margin_m
+
+
+def best_scored(
+    ctx: SelectionContext, scores: npt.ArrayLike, rule: DetourRule | None
+) -> tuple[int, str]:
+    """The highest-scoring frontier, passing over detours (``DetourRule``) while others remain.
+
+    Args:
+        ctx: The decision's context.
+        scores: (n,) per-frontier scores, higher is better; ``-inf`` marks frontiers that may
+            not be chosen.
+        rule: The detour rule, None for the plain argmax.
+
+    Returns:
+        (index into ``ctx.frontiers``, note): the note says what was deferred, "" otherwise.
+        Ties go to the lowest index; when every frontier is a detour the best one is taken.
+
+    Raises:
+        InvalidInput: ``scores`` does not match the frontiers or has no finite entry.
+    """
+    values = np.asarray(scores, dtype=np.float64)
+    if values.shape != (len(ctx.frontiers),) or not np.isfinite(values).any():
+        raise InvalidInput(f"scores {values.shape} for {len(ctx.frontiers)} frontiers")
+    order = [int(j) for j in np.argsort(-values, kind="stable") if np.isfinite(values[j])]
+    if rule is None:
+        return order[0], ""
+    straight = euclidean_distances_m(ctx)
+    first = ""
+    for rank, j in enumerate(order):
+        path = planned_distance_m(ctx, j)
+        if not rule.is_detour(path, float(straight[j])):
+            if rank == 0:
+                return j, ""
+            return j, f"deferred {rank} frontier(s) reached only by a detour ({first})"
+        if rank == 0:
+            first = f"{path:.1f} m of path for {straight[j]:.1f} m"
+    return order[0], ""
 
 
 def information_gain(ctx: SelectionContext, radius_m: float | None = None) -> IntArray:

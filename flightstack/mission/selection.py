@@ -25,10 +25,16 @@ import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError, InvalidInput, PolicyError
 from flightstack.core.types import Frontier
-from flightstack.exploration.observation import Observation, ObservationSpec, encode
+from flightstack.exploration.observation import (
+    Observation,
+    ObservationSpec,
+    encode,
+    frontier_scores,
+)
 from flightstack.exploration.selectors import (
     FrontierSelector,
     SelectionContext,
+    best_scored,
     euclidean_distances_m,
     make_selector,
     path_distances_m,
@@ -233,18 +239,21 @@ def run_selector(
 
 
 def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tuple[float, ...]]:
-    """Encode once, evaluate once: the argmax and the logits mapped back to frontier order."""
+    """Encode once, evaluate once: the best frontier and the logits in frontier order.
+
+    Detours are deferred as the policy's own ``select`` does (``DetourRule``).
+    """
     obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, policy.obs_spec)
     if not np.any(obs.mask):
         raise InvalidInput("no valid frontier slot in the observation")
     logits, _ = policy.evaluate(obs)
     slot = int(np.argmax(logits))
-    index = int(obs.frontier_index[slot])
-    if not obs.mask[slot] or index < 0:
+    if not obs.mask[slot] or obs.frontier_index[slot] < 0:
         raise PolicyError(f"policy argmax fell on padded slot {slot}")
-    scores = np.full(len(ctx.frontiers), -np.inf)
-    valid = obs.frontier_index >= 0
-    scores[obs.frontier_index[valid]] = logits[valid]
+    scores = frontier_scores(obs, logits, len(ctx.frontiers))
+    index, note = best_scored(ctx, scores, getattr(policy, "detour", None))
+    if note:
+        logger.info("%s", note)
     return index, tuple(float(v) for v in scores)
 
 

@@ -20,6 +20,7 @@ from flightstack.exploration.omniscient import (
 from flightstack.exploration.reference_selectors import reference_ig
 from flightstack.exploration.selectors import (
     SELECTOR_NAMES,
+    DetourRule,
     FrontierSelector,
     HybridSelector,
     InformationGainSelector,
@@ -27,10 +28,12 @@ from flightstack.exploration.selectors import (
     NearestSelector,
     RandomSelector,
     SelectionContext,
+    best_scored,
     euclidean_distances_m,
     hybrid_scores,
     information_gain,
     make_selector,
+    planned_distance_m,
 )
 from flightstack.exploration.tare import TareConfig, TareLocalSelector
 from flightstack.exploration.tour import solve_open_tour, tour_cost
@@ -371,3 +374,59 @@ def test_policy_resolves_lazily_with_a_clear_error() -> None:
         pytest.skip("the policy runtime is installed; its own tests cover it")
     with pytest.raises(ConfigError, match="OnnxPolicySelector"):
         make_selector("policy", model_path="missing.onnx")
+
+
+def _detour_scene() -> SelectionContext:
+    """150x150 free grid split by a wall at column 20, open only at rows 145-149.
+
+    The robot at (10, 18); frontier 0 at (10, 22) is 0.4 m away in a straight line and about
+    27 m by path (round the wall's end); frontier 1 at (40, 10) is 3.2 m away either way.
+    """
+    states = np.zeros((150, 150), dtype=np.int8)
+    states[0:145, 20] = 1
+    return _ctx(states, [(10, 22), (40, 10)], (10, 18))
+
+
+def test_planned_distance_goes_round_the_wall_like_the_distance_field() -> None:
+    ctx = _detour_scene()
+    field = distance_field(ctx.traversable_mask, ctx.robot_cell)
+    for j, (r, c) in enumerate([(10, 22), (40, 10)]):
+        assert planned_distance_m(ctx, j) == pytest.approx(field[r, c] * RES)
+    assert planned_distance_m(ctx, 0) > 25.0
+    assert planned_distance_m(ctx, 1) == pytest.approx((22 + 8 * math.sqrt(2.0)) * RES)
+
+
+def test_best_scored_passes_over_a_detour_while_another_frontier_remains() -> None:
+    ctx = _detour_scene()
+    rule = DetourRule(factor=5.0, margin_m=10.0)
+    assert best_scored(ctx, [1.0, 0.0], None) == (0, "")  # plain argmax
+    index, note = best_scored(ctx, [1.0, 0.0], rule)
+    assert index == 1
+    assert note.startswith("deferred 1 frontier(s) reached only by a detour (")
+    assert "for 0.4 m" in note
+    # the detour is taken when it is the only choice, or when the rule is generous enough
+    assert best_scored(ctx, [1.0, -math.inf], rule) == (0, "")
+    assert best_scored(ctx, [1.0, 0.0], DetourRule(factor=1.0, margin_m=30.0)) == (0, "")
+    # ties go to the lowest index, as everywhere
+    assert best_scored(ctx, [0.0, 0.0], None) == (0, "")
+
+
+def test_a_goal_without_a_path_is_not_a_detour() -> None:
+    rule = DetourRule()
+    assert not rule.is_detour(math.inf, 0.1)
+    assert rule.is_detour(10.6, 0.1)
+    assert not rule.is_detour(10.4, 0.1)
+
+
+@pytest.mark.parametrize(("factor", "margin"), [(0.5, 0.0), (math.nan, 1.0), (2.0, -1.0)])
+def test_detour_rule_refuses_bad_settings_by_name(factor: float, margin: float) -> None:
+    with pytest.raises(ConfigError, match="DetourRule"):
+        DetourRule(factor=factor, margin_m=margin)
+
+
+def test_best_scored_refuses_scores_that_do_not_match_the_frontiers() -> None:
+    ctx = _detour_scene()
+    with pytest.raises(InvalidInput, match="scores"):
+        best_scored(ctx, [1.0], DetourRule())
+    with pytest.raises(InvalidInput, match="scores"):
+        best_scored(ctx, [-math.inf, -math.inf], DetourRule())

@@ -248,3 +248,45 @@ def test_the_score_is_the_mean_over_the_views(tmp_path):
 def test_an_unknown_view_count_is_refused(model_path, bad):
     with pytest.raises(ConfigError, match="views"):
         OnnxPolicySelector(model_path, SPEC, views=bad)
+
+
+def _wall_scene() -> SelectionContext:
+    """A free 20 m map cut by a wall at column 110 (rows 0-189); the robot at (100, 108).
+
+    Frontier 0 at (100, 112) is 0.4 m away across the wall (about 18 m round it), frontier 1
+    at (130, 100) 3.1 m away on the robot's side: the distance graph prefers frontier 0.
+    """
+    spec = GridSpec.centered(20.0, 0.1)
+    states = np.full(spec.shape, CellState.FREE, dtype=np.int8)
+    states[0:190, 110] = CellState.OCCUPIED
+    cells = [(100, 112), (130, 100)]
+    frontiers = [
+        Frontier(c, spec.center_of(*c), spec.center_of(*c), 12, i) for i, c in enumerate(cells)
+    ]
+    x, y = spec.center_of(100, 108)
+    from flightstack.planning import PlannerConfig
+
+    return SelectionContext(
+        states=states, spec=spec, frontiers=frontiers, pose=Pose(x, y),
+        rng=np.random.default_rng(0), planner=PlannerConfig(robot_radius_m=0.0),
+    )  # fmt: skip
+
+
+def test_the_policy_defers_a_detour_in_select_and_in_the_flight_selection(model_path):
+    from flightstack.exploration.selectors import DetourRule
+    from flightstack.mission.selection import run_selector
+    from flightstack.policy.onnx_selector import DEFAULT_DETOUR
+
+    ctx = _wall_scene()
+    plain = OnnxPolicySelector(model_path, SPEC, detour=None)
+    assert plain.select(ctx) == 0  # the nearest in a straight line
+    guarded = OnnxPolicySelector(model_path, SPEC)
+    assert guarded.detour == DEFAULT_DETOUR
+    assert guarded.select(ctx) == 1
+    # the executive's selection (encode once, log the logits) decides the same way
+    index, scores = run_selector(guarded, ctx)
+    assert index == 1
+    assert scores[0] > scores[1]  # the logged logits are the policy's, unchanged
+    assert run_selector(plain, ctx)[0] == 0
+    # a rule loose enough to accept the way round leaves the argmax alone
+    assert OnnxPolicySelector(model_path, SPEC, detour=DetourRule(5.0, 30.0)).select(ctx) == 0
