@@ -76,7 +76,7 @@ def _one(
     if not s.frontiers:
         return None
     t1 = time.perf_counter()
-    index, _scores = run_selector(chooser.primary, chooser.context(s))
+    index, _scores, _note = run_selector(chooser.primary, chooser.context(s))
     t2 = time.perf_counter()
     with contextlib.suppress(NoPathFound):  # a failed plan costs its search all the same
         plan_path(s, s.frontiers[index].goal_xy, mission.planner, mission.standoff_max_m)

@@ -161,7 +161,7 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
         if not d["frontiers"] or d.get("selector") == "committed":
             continue
         ctx = _context(d, config, rng)
-        index, _scores = run_selector(other, ctx)
+        index, _scores, _note = run_selector(other, ctx)
         a = ctx.frontiers[int(d["chosen"])].goal_xy
         b = ctx.frontiers[index].goal_xy
         out.append(ReplayedDecision(int(d["index"]), float(d["t"]), len(ctx.frontiers),

@@ -70,7 +70,8 @@ class Choice:
         selector: Name of the selector that decided.
         scores: Per-frontier scores when the selector has them (higher is better), else None.
         select_ms: Wall time of the selection, ms.
-        note: Why another selector than the configured one decided ("" when it did not).
+        note: Why another selector than the configured one decided, or why it passed over
+            its best-scored frontier (a detour deferred); "" when neither.
     """
 
     index: int
@@ -170,13 +171,14 @@ class GoalSelector:
                 return self._finish(ctx, kept, "committed", None, t0, "kept the committed goal")
         selector, note = self._pick_selector()
         try:
-            index, scores = self._run(selector, ctx)
+            index, scores, why = self._run(selector, ctx)
         except PolicyError as e:
             self.policy_failure = f"policy failed in flight ({e}); using {self.cfg.fallback!r}"
             logger.warning("%s", self.policy_failure)
             self.primary = self._fallback
             selector, note = self._fallback, self.policy_failure
-            index, scores = self._run(selector, ctx)
+            index, scores, why = self._run(selector, ctx)
+        note = "; ".join(text for text in (note, why) if text)
         return self._finish(ctx, index, selector.name, scores, t0, note)
 
     def _committed(self, frontiers: list[Frontier], xy: tuple[float, float]) -> int | None:
@@ -217,14 +219,16 @@ class GoalSelector:
 
     def _run(
         self, selector: FrontierSelector, ctx: SelectionContext
-    ) -> tuple[int, tuple[float, ...] | None]:
+    ) -> tuple[int, tuple[float, ...] | None, str]:
         return run_selector(selector, ctx)
 
 
 def run_selector(
     selector: FrontierSelector, ctx: SelectionContext
-) -> tuple[int, tuple[float, ...] | None]:
-    """Run one selector: (index into ``ctx.frontiers``, per-frontier scores or None).
+) -> tuple[int, tuple[float, ...] | None, str]:
+    """Run one selector: (index into ``ctx.frontiers``, per-frontier scores or None, note).
+
+    The note says why the policy passed over its best-scored frontier ("" otherwise).
 
     Raises:
         InvalidInput: The selector returned an index outside the frontier list.
@@ -235,10 +239,10 @@ def run_selector(
     index = selector.select(ctx)
     if not 0 <= index < len(ctx.frontiers):
         raise InvalidInput(f"selector {selector.name!r} returned index {index}")
-    return index, heuristic_scores(selector.name, ctx)
+    return index, heuristic_scores(selector.name, ctx), ""
 
 
-def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tuple[float, ...]]:
+def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tuple[float, ...], str]:
     """Encode once, evaluate once: the best frontier and the logits in frontier order.
 
     Detours are deferred as the policy's own ``select`` does (``DetourRule``).
@@ -254,7 +258,7 @@ def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tupl
     index, note = best_scored(ctx, scores, getattr(policy, "detour", None))
     if note:
         logger.info("%s", note)
-    return index, tuple(float(v) for v in scores)
+    return index, tuple(float(v) for v in scores), note
 
 
 def heuristic_scores(name: str, ctx: SelectionContext) -> tuple[float, ...] | None:

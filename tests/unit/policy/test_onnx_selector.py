@@ -284,9 +284,10 @@ def test_the_policy_defers_a_detour_in_select_and_in_the_flight_selection(model_
     assert guarded.detour == DEFAULT_DETOUR
     assert guarded.select(ctx) == 1
     # the executive's selection (encode once, log the logits) decides the same way
-    index, scores = run_selector(guarded, ctx)
+    index, scores, note = run_selector(guarded, ctx)
     assert index == 1
     assert scores[0] > scores[1]  # the logged logits are the policy's, unchanged
+    assert note.startswith("deferred 1 frontier(s) reached only by a detour")
     assert run_selector(plain, ctx)[0] == 0
     # a rule loose enough to accept the way round leaves the argmax alone
     assert OnnxPolicySelector(model_path, SPEC, detour=DetourRule(5.0, 30.0)).select(ctx) == 0
