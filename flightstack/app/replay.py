@@ -23,7 +23,12 @@ from flightstack.app import schemas
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec, Pose
 from flightstack.exploration.observation import ObservationSpec
-from flightstack.exploration.selectors import FrontierSelector, SelectionContext, make_selector
+from flightstack.exploration.selectors import (
+    DetourRule,
+    FrontierSelector,
+    SelectionContext,
+    make_selector,
+)
 from flightstack.mission.decision import clipped_cell, flight_mask
 from flightstack.mission.selection import run_selector
 from flightstack.planning import PlannerConfig
@@ -136,8 +141,13 @@ def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> 
         obs = ObservationSpec(**spec_json) if isinstance(spec_json, dict) else ObservationSpec()
         # The flight's own view count; logs older than the setting were flown with one view.
         selection = config.get("selection")
-        views = selection.get("policy_views", 1) if isinstance(selection, dict) else 1
-        return make_selector("policy", model_path=model, obs_spec=obs, views=views)
+        table = selection if isinstance(selection, dict) else {}
+        views = table.get("policy_views", 1)
+        # Logs older than the detour rule were flown without it (factor 0).
+        factor = float(table.get("detour_factor", 0.0))
+        margin = float(table.get("detour_margin_m", 0.0))
+        detour = DetourRule(factor, margin) if factor else None
+        return make_selector("policy", model_path=model, obs_spec=obs, views=views, detour=detour)
     if selector is None:
         raise ConfigError("replay needs --selector NAME or --model PATH")
     return make_selector(selector)

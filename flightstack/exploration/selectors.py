@@ -198,6 +198,12 @@ def planned_distance_m(ctx: SelectionContext, index: int) -> float:
     return float(steps.sum()) * ctx.spec.resolution_m
 
 
+DETOUR_FACTOR: Final = 5.0
+"""``DetourRule.factor`` by default."""
+DETOUR_MARGIN_M: Final = 10.0
+"""``DetourRule.margin_m`` by default, m."""
+
+
 @dataclass(frozen=True, slots=True)
 class DetourRule:
     """Defer a frontier whose planned path is a long detour round what lies between.
@@ -214,8 +220,8 @@ class DetourRule:
         margin_m: See ``factor``, m.
     """
 
-    factor: float = 5.0
-    margin_m: float = 10.0
+    factor: float = DETOUR_FACTOR
+    margin_m: float = DETOUR_MARGIN_M
 
     def __post_init__(self) -> None:
         """Validate: a factor below 1 would defer every frontier with a path at all."""

@@ -18,7 +18,12 @@ from flightstack.core.profiles import check_profile
 from flightstack.estimation import PoseFilterConfig
 from flightstack.exploration.frontiers import FrontierConfig
 from flightstack.exploration.observation import DEFAULT_VIEWS, ObservationSpec, check_views
-from flightstack.exploration.selectors import SELECTOR_NAMES
+from flightstack.exploration.selectors import (
+    DETOUR_FACTOR,
+    DETOUR_MARGIN_M,
+    SELECTOR_NAMES,
+    DetourRule,
+)
 from flightstack.mapping import MapperConfig
 from flightstack.mapping.sweep import SweepFillConfig
 from flightstack.planning import PlannerConfig
@@ -202,6 +207,10 @@ class SelectionConfig:
         model_path: ONNX model for ``policy``.
         policy_views: Symmetric views the policy averages its logits over (1, 2, 4 or 8;
             ``flightstack.exploration.observation.VIEW_SETS``).
+        detour_factor: The policy passes over a frontier whose planned path is longer than
+            ``detour_factor`` times its straight distance plus ``detour_margin_m`` while
+            another remains (``DetourRule``); 0 turns the rule off.
+        detour_margin_m: See ``detour_factor``, m.
         fallback: Selector used when the policy cannot be loaded or fails.
         oscillation_selector: Selector used while the oscillation guard is active.
         oscillation_window: Goals looked at to detect back-and-forth (>= 4).
@@ -219,6 +228,8 @@ class SelectionConfig:
     selector: str = "policy"
     model_path: Path | None = Path("models/frontier_policy.onnx")
     policy_views: int = DEFAULT_VIEWS
+    detour_factor: float = DETOUR_FACTOR
+    detour_margin_m: float = DETOUR_MARGIN_M
     fallback: str = "nearest"
     oscillation_selector: str = "nearest_path"
     oscillation_window: int = 4
@@ -256,6 +267,18 @@ class SelectionConfig:
         )
         if self.oscillation_window < 4:
             raise ConfigError("SelectionConfig.oscillation_window must be >= 4")
+        if self.detour_factor != 0.0:
+            try:
+                self.detour_rule  # noqa: B018 (validates the two settings together)
+            except ConfigError as e:
+                raise ConfigError(f"SelectionConfig.detour_factor/detour_margin_m: {e}") from e
+
+    @property
+    def detour_rule(self) -> DetourRule | None:
+        """The policy's detour rule, None when ``detour_factor`` is 0."""
+        if self.detour_factor == 0.0:
+            return None
+        return DetourRule(self.detour_factor, self.detour_margin_m)
 
 
 @dataclass(frozen=True, slots=True)

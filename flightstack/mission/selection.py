@@ -96,7 +96,11 @@ def load_selector(
         if cfg.model_path is None:
             raise PolicyError("no model path configured for the policy selector")
         selector = factory(
-            "policy", model_path=cfg.model_path, obs_spec=obs_spec, views=cfg.policy_views
+            "policy",
+            model_path=cfg.model_path,
+            obs_spec=obs_spec,
+            views=cfg.policy_views,
+            detour=cfg.detour_rule,
         )
         return selector, ""
     except (PolicyError, ConfigError) as e:

@@ -20,6 +20,7 @@ from flightstack.app.summary import build_summary
 from flightstack.core.clock import ManualClock
 from flightstack.core.errors import InvalidInput
 from flightstack.core.types import GridSpec
+from flightstack.exploration.selectors import DetourRule
 from flightstack.mapping import MapperConfig, OccupancyGrid
 from flightstack.mission import (
     MissionConfig,
@@ -147,6 +148,11 @@ def test_replay_scores_the_policy_over_the_flight_s_own_views(
         replay_mod._build(None, Path("m.onnx"), {"selection": selection})
         assert made[0]["name"] == "policy"
         assert made[0]["views"] == views
+        assert made[0]["detour"] is None  # flown before the detour rule: replayed without
+    made.clear()
+    table = {"policy_views": 2, "detour_factor": 4.0, "detour_margin_m": 6.0}
+    replay_mod._build(None, Path("m.onnx"), {"selection": table})
+    assert made[0]["detour"] == DetourRule(4.0, 6.0)
 
 
 def test_plot_and_cli(flown: tuple[Path, MissionExecutive, FlightRecorder], tmp_path: Path,

@@ -12,7 +12,7 @@ import pytest
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.observation import ObservationSpec
-from flightstack.exploration.selectors import SelectionContext, make_selector
+from flightstack.exploration.selectors import DetourRule, SelectionContext, make_selector
 from flightstack.mission.blacklist import BlacklistReason, FrontierBlacklist
 from flightstack.mission.config import SelectionConfig
 from flightstack.mission.decision import (
@@ -180,10 +180,22 @@ def test_the_configured_view_count_reaches_the_policy_and_a_bad_one_is_refused()
     cfg = SelectionConfig(model_path=Path("m.onnx"), policy_views=8)
     load_selector(cfg, ObservationSpec(), factory)
     assert seen == [{"name": "policy", "model_path": Path("m.onnx"),
-                     "obs_spec": ObservationSpec(), "views": 8}]  # fmt: skip
+                     "obs_spec": ObservationSpec(), "views": 8,
+                     "detour": DetourRule(5.0, 10.0)}]  # fmt: skip
     assert SelectionConfig().policy_views == 2
     with pytest.raises(ConfigError, match=r"SelectionConfig\.policy_views"):
         SelectionConfig(policy_views=3)
+
+
+def test_the_detour_rule_is_configured_turned_off_with_zero_and_checked_by_name() -> None:
+    assert SelectionConfig().detour_rule == DetourRule(5.0, 10.0)
+    assert SelectionConfig(detour_factor=3.0, detour_margin_m=2.0).detour_rule == DetourRule(
+        3.0, 2.0
+    )
+    assert SelectionConfig(detour_factor=0.0).detour_rule is None
+    for bad in ({"detour_factor": 0.5}, {"detour_margin_m": -1.0}, {"detour_factor": math.nan}):
+        with pytest.raises(ConfigError, match=r"SelectionConfig\.detour_factor"):
+            SelectionConfig(**bad)
 
 
 def test_policy_failing_in_flight_switches_to_the_fallback_for_good() -> None:
