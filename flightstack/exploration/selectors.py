@@ -211,7 +211,7 @@ class DetourRule:
     The policy sees straight-line distances (Eq. 1) and a downsampled map, so a goal a metre
     away behind a pole next to the map edge looks cheap when the only known-free way there
     goes round the whole explored loop (a SITL flight, CRTP seed 9: a 50.2 m path to a goal
-    1.1 m away, 32 m over the env's median for that world). Such a frontier is usually seen
+    1.5 m away; the flight ended 32 m over the env's median for that world). Such a frontier is usually seen
     from elsewhere on the way; it is taken only when every frontier is a detour.
 
     Attributes:
