@@ -39,7 +39,12 @@ from tqdm import tqdm
 from flightstack.core.errors import ConfigError
 from flightstack.core.profiles import DENSITIES, check_density, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
-from flightstack.exploration.selectors import REFERENCE_NAMES, SELECTOR_NAMES, make_selector
+from flightstack.exploration.selectors import (
+    REFERENCE_NAMES,
+    SELECTOR_NAMES,
+    DetourRule,
+    make_selector,
+)
 from training import eval_plots
 from training.env import FrontierSelectionEnv
 from training.eval_stats import (
@@ -106,7 +111,10 @@ def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
     """Run ``task.method`` for one episode on ``env`` (reset with ``task.seed``)."""
     kwargs: dict[str, Any] = {}
     if task.method == "policy":
-        kwargs = {"model_path": task.model_path, "views": task.policy_views}
+        # The paper's method is the plain argmax; the other profiles defer long detours as
+        # the flight does (``DetourRule``).
+        detour = None if task.profile == "paper" else DetourRule()
+        kwargs = {"model_path": task.model_path, "views": task.policy_views, "detour": detour}
     rng = np.random.default_rng([task.seed, 2])
     start = time.perf_counter()
     env.reset(seed=task.seed, options={"density": task.density})

@@ -478,6 +478,8 @@ class MissionConfig:
             "obstacle_shadow_m": base_shadow,
             "sensor_range_m": mapper.max_range_m or 3.0,
         }
+        if profile == "paper":
+            base["selection"] = SelectionConfig(detour_factor=0.0)  # the reference's argmax
         if profile == "arena":
             base["follower"] = FollowerConfig(speed_m_s=0.5)
             base["spin"] = SpinConfig(yaw_rate_rad_s=0.5)

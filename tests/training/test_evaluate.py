@@ -192,3 +192,23 @@ def test_a_policy_run_records_its_model_and_view_count(tmp_path: Path) -> None:
     run = json.loads((out / "run.json").read_text())
     assert (run["model"], run["policy_views"]) == (str(model), 1)
     assert json.loads((out / "summary.json").read_text())["low"]["policy"]["n"] == 1
+
+
+def test_the_policy_defers_detours_except_in_the_paper_profile(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import training.evaluate as ev
+    from flightstack.exploration.selectors import DetourRule, make_selector
+
+    seen: list[object] = []
+
+    def fake(name: str, **kw: object) -> object:
+        seen.append(kw.get("detour", "absent"))
+        return make_selector("nearest")
+
+    monkeypatch.setattr(ev, "make_selector", fake)
+    for profile in ("default", "paper"):
+        task = ev.EvalTask(method="policy", density="low", episode=0, seed=3, profile=profile,
+                           max_steps=2, model_path="m.onnx")  # fmt: skip
+        ev.run_episode(ev.FrontierSelectionEnv(profile=profile, max_steps=2), task)
+    assert seen == [DetourRule(), None]

@@ -237,3 +237,11 @@ def test_shadows_fence_and_local_path_check() -> None:
     )
     blocked = np.array([SPEC.center_of(20, 5), SPEC.center_of(20, 19)])
     assert path_stays_clear(states, SPEC, cfg, blocked, fence, 0.3)[0] is False
+
+
+def test_the_paper_mission_flies_the_plain_argmax_the_others_defer_detours() -> None:
+    from flightstack.mission.config import MissionConfig
+
+    assert MissionConfig.for_profile("paper").selection.detour_rule is None
+    for profile in ("default", "arena"):
+        assert MissionConfig.for_profile(profile).selection.detour_rule == DetourRule()
