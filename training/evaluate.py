@@ -112,8 +112,8 @@ def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
     kwargs: dict[str, Any] = {}
     if task.method == "policy":
         # The paper's method is the plain argmax; the other profiles defer long detours as
-        # the flight does (``DetourRule``).
-        detour = None if task.profile == "paper" else DetourRule()
+        # the flight does.
+        detour = DetourRule.for_profile(task.profile)
         kwargs = {"model_path": task.model_path, "views": task.policy_views, "detour": detour}
     rng = np.random.default_rng([task.seed, 2])
     start = time.perf_counter()

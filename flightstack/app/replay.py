@@ -144,9 +144,9 @@ def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> 
         table = selection if isinstance(selection, dict) else {}
         views = table.get("policy_views", 1)
         # Logs older than the detour rule were flown without it (factor 0).
-        factor = float(table.get("detour_factor", 0.0))
-        margin = float(table.get("detour_margin_m", 0.0))
-        detour = DetourRule(factor, margin) if factor else None
+        detour = DetourRule.from_settings(
+            float(table.get("detour_factor", 0.0)), float(table.get("detour_margin_m", 0.0))
+        )
         return make_selector("policy", model_path=model, obs_spec=obs, views=views, detour=detour)
     if selector is None:
         raise ConfigError("replay needs --selector NAME or --model PATH")

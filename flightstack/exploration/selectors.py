@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError, InvalidInput, NoPathFound
+from flightstack.core.profiles import check_profile
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.visibility import count_visible, make_kernel
 from flightstack.planning import PlannerConfig, astar, distance_field, traversable_mask
@@ -231,6 +232,24 @@ class DetourRule:
             raise ConfigError(f"DetourRule.factor must be >= 1, got {self.factor}")
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0.0):
             raise ConfigError(f"DetourRule.margin_m must be >= 0, got {self.margin_m}")
+
+    @classmethod
+    def from_settings(cls, factor: float, margin_m: float) -> DetourRule | None:
+        """The rule of a ``factor`` and ``margin_m`` setting; None when ``factor`` is 0 (off).
+
+        Raises:
+            ConfigError: Settings ``DetourRule`` refuses.
+        """
+        return None if factor == 0.0 else cls(factor, margin_m)
+
+    @classmethod
+    def for_profile(cls, name: str) -> DetourRule | None:
+        """``paper``: None (the reference flies the plain argmax); others: the default rule.
+
+        Raises:
+            ConfigError: For an unknown profile name.
+        """
+        return None if check_profile(name) == "paper" else cls()
 
     def is_detour(self, path_m: float, straight_m: float) -> bool:
         """True when ``path_m`` exceeds ``factor * straight_m + margin_m`` (m).

@@ -267,18 +267,15 @@ class SelectionConfig:
         )
         if self.oscillation_window < 4:
             raise ConfigError("SelectionConfig.oscillation_window must be >= 4")
-        if self.detour_factor != 0.0:
-            try:
-                self.detour_rule  # noqa: B018 (validates the two settings together)
-            except ConfigError as e:
-                raise ConfigError(f"SelectionConfig.detour_factor/detour_margin_m: {e}") from e
+        try:
+            self.detour_rule  # noqa: B018 (validates the two settings together)
+        except ConfigError as e:
+            raise ConfigError(f"SelectionConfig.detour_factor/detour_margin_m: {e}") from e
 
     @property
     def detour_rule(self) -> DetourRule | None:
         """The policy's detour rule, None when ``detour_factor`` is 0."""
-        if self.detour_factor == 0.0:
-            return None
-        return DetourRule(self.detour_factor, self.detour_margin_m)
+        return DetourRule.from_settings(self.detour_factor, self.detour_margin_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -478,8 +475,8 @@ class MissionConfig:
             "obstacle_shadow_m": base_shadow,
             "sensor_range_m": mapper.max_range_m or 3.0,
         }
-        if profile == "paper":
-            base["selection"] = SelectionConfig(detour_factor=0.0)  # the reference's argmax
+        if DetourRule.for_profile(profile) is None:  # the reference's plain argmax
+            base["selection"] = SelectionConfig(detour_factor=0.0)
         if profile == "arena":
             base["follower"] = FollowerConfig(speed_m_s=0.5)
             base["spin"] = SpinConfig(yaw_rate_rad_s=0.5)

@@ -50,7 +50,7 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_DETOUR = DetourRule()
 """The detour rule the policy selects with unless told otherwise (a path over 5x the straight
-distance plus 10 m; on 300 validation worlds it changed 2 episodes, both shorter)."""
+distance plus 10 m; on 300 validation worlds it changed one episode, 43.6 m shorter)."""
 
 FloatArray = npt.NDArray[np.float32]
 

@@ -430,3 +430,12 @@ def test_best_scored_refuses_scores_that_do_not_match_the_frontiers() -> None:
         best_scored(ctx, [1.0], DetourRule())
     with pytest.raises(InvalidInput, match="scores"):
         best_scored(ctx, [-math.inf, -math.inf], DetourRule())
+
+
+def test_detour_rule_from_settings_and_per_profile() -> None:
+    assert DetourRule.from_settings(0.0, 10.0) is None
+    assert DetourRule.from_settings(3.0, 2.0) == DetourRule(3.0, 2.0)
+    assert DetourRule.for_profile("paper") is None
+    assert DetourRule.for_profile("default") == DetourRule.for_profile("arena") == DetourRule()
+    with pytest.raises(ConfigError):
+        DetourRule.for_profile("nonsense")
