@@ -20,20 +20,18 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from flightstack.app import schemas
 from flightstack.app.config import mission_from_table
-from flightstack.app.replay import read_log
+from flightstack.app.replay import logged_grid, read_log
 from flightstack.core.errors import InvalidInput, NoPathFound
-from flightstack.core.types import GridSpec, Pose
+from flightstack.core.types import Pose
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
-from flightstack.mission.context import geofence_for
-from flightstack.mission.decision import plan_path, survey, warm_up
+from flightstack.mission.context import geofence_for, mission_survey
+from flightstack.mission.decision import plan_path, warm_up
 from flightstack.mission.selection import GoalSelector, run_selector
 
 STAGES = ("frontiers_ms", "select_ms", "plan_ms", "total_ms", "cpu_ms")
@@ -50,16 +48,6 @@ class ReplayTiming:
     cpu_ms: float
 
 
-def _grid(d: dict[str, Any], mission: MissionConfig) -> tuple[OccupancyGrid, Pose]:
-    s = d["spec"]
-    spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
-    states = schemas.unpack_states(d["states"], spec.rows, spec.cols)
-    p = d["pose"]
-    return OccupancyGrid.from_states(spec, states, mission.mapper), Pose(
-        p["x"], p["y"], p["z"], p["yaw"]
-    )
-
-
 def _one(
     grid: OccupancyGrid, pose: Pose, t_s: float, mission: MissionConfig, chooser: GoalSelector
 ) -> ReplayTiming | None:
@@ -70,13 +58,13 @@ def _one(
     )
     fence = geofence_for(mission, grid.spec)[1]
     wall0, cpu0 = time.perf_counter(), time.thread_time()
-    s = survey(grid, pose, mission.frontier, mission.planner, blacklist, t_s, fence,
-               unknown_clearance_m=mission.path_clearance_m,
-               safe_shadow_m=mission.obstacle_shadow_m)  # fmt: skip
+    s = mission_survey(mission, grid, pose, blacklist, t_s, fence)
     if not s.frontiers:
         return None
     t1 = time.perf_counter()
-    index, _scores, _note = run_selector(chooser.primary, chooser.context(s))
+    index, _scores, _note = run_selector(
+        chooser.primary, chooser.context(s), chooser.flight_distance(s)
+    )
     t2 = time.perf_counter()
     with contextlib.suppress(NoPathFound):  # a failed plan costs its search all the same
         plan_path(s, s.frontiers[index].goal_xy, mission.planner, mission.standoff_max_m)
@@ -110,13 +98,14 @@ def replay_latency(log: Path, repeats: int = 5, model: Path | None = None) -> li
         mission = _with_model(mission, model)
     rng = np.random.default_rng(mission.selection.seed)
     chooser = GoalSelector(mission.selection, mission.observation, mission.planner,
-                           mission.sensor_range_m, rng)  # fmt: skip
+                           mission.sensor_range_m, rng,
+                           standoff_max_m=mission.standoff_max_m)  # fmt: skip
     warm_up(mission.frontier, mission.planner)
-    grid, pose = _grid(decisions[0], mission)
+    grid, pose = logged_grid(decisions[0], mission)
     _one(grid, pose, float(decisions[0]["t"]), mission, chooser)  # untimed: first-call costs
     out: list[ReplayTiming] = []
     for d in decisions:
-        grid, pose = _grid(d, mission)
+        grid, pose = logged_grid(d, mission)
         for _ in range(repeats):
             timing = _one(grid, pose, float(d["t"]), mission, chooser)
             if timing is not None:

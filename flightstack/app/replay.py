@@ -1,17 +1,20 @@
 """``flightstack replay LOG``: re-run a flight log's decisions through another selector or model.
 
 Each ``/decision`` message of the log holds the map, the pose and the candidate frontiers the
-mission chose from. Replay rebuilds the same ``SelectionContext`` (traversable mask from the
-logged planner set-up, the ``/config`` channel) and asks the other selector; the report lists
-where the choices differ and how far apart the two goals are. The replayed selector sees the
-logged maps, not the maps its own choices would have produced: it answers "what would it have
-chosen here", not "how would it have flown".
+mission chose from. Replay rebuilds the decision's survey as the mission made it (the flight
+masks from the logged mission set-up, the ``/config`` channel; the logged candidates), gives
+the other selector the same ``SelectionContext`` and the policy's detour rule the same flight
+paths, and reports where the choices differ and how far apart the two goals are. The
+replayed selector sees the logged maps, not the maps its own choices would have produced: it
+answers "what would it have chosen here", not "how would it have flown".
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +23,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from flightstack.app import schemas
+from flightstack.app.config import mission_from_table
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec, Pose
 from flightstack.exploration.observation import ObservationSpec
@@ -29,9 +33,12 @@ from flightstack.exploration.selectors import (
     SelectionContext,
     make_selector,
 )
-from flightstack.mission.decision import clipped_cell, flight_mask
+from flightstack.mapping import OccupancyGrid
+from flightstack.mission.blacklist import FrontierBlacklist
+from flightstack.mission.config import MissionConfig
+from flightstack.mission.context import geofence_for, mission_survey
+from flightstack.mission.decision import Survey, flight_distance_m
 from flightstack.mission.selection import run_selector
-from flightstack.planning import PlannerConfig
 
 
 @dataclass(frozen=True)
@@ -112,27 +119,60 @@ def read_log(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     return config, decisions
 
 
-def _planner(config: dict[str, Any]) -> PlannerConfig:
-    table = config.get("planner")
-    return PlannerConfig(**table) if isinstance(table, dict) else PlannerConfig()
+def logged_mission(config: dict[str, Any]) -> MissionConfig:
+    """The mission set-up of a log's ``/config``; the profile's own for a log it cannot read.
+
+    Raises:
+        ConfigError: Not even the logged profile is known.
+    """
+    try:
+        return mission_from_table(config)
+    except ConfigError:
+        # A log of an older version whose keys have since changed: its profile's defaults.
+        profile = config.get("profile", "default")
+        return MissionConfig.for_profile(profile if isinstance(profile, str) else "default")
 
 
-def _context(
-    d: dict[str, Any], config: dict[str, Any], rng: np.random.Generator
-) -> SelectionContext:
+def logged_grid(d: dict[str, Any], mission: MissionConfig) -> tuple[OccupancyGrid, Pose]:
+    """The map and pose of one logged decision."""
     s = d["spec"]
     spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
     states = schemas.unpack_states(d["states"], spec.rows, spec.cols)
     p = d["pose"]
-    pose = Pose(p["x"], p["y"], p["z"], p["yaw"])
-    planner = _planner(config)
-    shadow = float(config.get("obstacle_shadow_m", 0.0))
-    trav = flight_mask(states, spec, planner, clipped_cell(spec, pose.x, pose.y), None, shadow)
+    return OccupancyGrid.from_states(spec, states, mission.mapper), Pose(
+        p["x"], p["y"], p["z"], p["yaw"]
+    )
+
+
+def logged_survey(d: dict[str, Any], mission: MissionConfig) -> Survey:
+    """The survey the mission made at a logged decision (``MissionContext.survey``).
+
+    Its candidates are the logged ones (the blacklist of the flight is not in the log).
+    """
+    grid, pose = logged_grid(d, mission)
+    sel = mission.selection
+    blacklist = FrontierBlacklist(
+        sel.blacklist_radius_m, sel.blacklist_retry_s, sel.blacklist_max_attempts
+    )
+    fence = geofence_for(mission, grid.spec)[1]
+    s = mission_survey(mission, grid, pose, blacklist, float(d["t"]), fence)
     frontiers = [schemas.frontier_from_json(f) for f in d["frontiers"]]
-    return SelectionContext(
-        states=states, spec=spec, frontiers=frontiers, pose=pose, rng=rng, traversable=trav,
-        sensor_range_m=float(config.get("sensor_range_m", 3.0)), planner=planner,
+    return dataclasses.replace(s, frontiers=frontiers)
+
+
+def _context(
+    s: Survey, mission: MissionConfig, rng: np.random.Generator
+) -> tuple[SelectionContext, Callable[[int], float]]:
+    ctx = SelectionContext(
+        states=s.states, spec=s.spec, frontiers=s.frontiers, pose=s.pose, rng=rng,
+        traversable=s.traversable, sensor_range_m=mission.sensor_range_m,
+        planner=mission.planner,
     )  # fmt: skip
+
+    def distance(j: int) -> float:
+        return flight_distance_m(s, s.frontiers[j].goal_xy, mission.planner, mission.standoff_max_m)
+
+    return ctx, distance
 
 
 def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> FrontierSelector:
@@ -165,13 +205,14 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
     if not decisions:
         raise InvalidInput(f"{log} holds no decision to replay")
     other = _build(selector, model, config)
+    mission = logged_mission(config)
     rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))
     out: list[ReplayedDecision] = []
     for d in decisions:
         if not d["frontiers"] or d.get("selector") == "committed":
             continue
-        ctx = _context(d, config, rng)
-        index, _scores, _note = run_selector(other, ctx)
+        ctx, distance = _context(logged_survey(d, mission), mission, rng)
+        index, _scores, _note = run_selector(other, ctx, distance)
         a = ctx.frontiers[int(d["chosen"])].goal_xy
         b = ctx.frontiers[index].goal_xy
         out.append(ReplayedDecision(int(d["index"]), float(d["t"]), len(ctx.frontiers),

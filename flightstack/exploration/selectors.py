@@ -261,7 +261,10 @@ class DetourRule:
 
 
 def best_scored(
-    ctx: SelectionContext, scores: npt.ArrayLike, rule: DetourRule | None
+    ctx: SelectionContext,
+    scores: npt.ArrayLike,
+    rule: DetourRule | None,
+    distance_m: Callable[[int], float] | None = None,
 ) -> tuple[int, str]:
     """The highest-scoring frontier, passing over detours (``DetourRule``) while others remain.
 
@@ -270,6 +273,10 @@ def best_scored(
         scores: (n,) per-frontier scores, higher is better; ``-inf`` marks frontiers that may
             not be chosen.
         rule: The detour rule, None for the plain argmax.
+        distance_m: Length of the path that would be flown to frontier ``j``, m (inf: none);
+            None measures on the context's mask (``planned_distance_m``, the env's move). The
+            executive passes its own planner's (``flightstack.mission.decision``), whose
+            paths keep clear of unknown cells and can be far longer.
 
     Returns:
         (index into ``ctx.frontiers``, note): the note says what was deferred, "" otherwise.
@@ -287,7 +294,7 @@ def best_scored(
     straight = euclidean_distances_m(ctx)
     first = ""
     for rank, j in enumerate(order):
-        path = planned_distance_m(ctx, j)
+        path = planned_distance_m(ctx, j) if distance_m is None else distance_m(j)
         if not rule.is_detour(path, float(straight[j])):
             if rank == 0:
                 return j, ""

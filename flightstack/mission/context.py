@@ -71,6 +71,28 @@ def geofence_for(config: MissionConfig, spec: GridSpec) -> tuple[Geofence, npt.N
     return fence, np.asarray(inside)
 
 
+def mission_survey(
+    config: MissionConfig,
+    grid: OccupancyGrid,
+    pose: Pose,
+    blacklist: FrontierBlacklist,
+    now_s: float,
+    fence: npt.NDArray[np.bool_] | None,
+) -> Survey:
+    """The survey a decision of this mission makes (``MissionContext.survey``; replays too)."""
+    return survey(
+        grid,
+        pose,
+        config.frontier,
+        config.planner,
+        blacklist,
+        now_s,
+        fence,
+        unknown_clearance_m=config.path_clearance_m,
+        safe_shadow_m=config.obstacle_shadow_m,
+    )
+
+
 class MissionContext:
     """Shared mission state (see the module docstring).
 
@@ -112,6 +134,7 @@ class MissionContext:
             config.sensor_range_m,
             self.rng,
             selector_factory,
+            standoff_max_m=config.standoff_max_m,
         )
         self.tel = Telemetry()
         self.now_s = 0.0
@@ -251,17 +274,8 @@ class MissionContext:
 
     def survey(self) -> Survey:
         """The map as a decision sees it now (inside the geofence)."""
-        cfg = self.config
-        return survey(
-            self.grid,
-            self.pose,
-            cfg.frontier,
-            cfg.planner,
-            self.blacklist,
-            self.now_s,
-            self.fence_mask,
-            unknown_clearance_m=cfg.path_clearance_m,
-            safe_shadow_m=cfg.obstacle_shadow_m,
+        return mission_survey(
+            self.config, self.grid, self.pose, self.blacklist, self.now_s, self.fence_mask
         )
 
     def stop_offboard(self) -> None:

@@ -34,6 +34,7 @@ from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers, frontier_cells
 from flightstack.mapping import CellState, OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
+from flightstack.planning import Path as GridPath
 from flightstack.planning import (
     PlannerConfig,
     connect_pocket,
@@ -270,12 +271,33 @@ def plan_path(
         NoPathFound: No safe cell near the goal can be reached.
     """
     t0 = time.perf_counter()
+    path = _plan_to_standoff(s, goal_xy, planner_cfg, standoff_max_m)
+    return _flight_path(s, path.cells, path.length_m, t0)
+
+
+def flight_distance_m(
+    s: Survey, goal_xy: tuple[float, float], planner_cfg: PlannerConfig, standoff_max_m: float
+) -> float:
+    """Length of the A* path ``plan_path`` would fly to ``goal_xy``, m; inf when there is none.
+
+    This is the flight's own measure of a goal's cost (on ``Survey.safe``, to the stand-off),
+    which can be far longer than the env's on ``Survey.traversable``: a goal 2.7 m away whose
+    straight way passes unknown cells had 52.8 m of flight path (SITL, MAVLink seed 9).
+    """
+    try:
+        return _plan_to_standoff(s, goal_xy, planner_cfg, standoff_max_m).length_m
+    except NoPathFound:
+        return math.inf
+
+
+def _plan_to_standoff(
+    s: Survey, goal_xy: tuple[float, float], planner_cfg: PlannerConfig, standoff_max_m: float
+) -> GridPath:
     target = standoff_cell(s, s.spec.cell_of(*goal_xy), standoff_max_m)
     if target is None:
         raise NoPathFound(f"no safe cell within {standoff_max_m:.2f} m of the goal {goal_xy}")
     xy = s.spec.center_of(*target)
-    path = plan(s.states, s.spec, s.start_xy, xy, planner_cfg, traversable=s.safe)
-    return _flight_path(s, path.cells, path.length_m, t0)
+    return plan(s.states, s.spec, s.start_xy, xy, planner_cfg, traversable=s.safe)
 
 
 def standoff_cell(s: Survey, goal: tuple[int, int], max_m: float) -> tuple[int, int] | None:

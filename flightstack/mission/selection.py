@@ -8,6 +8,8 @@
   or a replan) is kept while a frontier still lies within ``oscillation_radius_m`` of it.
 * Oscillation guard: when the last goals alternate between two places (A, B, A, B) the
   ``oscillation_selector`` (Nearest-by-path) decides the next ``oscillation_hold_decisions``.
+* Detours (``DetourRule``) are measured on the flight's own paths: A* on ``Survey.safe`` to
+  the goal's stand-off, the path PLAN would fly (``flight_distance_m``).
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ from flightstack.exploration.selectors import (
     make_selector,
     path_distances_m,
 )
-from flightstack.mission.config import SelectionConfig
-from flightstack.mission.decision import Survey
+from flightstack.mission.config import MissionConfig, SelectionConfig
+from flightstack.mission.decision import Survey, flight_distance_m
 from flightstack.planning import PlannerConfig
 
 logger = logging.getLogger(__name__)
@@ -119,6 +121,8 @@ class GoalSelector:
         sensor_range_m: Mapping range, m.
         rng: Randomness for selectors that use it.
         factory: Builds selectors by name (tests inject fakes).
+        standoff_max_m: The mission's stand-off radius (``MissionConfig.standoff_max_m``),
+            m: the detour rule measures the path flown to it.
     """
 
     def __init__(
@@ -129,9 +133,12 @@ class GoalSelector:
         sensor_range_m: float,
         rng: np.random.Generator,
         factory: SelectorFactory = make_selector,
+        *,
+        standoff_max_m: float = MissionConfig.standoff_max_m,
     ) -> None:
         self.cfg = cfg
         self._planner = planner
+        self._standoff_m = standoff_max_m
         self._range = sensor_range_m
         self._rng = rng
         self.primary, self.load_note = load_selector(cfg, obs_spec, factory)
@@ -174,16 +181,23 @@ class GoalSelector:
             if kept is not None:
                 return self._finish(ctx, kept, "committed", None, t0, "kept the committed goal")
         selector, note = self._pick_selector()
+        distance = self.flight_distance(s)
         try:
-            index, scores, why = self._run(selector, ctx)
+            index, scores, why = run_selector(selector, ctx, distance)
         except PolicyError as e:
             self.policy_failure = f"policy failed in flight ({e}); using {self.cfg.fallback!r}"
             logger.warning("%s", self.policy_failure)
             self.primary = self._fallback
             selector, note = self._fallback, self.policy_failure
-            index, scores, why = self._run(selector, ctx)
+            index, scores, why = run_selector(selector, ctx, distance)
         note = "; ".join(text for text in (note, why) if text)
         return self._finish(ctx, index, selector.name, scores, t0, note)
+
+    def flight_distance(self, s: Survey) -> Callable[[int], float]:
+        """Frontier index -> length of the path the mission would fly to it, m (inf: none)."""
+        return lambda j: flight_distance_m(
+            s, s.frontiers[j].goal_xy, self._planner, self._standoff_m
+        )
 
     def _committed(self, frontiers: list[Frontier], xy: tuple[float, float]) -> int | None:
         dists = [math.dist(f.goal_xy, xy) for f in frontiers]
@@ -221,35 +235,37 @@ class GoalSelector:
         a1, b1, a2, b2 = h[-4], h[-3], h[-2], h[-1]
         return math.dist(a1, a2) <= r and math.dist(b1, b2) <= r and math.dist(a2, b2) > r
 
-    def _run(
-        self, selector: FrontierSelector, ctx: SelectionContext
-    ) -> tuple[int, tuple[float, ...] | None, str]:
-        return run_selector(selector, ctx)
-
 
 def run_selector(
-    selector: FrontierSelector, ctx: SelectionContext
+    selector: FrontierSelector,
+    ctx: SelectionContext,
+    distance_m: Callable[[int], float] | None = None,
 ) -> tuple[int, tuple[float, ...] | None, str]:
     """Run one selector: (index into ``ctx.frontiers``, per-frontier scores or None, note).
 
     The note says why the policy passed over its best-scored frontier ("" otherwise).
+    ``distance_m`` measures the path that would be flown to a frontier for the policy's
+    detour rule (``best_scored``); None measures on the context's mask.
 
     Raises:
         InvalidInput: The selector returned an index outside the frontier list.
         PolicyError: The policy failed.
     """
     if isinstance(selector, ScoringPolicy):
-        return _run_policy(selector, ctx)
+        return _run_policy(selector, ctx, distance_m)
     index = selector.select(ctx)
     if not 0 <= index < len(ctx.frontiers):
         raise InvalidInput(f"selector {selector.name!r} returned index {index}")
     return index, heuristic_scores(selector.name, ctx), ""
 
 
-def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tuple[float, ...], str]:
+def _run_policy(
+    policy: ScoringPolicy, ctx: SelectionContext, distance_m: Callable[[int], float] | None
+) -> tuple[int, tuple[float, ...], str]:
     """Encode once, evaluate once: the best frontier and the logits in frontier order.
 
-    Detours are deferred as the policy's own ``select`` does (``DetourRule``).
+    Detours are deferred by the rule of the policy's own ``select`` (``DetourRule``), on the
+    paths ``distance_m`` measures.
     """
     obs = encode(ctx.states, ctx.spec, ctx.frontiers, ctx.pose, policy.obs_spec)
     if not np.any(obs.mask):
@@ -259,7 +275,7 @@ def _run_policy(policy: ScoringPolicy, ctx: SelectionContext) -> tuple[int, tupl
     if not obs.mask[slot] or obs.frontier_index[slot] < 0:
         raise PolicyError(f"policy argmax fell on padded slot {slot}")
     scores = frontier_scores(obs, logits, len(ctx.frontiers))
-    index, note = best_scored(ctx, scores, getattr(policy, "detour", None))
+    index, note = best_scored(ctx, scores, getattr(policy, "detour", None), distance_m)
     if note:
         logger.info("%s", note)
     return index, tuple(float(v) for v in scores), note

@@ -411,6 +411,26 @@ def test_best_scored_passes_over_a_detour_while_another_frontier_remains() -> No
     assert best_scored(ctx, [0.0, 0.0], None) == (0, "")
 
 
+def test_best_scored_measures_on_the_given_paths_and_only_those_it_looks_at() -> None:
+    ctx = _detour_scene()
+    rule = DetourRule(factor=5.0, margin_m=10.0)
+    asked: list[int] = []
+
+    def flown(j: int) -> float:  # the flight's planner: frontier 1 is the long way round
+        asked.append(j)
+        return 40.0 if j == 1 else 0.5
+
+    # Frontier 1 scores best and is 3.2 m by the context's mask, but 40 m as flown.
+    assert best_scored(ctx, [0.0, 1.0], rule) == (1, "")
+    index, note = best_scored(ctx, [0.0, 1.0], rule, flown)
+    assert index == 0
+    assert "40.0 m of path for 3.1 m" in note  # straight, cell centre to cell centre
+    assert asked == [1, 0]
+    asked.clear()
+    assert best_scored(ctx, [1.0, 0.0], rule, flown) == (0, "")  # no detour: one path asked
+    assert asked == [0]
+
+
 def test_a_goal_without_a_path_is_not_a_detour() -> None:
     rule = DetourRule()
     assert not rule.is_detour(math.inf, 0.1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,18 +12,19 @@ import pytest
 
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.types import Frontier, GridSpec, Pose
-from flightstack.exploration.observation import ObservationSpec
+from flightstack.exploration.observation import Observation, ObservationSpec
 from flightstack.exploration.selectors import DetourRule, SelectionContext, make_selector
 from flightstack.mission.blacklist import BlacklistReason, FrontierBlacklist
 from flightstack.mission.config import SelectionConfig
 from flightstack.mission.decision import (
     Survey,
+    flight_distance_m,
     flight_mask,
     path_is_clear,
     path_stays_clear,
     with_shadows,
 )
-from flightstack.mission.selection import GoalSelector, load_selector
+from flightstack.mission.selection import GoalSelector, load_selector, run_selector
 from flightstack.planning import PlannerConfig
 
 SPEC = GridSpec.centered(4.0, 0.1)
@@ -245,3 +247,77 @@ def test_the_paper_mission_flies_the_plain_argmax_the_others_defer_detours() -> 
     assert MissionConfig.for_profile("paper").selection.detour_rule is None
     for profile in ("default", "arena"):
         assert MissionConfig.for_profile(profile).selection.detour_rule == DetourRule()
+
+
+@dataclass
+class ScoredByList:
+    """A scoring policy (the ``ScoringPolicy`` protocol) with fixed per-frontier scores."""
+
+    scores: list[float]
+    detour: DetourRule | None
+    name: str = "policy"
+    obs_spec: ObservationSpec = field(default_factory=ObservationSpec)
+
+    def evaluate(self, observation: Observation) -> tuple[np.ndarray, float]:
+        logits = np.full(observation.mask.shape, -np.inf, dtype=np.float32)
+        for slot, j in enumerate(observation.frontier_index):
+            if j >= 0 and observation.mask[slot]:
+                logits[slot] = self.scores[j]
+        return logits, 0.0
+
+    def select(self, ctx: SelectionContext) -> int:
+        raise AssertionError("the mission scores through evaluate")
+
+
+def _walled_survey(frontiers: list[Frontier]) -> Survey:
+    """Free map (the env's mask); the flight's safe mask has a wall at x = 0.25 m, open above 1.5 m.
+
+    A goal at (0.5, 0) is 0.5 m from the robot at the origin for the env, over 3 m round
+    the wall's end for the flight.
+    """
+    states = np.zeros(SPEC.shape, dtype=np.int8)
+    trav = np.ones(SPEC.shape, dtype=bool)
+    safe = trav.copy()
+    _, wall_col = SPEC.cell_of(0.25, 0.0)
+    top_row, _ = SPEC.cell_of(0.0, 1.5)
+    rows = np.arange(SPEC.rows)
+    safe[rows[rows < top_row], wall_col] = False  # rows grow with y
+    return Survey(
+        0.0,
+        ORIGIN,
+        states,
+        SPEC,
+        trav,
+        safe,
+        SPEC.cell_of(0, 0),
+        frontiers,
+        [],
+        len(frontiers),
+        1.0,
+    )
+
+
+def test_flight_distance_is_the_path_plan_flies_on_the_safe_mask() -> None:
+    behind, open_ = _frontier(0.5, 0.0), _frontier(-1.5, 0.0)
+    s = _walled_survey([behind, open_])
+    planner = PlannerConfig()
+    assert flight_distance_m(s, behind.goal_xy, planner, 1.0) > 3.0  # round the wall's end
+    assert flight_distance_m(s, open_.goal_xy, planner, 1.0) == pytest.approx(1.5, abs=0.11)
+    boxed = dataclasses.replace(s, safe=np.zeros(SPEC.shape, dtype=bool))
+    boxed.safe[s.robot_cell] = True  # nothing safe but where the robot is: no path, no stand-off
+    assert flight_distance_m(boxed, open_.goal_xy, planner, 1.0) == math.inf
+
+
+def test_the_mission_measures_detours_on_the_path_it_would_fly() -> None:
+    behind, open_ = _frontier(0.5, 0.0), _frontier(-1.5, 0.0)
+    s = _walled_survey([behind, open_])
+    policy = ScoredByList([1.0, 0.0], DetourRule(factor=2.0, margin_m=1.0))
+    sel, _ = _selector(Scripted([]))
+    sel.primary = policy  # type: ignore[assignment]
+    # The env's measure (the context's free mask): 0.5 m, no detour, the best score is flown.
+    assert run_selector(policy, sel.context(s))[0] == 0
+    # The mission's: 3.3 m of flight path is a detour under this rule.
+    choice = sel.choose(s)
+    assert choice.frontier == open_
+    assert choice.note.startswith("deferred 1 frontier(s) reached only by a detour (")
+    assert "m of path for 0.6 m)" in choice.note  # cell centres: 0.6 m apart
