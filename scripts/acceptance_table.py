@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sitl_acceptance import (  # a sibling script, not a package
     PATH_TOLERANCE,
     env_self_agreement,
+    path_ok,
     verdict,
 )
 
@@ -125,10 +126,6 @@ def _rms(values: list[float]) -> float:
     return math.sqrt(sum(v * v for v in values) / len(values)) if values else float("nan")
 
 
-def _ratio_ok(ratio: float) -> bool:
-    return abs(ratio - 1.0) <= PATH_TOLERANCE
-
-
 def pooled(runs: list[list[dict[str, Any]]]) -> Pooled:
     """The pooled path figures of ``runs`` (each the rows of one acceptance.json).
 
@@ -151,14 +148,11 @@ def pooled(runs: list[list[dict[str, Any]]]) -> Pooled:
     residuals = [x - offsets[int(r["seed"])] for r, x in zip(ratios, logs, strict=True)]
     low = min(offsets, key=lambda s: offsets[s])
     high = max(offsets, key=lambda s: offsets[s])
-    whole = sum(
-        all(r.get("path_ratio") is not None and _ratio_ok(r["path_ratio"]) for r in run)
-        for run in runs
-    )
+    whole = sum(all(path_ok(r.get("path_ratio")) for r in run) for run in runs)
     env_within, env_draws = env_self_agreement(rows)
     return Pooled(
         selector=selectors[0],
-        rows_within=sum(_ratio_ok(r["path_ratio"]) for r in ratios),
+        rows_within=sum(path_ok(r["path_ratio"]) for r in ratios),
         rows=len(ratios),
         runs_whole=whole,
         runs=len(runs),

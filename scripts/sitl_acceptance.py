@@ -251,7 +251,7 @@ def verdict(row: dict[str, Any]) -> list[str]:
     if row.get("collisions") != 0:
         fails.append(f"collisions {row.get('collisions')}")
     ratio = row.get("path_ratio")
-    if ratio is not None and not _path_ok(ratio):
+    if ratio is not None and not path_ok(ratio):
         fails.append(f"path {ratio:.2f}x env")
     if (row.get("wall_time_s") or 1e9) > WALL_MAX_S:
         fails.append(f"wall {row.get('wall_time_s')} s")
@@ -276,7 +276,7 @@ def env_self_agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
     within = total = 0
     for paths in seen.values():
         median = statistics.median(paths)
-        within += sum(_path_ok(p / median) for p in paths)
+        within += sum(path_ok(p / median) for p in paths)
         total += len(paths)
     return within, total
 
@@ -285,7 +285,8 @@ def _fmt(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def _path_ok(ratio: float | None) -> bool:
+def path_ok(ratio: float | None) -> bool:
+    """True when a path ratio exists and lies within ``PATH_TOLERANCE`` of 1."""
     return ratio is not None and abs(ratio - 1.0) <= PATH_TOLERANCE
 
 
@@ -369,7 +370,7 @@ def main() -> int:
         print(f"env episodes from the cache {cache.path}: {cache.hits}")
     print(f"{passed}/{len(rows)} rows pass (path compared with the {args.compare} env)")
     for kind in ("profile", "vehicle", "draw0"):
-        ok = sum(_path_ok(r.get(f"{kind}_path_ratio")) for r in rows)
+        ok = sum(path_ok(r.get(f"{kind}_path_ratio")) for r in rows)
         print(f"path within {PATH_TOLERANCE:.0%} of the {kind} env: {ok}/{len(rows)}")
     within, total = env_self_agreement(rows)
     print(f"the env's own draws within {PATH_TOLERANCE:.0%} of their median: {within}/{total}")

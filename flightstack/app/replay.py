@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,15 +29,14 @@ from flightstack.exploration.observation import ObservationSpec
 from flightstack.exploration.selectors import (
     DetourRule,
     FrontierSelector,
-    SelectionContext,
     make_selector,
 )
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
 from flightstack.mission.context import geofence_for, mission_survey
-from flightstack.mission.decision import Survey, flight_distance_m
-from flightstack.mission.selection import run_selector
+from flightstack.mission.decision import Survey
+from flightstack.mission.selection import flight_distances, run_selector, survey_context
 
 
 @dataclass(frozen=True)
@@ -160,21 +158,6 @@ def logged_survey(d: dict[str, Any], mission: MissionConfig) -> Survey:
     return dataclasses.replace(s, frontiers=frontiers)
 
 
-def _context(
-    s: Survey, mission: MissionConfig, rng: np.random.Generator
-) -> tuple[SelectionContext, Callable[[int], float]]:
-    ctx = SelectionContext(
-        states=s.states, spec=s.spec, frontiers=s.frontiers, pose=s.pose, rng=rng,
-        traversable=s.traversable, sensor_range_m=mission.sensor_range_m,
-        planner=mission.planner,
-    )  # fmt: skip
-
-    def distance(j: int) -> float:
-        return flight_distance_m(s, s.frontiers[j].goal_xy, mission.planner, mission.standoff_max_m)
-
-    return ctx, distance
-
-
 def _build(selector: str | None, model: Path | None, config: dict[str, Any]) -> FrontierSelector:
     if model is not None:
         spec_json = config.get("observation")
@@ -211,7 +194,9 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
     for d in decisions:
         if not d["frontiers"] or d.get("selector") == "committed":
             continue
-        ctx, distance = _context(logged_survey(d, mission), mission, rng)
+        s = logged_survey(d, mission)
+        ctx = survey_context(s, mission.planner, mission.sensor_range_m, rng)
+        distance = flight_distances(s, mission.planner, mission.standoff_max_m)
         index, _scores, _note = run_selector(other, ctx, distance)
         a = ctx.frontiers[int(d["chosen"])].goal_xy
         b = ctx.frontiers[index].goal_xy

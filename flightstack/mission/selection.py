@@ -111,6 +111,29 @@ def load_selector(
         return factory(cfg.fallback), note
 
 
+def survey_context(
+    s: Survey, planner: PlannerConfig, sensor_range_m: float, rng: np.random.Generator
+) -> SelectionContext:
+    """The selector context of a survey (the mission's, and a replay's of a logged one)."""
+    return SelectionContext(
+        states=s.states,
+        spec=s.spec,
+        frontiers=s.frontiers,
+        pose=s.pose,
+        rng=rng,
+        traversable=s.traversable,
+        sensor_range_m=sensor_range_m,
+        planner=planner,
+    )
+
+
+def flight_distances(
+    s: Survey, planner: PlannerConfig, standoff_max_m: float
+) -> Callable[[int], float]:
+    """Frontier index of ``s`` -> length of the path PLAN would fly to it, m (inf: none)."""
+    return lambda j: flight_distance_m(s, s.frontiers[j].goal_xy, planner, standoff_max_m)
+
+
 class GoalSelector:
     """Selection with fallback, commitment and the oscillation guard (module docstring).
 
@@ -155,16 +178,7 @@ class GoalSelector:
 
     def context(self, s: Survey) -> SelectionContext:
         """The selector context of a survey."""
-        return SelectionContext(
-            states=s.states,
-            spec=s.spec,
-            frontiers=s.frontiers,
-            pose=s.pose,
-            rng=self._rng,
-            traversable=s.traversable,
-            sensor_range_m=self._range,
-            planner=self._planner,
-        )
+        return survey_context(s, self._planner, self._range, self._rng)
 
     def choose(self, s: Survey, committed_xy: tuple[float, float] | None = None) -> Choice:
         """Pick a goal among ``s.frontiers`` (non-empty).
@@ -195,9 +209,7 @@ class GoalSelector:
 
     def flight_distance(self, s: Survey) -> Callable[[int], float]:
         """Frontier index -> length of the path the mission would fly to it, m (inf: none)."""
-        return lambda j: flight_distance_m(
-            s, s.frontiers[j].goal_xy, self._planner, self._standoff_m
-        )
+        return flight_distances(s, self._planner, self._standoff_m)
 
     def _committed(self, frontiers: list[Frontier], xy: tuple[float, float]) -> int | None:
         dists = [math.dist(f.goal_xy, xy) for f in frontiers]
