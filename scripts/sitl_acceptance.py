@@ -1,37 +1,43 @@
 # ruff: noqa: T201 (a command-line script: it prints its table)
-"""SITL acceptance (issue 7, point 9): N seeds per link, default profile, medium density.
+"""SITL acceptance: N seeds per link and selector, for one profile and density.
 
-    python scripts/sitl_acceptance.py [--seeds 0-9] [--links mavlink crazyflie]
-        [--vehicle crazyflie] [--selector policy] [--model models/frontier_policy.onnx]
-        [--speedup 10] [--env-draws 8] [--env-cache runs/env_reference_cache.json]
-        [--out runs/acceptance]
+    python scripts/sitl_acceptance.py [--profile default] [--density medium] [--seeds 0-9]
+        [--links mavlink crazyflie] [--selectors policy nearest] [--vehicle crazyflie]
+        [--model PATH] [--speedup 10] [--env-draws 8]
+        [--env-cache runs/env_reference_cache.json] [--out runs/acceptance]
 
-Every (link, seed) is one ``flightstack sitl`` run in its own process (so a crash of one
-cannot hide in another). A row passes when the mission ended landed, with termination reason
-``complete``, at least 95 % of the reachable free area known, no collision, a flown path
-within 15 % of the training env's planned path for the same seed and selector, and at most
-90 s of wall time. The flown path compared is ``exploration_path_m`` of the summary: the
-odometer (0.1 m deadband, so hover jitter is not path) until exploration ended, since the
-env's episode has no way home; ``path_length_m`` (with the way home) is in the table too.
-The training env's path comes from ``training.env.FrontierSelectionEnv``
-run with the same selector (skipped, and reported as such, when the training extra is not
-installed), twice: with the profile's planner (``env m``: 0.2 m inflation in ``default``)
-and with the flown airframe's planner inflation (``veh m``: body + clearance, 0.55 m for
-``generic``), because a bigger airframe closes gaps between poles and plans longer paths in
-the env as well. ``--compare`` picks the one the verdict uses (``profile`` by default, the
-issue's wording); both ratios are printed and saved. Each env path is the median over
+Every (selector, link, seed) is one ``flightstack sitl`` run in its own process (so a crash
+of one cannot hide in another). A row passes when the mission ended landed, with
+termination reason ``complete``, at least 95 % of the reachable free area known, no
+collision and at most 90 s of wall time. The path criterion is stated over the distribution
+of a run's rows, per selector (issue 19): at least 95 % of the rows within 15 % of the
+training env's planned path for the same world and selector, and the mean ratio within 5 %
+of 1 (``path_criterion``). The flown path compared is ``exploration_path_m`` of the summary:
+the odometer (0.1 m deadband, so hover jitter is not path) until exploration ended, since
+the env's episode has no way home; ``path_length_m`` (with the way home) is in the table too.
+The pooled figures per selector end the table, with the policy's flown mean path over
+Nearest's when both flew.
+
+The training env's path comes from ``training.env.FrontierSelectionEnv`` of the same
+profile and density run with the same selector (skipped, and reported as such, when the
+training extra is not installed), twice: with the profile's planner (``env m``) and with the
+flown airframe's planner inflation (``veh m``: body + clearance, 0.55 m for ``generic``),
+because a bigger airframe closes gaps between poles and plans longer paths in the env as
+well. ``--compare`` picks the one the verdict uses (``profile`` by default, the issue's
+wording); both ratios are printed and saved. Each env path is the median over
 ``--env-draws`` episodes of the same world and start that differ only in the lidar noise
-(1 cm): that noise alone moves one episode's path by up to 15 % (seeds 0-9, six streams:
-0.89-1.15x of the seed's own stream), so a single episode is a noisy yardstick. The
-seed's own episode is kept as ``env_draw0_path_m`` with its ratio. Prints the table, writes
-``acceptance.json`` and exits 0 only if every row passes.
+(1 cm): that noise alone moves one episode's path by up to 15 % (default medium seeds 0-9,
+six streams: 0.89-1.15x of the seed's own stream), so a single episode is a noisy
+yardstick. The seed's own episode is kept as ``env_draw0_path_m`` with its ratio. Prints the
+table, writes ``acceptance.json`` and exits 0 only if every row passes and the path
+criterion holds for every selector.
 
 The env episodes take about half of a run's time and depend only on the seed, the
-selector, the model file, the planner radius and the code the env runs, so
-``--env-cache`` keeps them in a JSON file keyed by all of these (the code as a digest of
-the sources of ``training``, ``sim_hil`` and the flight stack's core, mapping, exploration,
-planning and policy packages): a change to any of them misses the cache. ``--env-cache ''``
-turns it off.
+profile, the density, the selector, the model file, the planner radius and the code the env
+runs, so ``--env-cache`` keeps them in a JSON file keyed by all of these (the code as a
+digest of the sources of ``training``, ``sim_hil`` and the flight stack's core, mapping,
+exploration, planning and policy packages): a change to any of them misses the cache.
+``--env-cache ''`` turns it off.
 """
 
 from __future__ import annotations
@@ -48,6 +54,10 @@ from typing import Any
 
 COVERAGE_MIN = 0.95
 PATH_TOLERANCE = 0.15
+ROWS_WITHIN_MIN = 0.95
+"""Share of a run's rows (per selector) whose path lies within ``PATH_TOLERANCE``."""
+MEAN_RATIO_TOLERANCE = 0.05
+"""A run's mean path ratio (per selector) lies within this of 1."""
 WALL_MAX_S = 90.0
 
 
@@ -65,6 +75,8 @@ def env_path_m(
     model: Path | None,
     robot_radius_m: float | None = None,
     noise_draw: int = 0,
+    profile: str = "default",
+    density: str = "medium",
 ) -> float | None:
     """Total planned path of the training env's episode for ``seed`` with ``selector``, m.
 
@@ -89,11 +101,11 @@ def env_path_m(
         else:
             kwargs["model_path"] = model
     sel = make_selector(name, **kwargs)
-    config = EnvConfig.for_profile("default")
+    config = EnvConfig.for_profile(profile)
     if robot_radius_m is not None:
         planner = dataclasses.replace(config.planner, robot_radius_m=robot_radius_m)
         config = dataclasses.replace(config, planner=planner)
-    env = FrontierSelectionEnv(profile="default", density="medium", config=config)
+    env = FrontierSelectionEnv(profile=profile, density=density, config=config)
     env.reset(seed=seed, options={"noise_draw": noise_draw})
     rng = np.random.default_rng(seed)
     info: dict[str, Any] = {}
@@ -142,9 +154,18 @@ class EnvCache:
         model: The model file (its content is part of the key).
     """
 
-    def __init__(self, path: Path | None, code: str, model: Path | None) -> None:
+    def __init__(
+        self,
+        path: Path | None,
+        code: str,
+        model: Path | None,
+        profile: str = "default",
+        density: str = "medium",
+    ) -> None:
         self.path = path
         self._prefix = f"{code[:16]}/{_file_digest(model)[:16]}"
+        if (profile, density) != ("default", "medium"):  # the keys of older caches stay valid
+            self._prefix += f"/{profile}/{density}"
         self._data: dict[str, float | None] = {}
         if path is not None and path.exists():
             try:
@@ -182,6 +203,7 @@ def env_reference(
     draws: int,
     robot_radius_m: float | None = None,
     cache: EnvCache | None = None,
+    world: tuple[str, str] = ("default", "medium"),
 ) -> dict[str, Any]:
     """The env's path for ``seed`` over ``draws`` lidar-noise streams, m.
 
@@ -189,6 +211,7 @@ def env_reference(
     random input, and it alone moves an episode's path by up to 15 % (a near-tie between two
     frontiers flips, and the explorations part). The reference is the median over the
     streams; ``draw0`` is the seed's own stream (the single episode of ``--env-draws 1``).
+    ``world`` is the (profile, density) the seed's world is drawn from.
     """
     cache = cache if cache is not None else EnvCache(None, "", None)  # stores nothing
     paths: list[float | None] = []
@@ -196,7 +219,7 @@ def env_reference(
         key = cache.key(seed, selector, robot_radius_m, k)
         found, value = cache.get(key)
         if not found:
-            value = env_path_m(seed, selector, model, robot_radius_m, k)
+            value = env_path_m(seed, selector, model, robot_radius_m, k, *world)
             if value is not None:
                 cache.put(key, value)
         paths.append(value)
@@ -212,11 +235,11 @@ def env_reference(
     }
 
 
-def run_one(link: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+def run_one(link: str, seed: int, args: argparse.Namespace, selector: str) -> dict[str, Any]:
     """One SITL mission in a child process; its summary plus the wall time."""
-    out = args.out / f"{link}-{seed}"
+    out = args.out / (f"{link}-{seed}" if len(args.selectors) == 1 else f"{selector}-{link}-{seed}")
     cmd = [sys.executable, "-m", "flightstack", "sitl", "--link", link, "--seed", str(seed),
-           "--profile", "default", "--density", "medium", "--selector", args.selector,
+           "--profile", args.profile, "--density", args.density, "--selector", selector,
            "--model", str(args.model), "--speedup", str(args.speedup), "--out", str(out),
            "--timeout", str(args.timeout)]  # fmt: skip
     if args.vehicle:
@@ -239,8 +262,12 @@ def run_one(link: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
-def verdict(row: dict[str, Any]) -> list[str]:
-    """What fails in a row (empty when it passes)."""
+def verdict(row: dict[str, Any], path: bool = True) -> list[str]:
+    """What fails in a row (empty when it passes); ``path=False`` leaves out the path ratio.
+
+    The acceptance of a run judges the path over its rows (``path_criterion``); the per-row
+    path verdict is the executive's older rule, still printed by ``acceptance_table``.
+    """
     fails = []
     if not row.get("landed"):
         fails.append("not landed")
@@ -251,7 +278,7 @@ def verdict(row: dict[str, Any]) -> list[str]:
     if row.get("collisions") != 0:
         fails.append(f"collisions {row.get('collisions')}")
     ratio = row.get("path_ratio")
-    if ratio is not None and not path_ok(ratio):
+    if path and ratio is not None and not path_ok(ratio):
         fails.append(f"path {ratio:.2f}x env")
     if (row.get("wall_time_s") or 1e9) > WALL_MAX_S:
         fails.append(f"wall {row.get('wall_time_s')} s")
@@ -262,17 +289,18 @@ def env_self_agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
     """How many of the env's own noise draws lie within ``PATH_TOLERANCE`` of their median.
 
     The yardstick of the path criterion measured on itself: each seed's env episodes (the
-    ``env_paths_m`` of its rows, counted once per seed) against the median they make. A
+    ``env_paths_m`` of its rows, counted once per seed and selector) against their median. A
     flight can agree with the env no better than the env agrees with itself.
 
     Returns:
         (draws within the tolerance, draws counted).
     """
-    seen: dict[int, list[float]] = {}
+    seen: dict[tuple[str, int], list[float]] = {}
     for r in rows:
         paths = [p for p in r.get("env_paths_m") or [] if p is not None]
         if paths and r.get("seed") is not None:
-            seen.setdefault(int(r["seed"]), paths)
+            name = str(r.get("selector_requested", r.get("selector")))
+            seen.setdefault((name, int(r["seed"])), paths)
     within = total = 0
     for paths in seen.values():
         median = statistics.median(paths)
@@ -290,92 +318,259 @@ def path_ok(ratio: float | None) -> bool:
     return ratio is not None and abs(ratio - 1.0) <= PATH_TOLERANCE
 
 
-def main() -> int:
-    """Run the table; 0 only when every row passes."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seeds", default="0-9")
-    p.add_argument("--links", nargs="+", default=["mavlink", "crazyflie"])
-    p.add_argument("--vehicle", default="crazyflie",
-                   help="emulated airframe on both links: crazyflie (the policy's size), "
-                        "generic (a 0.30 m quad), '' = each link's default")  # fmt: skip
-    p.add_argument("--selector", default="policy")
+def path_criterion(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The path criterion over a run's rows of one selector (issue 19, point 1).
+
+    Holds when at least ``ROWS_WITHIN_MIN`` of the rows lie within ``PATH_TOLERANCE`` of the
+    env path and the mean ratio lies within ``MEAN_RATIO_TOLERANCE`` of 1. Rows without a
+    ratio (no env reference, no flight) count as outside.
+
+    Returns:
+        ``rows``, ``within``, ``mean_ratio`` (None without ratios), ``min_ratio``,
+        ``max_ratio`` and ``holds``.
+    """
+    ratios = [r["path_ratio"] for r in rows if r.get("path_ratio") is not None]
+    within = sum(path_ok(x) for x in ratios)
+    mean = statistics.fmean(ratios) if ratios else None
+    holds = (
+        bool(rows)
+        and within >= ROWS_WITHIN_MIN * len(rows)
+        and mean is not None
+        and abs(mean - 1.0) <= MEAN_RATIO_TOLERANCE
+    )
+    return {
+        "rows": len(rows),
+        "within": within,
+        "mean_ratio": mean,
+        "min_ratio": min(ratios) if ratios else None,
+        "max_ratio": max(ratios) if ratios else None,
+        "holds": holds,
+    }
+
+
+def pooled(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per selector: the path criterion and the flight figures of its rows."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in dict.fromkeys(r.get("selector_requested", r.get("selector")) for r in rows):
+        mine = [r for r in rows if r.get("selector_requested", r.get("selector")) == name]
+        flown = [float(r.get("exploration_path_m") or 0.0) for r in mine]
+        env = [float(r["env_path_m"]) for r in mine if r.get("env_path_m")]
+        fig = path_criterion(mine)
+        fig.update(
+            selector=name,
+            rows_pass=sum(not verdict(r, path=False) for r in mine),
+            flown_mean_m=statistics.fmean(flown) if flown else None,
+            env_mean_m=statistics.fmean(env) if env else None,
+            coverage_min=min((r.get("coverage") or 0.0) for r in mine),
+            collisions=sum(int(r.get("collisions") or 0) for r in mine),
+            decisions_mean=statistics.fmean(int(r.get("decisions") or 0) for r in mine),
+        )
+        out[str(name)] = fig
+    return out
+
+
+def format_pooled(figures: dict[str, dict[str, Any]]) -> list[str]:
+    """The pooled lines: one per selector, then policy over Nearest when both flew."""
+    lines = []
+    for name, f in figures.items():
+        mean = _fmt(f["mean_ratio"], ".3f")
+        span = f"{_fmt(f['min_ratio'], '.2f')}-{_fmt(f['max_ratio'], '.2f')}"
+        lines.append(
+            f"{name}: rows pass {f['rows_pass']}/{f['rows']}; path within "
+            f"{PATH_TOLERANCE:.0%} {f['within']}/{f['rows']} (need {ROWS_WITHIN_MIN:.0%}), "
+            f"mean ratio {mean} ({span}; need 1 +- {MEAN_RATIO_TOLERANCE:.2f}): "
+            f"criterion {'holds' if f['holds'] else 'FAILS'}; flown mean "
+            f"{_fmt(f['flown_mean_m'], '.2f')} m, env mean {_fmt(f['env_mean_m'], '.2f')} m, "
+            f"coverage >= {f['coverage_min']:.1%}, collisions {f['collisions']}, "
+            f"decisions {f['decisions_mean']:.1f}"
+        )
+    pol, near = figures.get("policy"), figures.get("nearest")
+    if pol and near and pol["flown_mean_m"] and near["flown_mean_m"]:
+        flown = pol["flown_mean_m"] / near["flown_mean_m"]
+        env = (pol["env_mean_m"] or 0.0) / (near["env_mean_m"] or float("inf"))
+        lines.append(f"policy / nearest: flown {flown:.3f}, env {env:.3f}")
+    return lines
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
+    p.add_argument(
+        "--profile",
+        default="default",
+        choices=("paper", "default", "arena"),
+        help="profile of the worlds, the env and the mission (default: %(default)s)",
+    )
+    p.add_argument(
+        "--density",
+        default="medium",
+        choices=("low", "medium", "high"),
+        help="pole density of the worlds (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds", default="0-9", help="world seeds, 0-9 or 1,4,7 (default: %(default)s)"
+    )
+    p.add_argument(
+        "--links",
+        nargs="+",
+        default=["mavlink", "crazyflie"],
+        help="links to fly (default: mavlink crazyflie)",
+    )
+    p.add_argument(
+        "--vehicle",
+        default="crazyflie",
+        help="emulated airframe on both links: crazyflie (the policy's size), "
+        "generic (a 0.30 m quad), '' = each link's default",
+    )
+    p.add_argument(
+        "--selectors",
+        "--selector",
+        nargs="+",
+        default=["policy"],
+        help="selectors to fly, each judged on its own (default: policy)",
+    )
     p.add_argument("--flight-yaw", default="", help="path, keep or sweep ('' = the profile's)")
-    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
-    p.add_argument("--speedup", type=float, default=10.0)
-    p.add_argument("--timeout", type=float, default=150.0)
-    p.add_argument("--out", type=Path, default=Path("runs/acceptance"))
-    p.add_argument("--compare", choices=("profile", "vehicle"), default="profile",
-                   help="the env path of the verdict: profile or airframe planner")  # fmt: skip
-    p.add_argument("--env-draws", type=int, default=8,
-                   help="lidar-noise streams of the env path (median); 1: one episode")  # fmt: skip
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="ONNX model of the policy (default: the profile's shipped model)",
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=10.0,
+        help="emulator speed-up over real time (default: %(default)s)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=150.0,
+        help="wall-clock limit of one mission, s (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/acceptance"),
+        help="run folder (default: %(default)s)",
+    )
+    p.add_argument(
+        "--compare",
+        choices=("profile", "vehicle"),
+        default="profile",
+        help="the env path of the verdict: profile or airframe planner",
+    )
+    p.add_argument(
+        "--env-draws",
+        type=int,
+        default=8,
+        help="lidar-noise streams of the env path (median); 1: one episode",
+    )
     p.add_argument("--env-cache", default="runs/env_reference_cache.json",
                    help="file of env paths already computed ('' = none)")  # fmt: skip
-    args = p.parse_args()
+    return p
+
+
+HEADER = (f"{'selector':<9}{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<18}{'cover':>7}"
+          f"{'coll':>5}{'total m':>8}{'expl m':>8}{'env m':>8}{'env range':>14}{'ratio':>7}"
+          f"{'veh m':>8}{'ratio':>7}{'dec':>5}{'wall s':>8}  verdict")  # fmt: skip
+
+
+def _print_row(row: dict[str, Any], env: dict[str, Any]) -> None:
+    flown = row.get("exploration_path_m") or row.get("path_length_m")
+    ratio = _fmt(row["profile_path_ratio"], ".2f")
+    veh_ratio = _fmt(row["vehicle_path_ratio"], ".2f")
+    env_txt, veh_txt = _fmt(row["env_path_m"], ".1f"), _fmt(row["vehicle_env_path_m"], ".1f")
+    spread = "-" if env["min"] is None else f"{env['min']:.1f}-{env['max']:.1f}"
+    reason = str(row.get("termination_reason"))[:17]
+    fails = verdict(row, path=False)
+    result = "PASS" if not fails else "; ".join(fails)
+    if not path_ok(row.get("path_ratio")):
+        result += " (path outside 15 %)"
+    print(f"{row['selector_requested']:<9}{row['link']:<10}{row['seed']:>5}  "
+          f"{bool(row.get('landed'))!s:<7}{reason:<18}"
+          f"{(row.get('coverage') or 0):>7.1%}{row.get('collisions')!s:>5}"
+          f"{(row.get('path_length_m') or 0):>8.1f}{(flown or 0):>8.1f}"
+          f"{env_txt:>8}{spread:>14}{ratio:>7}{veh_txt:>8}{veh_ratio:>7}"
+          f"{row.get('decisions') or 0:>5}{(row.get('wall_time_s') or 0):>8.1f}  {result}",
+          flush=True)  # fmt: skip
+
+
+def _fill_ratios(
+    row: dict[str, Any], env: dict[str, Any], veh: dict[str, Any], compare: str
+) -> None:
+    """Put the env references and the flown / env ratios into a mission's row."""
+    env_m, veh_m, draw0 = env["median"], veh["median"], env["draw0"]
+    row["env_path_m"] = env_m
+    row["env_paths_m"] = env["paths"]
+    row["env_draw0_path_m"] = draw0
+    row["vehicle_env_path_m"] = veh_m
+    row["vehicle_env_paths_m"] = veh["paths"]
+    # The env's episode ends at its last goal: compare the path flown until the mission
+    # decided exploration was over (the way home is not in the env's path).
+    flown = row.get("exploration_path_m") or row.get("path_length_m")
+    row["profile_path_ratio"] = flown / env_m if flown and env_m else None
+    row["vehicle_path_ratio"] = flown / veh_m if flown and veh_m else None
+    row["draw0_path_ratio"] = flown / draw0 if flown and draw0 else None
+    row["path_ratio"] = row[f"{compare}_path_ratio"]
+
+
+def default_model(profile: str) -> Path:
+    """The shipped model a profile's missions fly (``flightstack.app.sitl``'s choice)."""
+    from flightstack.app.sitl import shipped_model
+
+    return shipped_model(profile)
+
+
+def main() -> int:
+    """Run the table; 0 only when every row passes and each selector's criterion holds."""
+    args = _parser().parse_args()
     if args.env_draws < 1:
-        p.error("--env-draws must be >= 1")
+        _parser().error("--env-draws must be >= 1")
+    if args.model is None:
+        args.model = default_model(args.profile)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    header = (f"{'link':<10}{'seed':>5}  {'landed':<7}{'reason':<26}{'cover':>7}"
-              f"{'coll':>5}{'total m':>8}{'expl m':>8}{'env m':>8}{'env range':>14}{'ratio':>7}"
-              f"{'veh m':>8}{'ratio':>7}{'wall s':>8}  verdict")  # fmt: skip
-    print(header)
+    print(f"profile {args.profile}, density {args.density}, model {args.model}")
+    print(HEADER)
     from flightstack.app.sitl import SitlOptions, planner_radius_m
 
     root = Path(__file__).resolve().parent.parent
+    world = (args.profile, args.density)
     cache = EnvCache(Path(args.env_cache) if args.env_cache else None,
-                     env_code_digest(root), args.model)  # fmt: skip
-    veh_env: dict[tuple[int, float], dict[str, Any]] = {}
-    for seed in parse_seeds(args.seeds):
-        env = env_reference(seed, args.selector, args.model, args.env_draws, cache=cache)
-        env_m = env["median"]
-        for link in args.links:
-            airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
-            radius = planner_radius_m("default", airframe)
-            if (seed, radius) not in veh_env:
-                veh_env[seed, radius] = env_reference(
-                    seed, args.selector, args.model, args.env_draws, radius, cache
-                )
-            veh_m = veh_env[seed, radius]["median"]
-            row = run_one(link, seed, args)
-            row["env_path_m"] = env_m
-            row["env_paths_m"] = env["paths"]
-            row["env_draw0_path_m"] = env["draw0"]
-            row["vehicle_env_path_m"] = veh_m
-            row["vehicle_env_paths_m"] = veh_env[seed, radius]["paths"]
-            row["vehicle_planner_radius_m"] = radius
-            # The env's episode ends at its last goal: compare the path flown until the
-            # mission decided exploration was over (the way home is not in the env's path).
-            flown = row.get("exploration_path_m") or row.get("path_length_m")
-            row["profile_path_ratio"] = flown / env_m if flown and env_m else None
-            row["vehicle_path_ratio"] = flown / veh_m if flown and veh_m else None
-            draw0 = env["draw0"]
-            row["draw0_path_ratio"] = flown / draw0 if flown and draw0 else None
-            row["path_ratio"] = row[f"{args.compare}_path_ratio"]
-            fails = verdict(row)
-            row["pass"] = not fails
-            rows.append(row)
-            ratio = _fmt(row["profile_path_ratio"], ".2f")
-            veh_ratio = _fmt(row["vehicle_path_ratio"], ".2f")
-            env_txt, veh_txt = _fmt(env_m, ".1f"), _fmt(veh_m, ".1f")
-            spread = "-" if env["min"] is None else f"{env['min']:.1f}-{env['max']:.1f}"
-            reason = str(row.get("termination_reason"))[:25]
-            result = "PASS" if not fails else "; ".join(fails)
-            print(f"{link:<10}{seed:>5}  {bool(row.get('landed'))!s:<7}{reason:<26}"
-                  f"{(row.get('coverage') or 0):>7.1%}{row.get('collisions')!s:>5}"
-                  f"{(row.get('path_length_m') or 0):>8.1f}{(flown or 0):>8.1f}"
-                  f"{env_txt:>8}{spread:>14}{ratio:>7}{veh_txt:>8}{veh_ratio:>7}"
-                  f"{(row.get('wall_time_s') or 0):>8.1f}  {result}", flush=True)  # fmt: skip
-    passed = sum(r["pass"] for r in rows)
+                     env_code_digest(root), args.model, *world)  # fmt: skip
+    refs: dict[tuple[str, int, float | None], dict[str, Any]] = {}
+
+    def ref(selector: str, seed: int, radius: float | None) -> dict[str, Any]:
+        if (selector, seed, radius) not in refs:
+            refs[selector, seed, radius] = env_reference(
+                seed, selector, args.model, args.env_draws, radius, cache, world
+            )
+        return refs[selector, seed, radius]
+
+    rows = []
+    for selector in args.selectors:
+        for seed in parse_seeds(args.seeds):
+            for link in args.links:
+                airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
+                radius = planner_radius_m(args.profile, airframe)
+                row = run_one(link, seed, args, selector)
+                row.update(link=link, seed=seed, selector_requested=selector)
+                row["vehicle_planner_radius_m"] = radius
+                env = ref(selector, seed, None)
+                _fill_ratios(row, env, ref(selector, seed, radius), args.compare)
+                row["pass"] = not verdict(row, path=False)
+                rows.append(row)
+                _print_row(row, env)
     if cache.path is not None:
         print(f"env episodes from the cache {cache.path}: {cache.hits}")
-    print(f"{passed}/{len(rows)} rows pass (path compared with the {args.compare} env)")
-    for kind in ("profile", "vehicle", "draw0"):
-        ok = sum(path_ok(r.get(f"{kind}_path_ratio")) for r in rows)
-        print(f"path within {PATH_TOLERANCE:.0%} of the {kind} env: {ok}/{len(rows)}")
     within, total = env_self_agreement(rows)
     print(f"the env's own draws within {PATH_TOLERANCE:.0%} of their median: {within}/{total}")
+    figures = pooled(rows)
+    for line in format_pooled(figures):
+        print(line)
     (args.out / "acceptance.json").write_text(json.dumps(rows, indent=2, default=str) + "\n")
-    return 0 if passed == len(rows) else 1
+    (args.out / "pooled.json").write_text(json.dumps(figures, indent=2) + "\n")
+    ok = all(r["pass"] for r in rows) and all(f["holds"] for f in figures.values())
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -55,6 +55,13 @@ from flightstack.mission.decision import warm_up
 logger = logging.getLogger(__name__)
 
 DEFAULT_MODEL = Path("models/frontier_policy.onnx")
+PROFILE_MODELS: dict[str, Path] = {}
+"""Models shipped for one profile only, beside ``DEFAULT_MODEL`` (``models/MODEL_CARD.md``)."""
+
+
+def shipped_model(profile: str) -> Path:
+    """The shipped ONNX model the missions of ``profile`` fly."""
+    return PROFILE_MODELS.get(profile, DEFAULT_MODEL)
 LINKS = ("mavlink", "crazyflie")
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""

@@ -278,6 +278,10 @@ class SelectionConfig:
         return DetourRule.from_settings(self.detour_factor, self.detour_margin_m)
 
 
+UNOBSERVABLE_RANGE_FRACTION = 0.4
+"""Cap of ``MissionConfig.unobservable_radius_m`` as a fraction of the mapping range."""
+
+
 @dataclass(frozen=True, slots=True)
 class MapConfig:
     """Geometry of the mission map (a square centred on ``center_xy``, ENU).
@@ -391,6 +395,24 @@ class MissionConfig:
     takeoff_timeout_s: float = 20.0
     command_timeout_s: float = 3.0
     map_snapshot_period_s: float = 2.0
+
+    @property
+    def unobservable_radius_m(self) -> float:
+        """A frontier this close to the goal just reached and scanned "stays", m.
+
+        The scan was taken from the goal's stand-off, up to ``standoff_max_m`` from the
+        goal: a frontier still there within that reach is one the sensor cannot see from
+        here (it is blacklisted). But a scan only clears what lies within the sensor's
+        range, so the frontier it pushes outwards lands about ``sensor_range_m`` less the
+        stand-off beyond the scan point: with the arena's 1 m clip that new frontier lay
+        within 1 m of the old goal, was taken for the same one and blacklisted after
+        almost every decision, and the mission zigzagged to far frontiers and back
+        (arena low seed 3: 17 of 18 decisions blacklisted their successor). The radius is
+        therefore capped at ``UNOBSERVABLE_RANGE_FRACTION`` of the range (1.0 m in the
+        20 m forest as before, 0.4 m in the arena).
+        """
+        radius = max(self.selection.oscillation_radius_m, self.standoff_max_m)
+        return min(radius, UNOBSERVABLE_RANGE_FRACTION * self.sensor_range_m)
 
     @property
     def path_clearance_m(self) -> float:

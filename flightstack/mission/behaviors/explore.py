@@ -235,10 +235,7 @@ def _drop_unobservable(ctx: MissionContext, s: Survey) -> Survey:
     reached, ctx.reached_xy = ctx.reached_xy, None
     if reached is None:
         return s
-    # The scan was taken from the goal's stand-off, up to ``standoff_max_m`` from the goal:
-    # a frontier still there within that reach is one the sensor cannot see from here.
-    cfg = ctx.config
-    radius = max(cfg.selection.oscillation_radius_m, cfg.standoff_max_m)
+    radius = ctx.config.unobservable_radius_m
     stuck = [f for f in s.frontiers if math.dist(f.goal_xy, reached) <= radius]
     if not stuck:
         return s
