@@ -49,6 +49,7 @@ from training.env_state import (
     observe,
     path_points,
     plan_move,
+    plan_standoff_move,
     true_occupancy,
 )
 from training.profiles import EnvConfig
@@ -271,12 +272,14 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         if not 0 <= j < len(dec.candidates):
             return self._no_move(self.config.invalid_action_penalty, invalid=True)
         goal = dec.candidates[j]
+        moved = plan_standoff_move(dec, ep, goal, self.config)
+        end_xy = goal.goal_xy if moved is None else (float(moved[0][-1, 0]), float(moved[0][-1, 1]))
         try:
-            points, length_m = plan_move(dec, ep, goal, self.config)
+            points, length_m = moved if moved is not None else plan_move(dec, ep, goal, self.config)
         except NoPathFound:
             ep.failed.add(goal.goal_cell)
             return self._no_move(self.config.unreachable_penalty, unreachable=True)
-        ep.move_to(goal.goal_xy, points, length_m)
+        ep.move_to(end_xy, points, length_m)
         self._scan_and_observe()
         reward = -length_m / self.config.reward_scale_m
         return self._obs(), reward, self._terminated(), self._truncated(), self._info(length_m)

@@ -18,6 +18,7 @@ from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.frontiers import detect_frontiers
 from flightstack.exploration.observation import Observation, encode
 from flightstack.mapping import CellState, OccupancyGrid
+from flightstack.mission.decision import Survey, flight_mask, plan_path, safe_mask
 from flightstack.planning import (
     POCKET_MAX_CELLS,
     astar,
@@ -219,6 +220,33 @@ def plan_move(
         allow_corner_cutting=cfg.planner.allow_corner_cutting,
     )
     return path_points(cells, ep.grid.spec, cfg)
+
+
+def plan_standoff_move(
+    dec: Decision, ep: Episode, goal: Frontier, cfg: EnvConfig
+) -> tuple[FloatArray, float] | None:
+    """The flight's move to ``goal`` (``EnvConfig.standoff_max_m``): points and length, m.
+
+    A* over the flight's safe mask (``flightstack.mission.decision.safe_mask``: clear of
+    unknown space by the planner's robot radius and of the unseen side of seen obstacles)
+    to the goal's stand-off (``plan_path``). None when the profile teleports onto the goal,
+    the goal is unreachable, no stand-off can be reached, or the robot already stands on it
+    (the flight then flies on to the goal itself, ``fly_past_standoff``): the plain move.
+    """
+    if cfg.standoff_max_m <= 0.0 or not dec.is_reachable(goal.goal_cell):
+        return None
+    spec, rc = ep.grid.spec, dec.robot_cell
+    base = flight_mask(dec.states, spec, cfg.planner, rc, None, cfg.standoff_shadow_m, True)
+    radius = cfg.planner.robot_radius_m
+    safe = safe_mask(dec.states, spec, cfg.planner, rc, dec.traversable, base, radius)
+    s = Survey(0.0, ep.pose, dec.states, spec, dec.traversable, safe, rc, [], [], 0, 0.0)
+    try:
+        cells = plan_path(s, goal.goal_xy, cfg.planner, cfg.standoff_max_m).cells
+    except NoPathFound:
+        return None
+    if cells.shape[0] < 2:
+        return None
+    return path_points(cells, spec, cfg)
 
 
 def path_points(

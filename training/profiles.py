@@ -28,6 +28,7 @@ from flightstack.core.profiles import check_profile
 from flightstack.exploration.frontiers import FrontierConfig
 from flightstack.exploration.observation import ObservationSpec
 from flightstack.mapping import MapperConfig
+from flightstack.mission.config import MissionConfig
 from flightstack.planning import PlannerConfig
 from sim_hil.sensors import LidarConfig
 from sim_hil.world import WorldProfile
@@ -55,6 +56,15 @@ class EnvConfig:
             drops it (reference_spec.md 5.3).
         scans_per_stop: Lidar scans taken (each with fresh noise) at every stop.
         max_reset_attempts: Worlds tried at reset until one offers a reachable frontier.
+        standoff_max_m: Stop where the flight stops (``arena``): at the goal's stand-off, the
+            cell nearest the frontier goal (within this, m) that keeps the planner's robot
+            radius from unknown space, reached by A* over such cells, as
+            ``flightstack.mission.decision.plan_path`` flies it; 0 teleports onto the goal
+            cell itself (the reference's move). In the 5x5 m arena with its 1 m range the
+            0.2-0.3 m a stand-off stops short is a quarter of what a scan can reveal: the
+            flights took 19-22 decisions where the teleporting env took 15-16 (issue 19).
+        standoff_shadow_m: The unseen side of seen obstacles that the stand-off's safe mask
+            keeps clear of (the flight's ``obstacle_shadow_m``), m.
         escape_pockets: When new readings close the inflation over the robot and leave it in
             a pocket of the traversable mask, open a straight way out over known-free cells
             (``flightstack.planning.connect_pocket``, as the flight does); otherwise (``paper``,
@@ -76,6 +86,8 @@ class EnvConfig:
     count_first_segment: bool = True
     scans_per_stop: int = 1
     max_reset_attempts: int = 20
+    standoff_max_m: float = 0.0
+    standoff_shadow_m: float = 0.0
     escape_pockets: bool = True
 
     def __post_init__(self) -> None:
@@ -90,6 +102,10 @@ class EnvConfig:
         for name in ("unreachable_penalty", "invalid_action_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"EnvConfig.{name} must be finite")
+        for name in ("standoff_max_m", "standoff_shadow_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"EnvConfig.{name} must be finite and >= 0, got {value}")
 
     @property
     def max_frontiers(self) -> int:
@@ -134,6 +150,13 @@ class EnvConfig:
             count_first_segment=profile != "paper",
             escape_pockets=profile != "paper",
         )
+        if profile == "arena":  # the flight's own stand-off rule (MissionConfig's numbers)
+            mission = MissionConfig.for_profile(profile)
+            base = dataclasses.replace(
+                base,
+                standoff_max_m=mission.standoff_max_m,
+                standoff_shadow_m=mission.obstacle_shadow_m,
+            )
         try:
             return dataclasses.replace(base, **overrides)
         except TypeError as e:

@@ -233,18 +233,39 @@ def survey(
     base = trav
     if safe_shadow_m != shadow_m:
         base = flight_mask(states, spec, planner_cfg, rc, fence, safe_shadow_m, open_pocket=True)
-    hazard = unknown_hazard(states, spec, hazard_min_area_m2) if unknown_clearance_m > 0 else None
-    if hazard is None:
-        safe = base.copy()
-    else:
-        safe = keep_clear_of(base, hazard, spec, unknown_clearance_m, rc)
-    connect_pocket(safe, trav, rc, planner_cfg.allow_corner_cutting)
+    safe = safe_mask(states, spec, planner_cfg, rc, trav, base, unknown_clearance_m,
+                     hazard_min_area_m2)  # fmt: skip
     robot_xy = spec.center_of(*rc)
     found = detect_frontiers(states, spec, frontier_cfg, robot_xy=robot_xy, traversable=trav)
     reachable = _reachable(found, trav, rc, planner_cfg.allow_corner_cutting)
     allowed, blocked = blacklist.split(reachable, now_s)
     ms = (time.perf_counter() - t0) * 1e3
     return Survey(now_s, pose, states, spec, trav, safe, rc, allowed, blocked, len(found), ms)
+
+
+def safe_mask(
+    states: npt.NDArray[np.int8],
+    spec: GridSpec,
+    planner_cfg: PlannerConfig,
+    robot_cell: tuple[int, int],
+    traversable: BoolArray,
+    base: BoolArray,
+    unknown_clearance_m: float,
+    hazard_min_area_m2: float = 0.1,
+) -> BoolArray:
+    """``Survey.safe``: ``base`` kept ``unknown_clearance_m`` from unknown hazards.
+
+    ``base`` is the flight mask the path check uses (with its shadows); a robot left in a
+    pocket of it gets a way out over ``traversable`` (``connect_pocket``). The training env
+    of a profile that stops at stand-offs (``EnvConfig.standoff_max_m``) builds the same mask.
+    """
+    if unknown_clearance_m > 0:
+        hazard = unknown_hazard(states, spec, hazard_min_area_m2)
+        safe = keep_clear_of(base, hazard, spec, unknown_clearance_m, robot_cell)
+    else:
+        safe = base.copy()
+    connect_pocket(safe, traversable, robot_cell, planner_cfg.allow_corner_cutting)
+    return safe
 
 
 def _reachable(
