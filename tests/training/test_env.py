@@ -8,10 +8,12 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from scipy import ndimage
 
 import training  # noqa: F401  (registers the id)
 from flightstack.core.errors import ConfigError
 from flightstack.exploration.selectors import make_selector
+from flightstack.mapping import CellState
 from training.env import FrontierSelectionEnv
 from training.profiles import EnvConfig
 from training.registration import ENV_ID
@@ -280,3 +282,39 @@ def test_noise_draw_changes_only_the_lidar_noise() -> None:
     for bad in (-1, 1.5, True, "2"):
         with pytest.raises(ConfigError, match="noise_draw"):
             env.reset(seed=11, options={"noise_draw": bad})
+
+
+def test_the_arena_env_stops_at_the_flights_standoff_the_default_env_on_the_goal() -> None:
+    # arena: the pose after a move is the stand-off (clear of unknown space by the robot
+    # radius, up to 1 m short of the goal), as the flight's plan_path flies it (issue 19)
+    arena = FrontierSelectionEnv(profile="arena", density="low")
+    assert arena.config.standoff_max_m == pytest.approx(1.0)
+    arena.reset(seed=3)
+    short = []
+    for _ in range(5):
+        goal = arena.frontiers[0]
+        before = arena.grid_states().copy()
+        clearance = arena.config.planner.robot_radius_m
+        arena.step(0)
+        stop = (arena.pose.x, arena.pose.y)
+        short.append(math.dist(stop, goal.goal_xy))
+        spec = arena.grid_spec
+        r, c = spec.cell_of(*stop)
+        free_of_unknown = ndimage.distance_transform_edt(before != CellState.UNKNOWN)
+        assert free_of_unknown[r, c] * spec.resolution_m >= clearance - 1e-9
+        assert short[-1] <= 1.0 + 1e-9
+    assert max(short) > 0.15  # it did stop short of a goal next to unknown space
+    # default: teleported onto the goal cell itself, as before
+    env = FrontierSelectionEnv(profile="default", density="low")
+    assert env.config.standoff_max_m == 0.0
+    env.reset(seed=3)
+    goal = env.frontiers[0]
+    env.step(0)
+    assert (env.pose.x, env.pose.y) == pytest.approx(goal.goal_xy)
+
+
+def test_standoff_settings_are_validated() -> None:
+    with pytest.raises(ConfigError, match="standoff_max_m"):
+        EnvConfig.for_profile("arena", standoff_max_m=-1.0)
+    with pytest.raises(ConfigError, match="standoff_shadow_m"):
+        EnvConfig.for_profile("arena", standoff_shadow_m=float("nan"))
