@@ -36,7 +36,7 @@ The env episodes take about half of a run's time and depend only on the seed, th
 profile, the density, the selector, the model file, the planner radius and the code the env
 runs, so ``--env-cache`` keeps them in a JSON file keyed by all of these (the code as a
 digest of the sources of ``training``, ``sim_hil`` and the flight stack's core, mapping,
-exploration, planning and policy packages): a change to any of them misses the cache.
+exploration, planning, policy and mission packages): a change to any of them misses the cache.
 ``--env-cache ''`` turns it off.
 """
 
@@ -125,8 +125,10 @@ ENV_SOURCES = (
     "flightstack/exploration",
     "flightstack/planning",
     "flightstack/policy",
+    "flightstack/mission",
 )
-"""The code an env episode runs (relative to the repository root)."""
+"""The code an env episode runs (relative to the repository root): the arena env stops at
+the flight's stand-offs (``flightstack.mission.decision``)."""
 
 
 def env_code_digest(root: Path) -> str:
@@ -516,7 +518,7 @@ def _fill_ratios(
 
 def default_model(profile: str) -> Path:
     """The shipped model a profile's missions fly (``flightstack.app.sitl``'s choice)."""
-    from flightstack.app.sitl import shipped_model
+    from flightstack.mission.config import shipped_model
 
     return shipped_model(profile)
 

@@ -78,7 +78,9 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--density", choices=DENSITIES, default="medium")
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
-    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
+    p.add_argument("--model", type=Path, default=None,
+                   help="ONNX policy model (default: the profile's shipped model, "
+                        "models/MODEL_CARD.md)")  # fmt: skip
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument(
         "--vehicle",

@@ -49,19 +49,11 @@ from flightstack.mission import (
     RunLimits,
     run_mission,
 )
-from flightstack.mission.config import MapConfig, SelectionConfig
+from flightstack.mission.config import MapConfig, shipped_model
 from flightstack.mission.decision import warm_up
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_MODEL = Path("models/frontier_policy.onnx")
-PROFILE_MODELS: dict[str, Path] = {}
-"""Models shipped for one profile only, beside ``DEFAULT_MODEL`` (``models/MODEL_CARD.md``)."""
-
-
-def shipped_model(profile: str) -> Path:
-    """The shipped ONNX model the missions of ``profile`` fly."""
-    return PROFILE_MODELS.get(profile, DEFAULT_MODEL)
 LINKS = ("mavlink", "crazyflie")
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
@@ -88,7 +80,7 @@ class SitlOptions:
         density: Pole density.
         seed: World seed.
         selector: Frontier selector name.
-        model: ONNX model for ``policy``.
+        model: ONNX model for ``policy``; None: the profile's shipped model (``shipped_model``).
         speedup: Emulator speed, vehicle seconds per wall second.
         out: Run folder (created).
         wall_timeout_s: The mission is aborted (and lands) after this much wall time, s.
@@ -104,7 +96,7 @@ class SitlOptions:
     density: str = "medium"
     seed: int = 7
     selector: str = "policy"
-    model: Path | None = DEFAULT_MODEL
+    model: Path | None = None
     speedup: float = 10.0
     out: Path = Path("runs/sitl")
     wall_timeout_s: float = 300.0
@@ -121,6 +113,11 @@ class SitlOptions:
             raise ConfigError(f"--speedup must be > 0, got {self.speedup}")
         if self.vehicle not in (None, *AIRFRAME_RADIUS_M):
             raise ConfigError(f"--vehicle must be one of {', '.join(AIRFRAME_RADIUS_M)}")
+
+    @property
+    def model_path(self) -> Path:
+        """The model the mission flies: ``model``, else the profile's shipped one."""
+        return self.model if self.model is not None else shipped_model(self.profile)
 
     @property
     def airframe(self) -> str:
@@ -274,15 +271,18 @@ def planner_radius_m(profile: str, airframe: str) -> float:
 
 def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     """The mission set-up of a SITL run: the profile's, on the world's arena."""
-    model = opts.model
-    if opts.selector == "policy" and (model is None or not model.exists()):
+    model = opts.model_path
+    if opts.selector == "policy" and not model.exists():
         logger.warning("model %s not found: flying with 'nearest'", model)
-    selection = SelectionConfig(selector=opts.selector, model_path=model, seed=opts.seed)
     # Vehicle-time thresholds: a loaded host delays telemetry by tens of ms of wall time,
     # which is half a second of vehicle time at 10x; staleness must not read that as loss.
     stale = max(0.5, 0.15 * opts.speedup)
     pose_filter = PoseFilterConfig(stale_after_s=stale, reinit_after_s=0.6 * stale)
     base = MissionConfig.for_profile(opts.profile)
+    # The profile's selection (its detour rule, its model) with the run's selector and seed.
+    selection = dataclasses.replace(
+        base.selection, selector=opts.selector, model_path=model, seed=opts.seed
+    )
     body = AIRFRAME_RADIUS_M[opts.airframe]
     radius = planner_radius_m(opts.profile, opts.airframe)
     reaction, decel = AIRFRAME_STOPPING[opts.airframe]
@@ -378,7 +378,7 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
     """The options as JSON-ready values."""
     return {
         "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
-        "selector": opts.selector, "model": str(opts.model) if opts.model else None,
+        "selector": opts.selector, "model": str(opts.model_path),
         "speedup": opts.speedup, "vehicle": opts.airframe,
     }  # fmt: skip
 

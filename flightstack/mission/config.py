@@ -49,6 +49,17 @@ def _positive(obj: object, *names: str) -> None:
             raise ConfigError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value}")
 
 
+DEFAULT_MODEL = Path("models/frontier_policy.onnx")
+"""The shipped policy (``models/MODEL_CARD.md``), relative to the working directory."""
+PROFILE_MODELS: dict[str, Path] = {}
+"""Models shipped for one profile, beside ``DEFAULT_MODEL`` (``models/MODEL_CARD.md``)."""
+
+
+def shipped_model(profile: str) -> Path:
+    """The shipped ONNX model the missions of ``profile`` fly by default."""
+    return PROFILE_MODELS.get(profile, DEFAULT_MODEL)
+
+
 @dataclass(frozen=True, slots=True)
 class SpinConfig:
     """Spin-scan: turn in place so the 4 beams sweep the full circle.
@@ -226,7 +237,7 @@ class SelectionConfig:
     """
 
     selector: str = "policy"
-    model_path: Path | None = Path("models/frontier_policy.onnx")
+    model_path: Path | None = DEFAULT_MODEL
     policy_views: int = DEFAULT_VIEWS
     detour_factor: float = DETOUR_FACTOR
     detour_margin_m: float = DETOUR_MARGIN_M
@@ -497,8 +508,11 @@ class MissionConfig:
             "obstacle_shadow_m": base_shadow,
             "sensor_range_m": mapper.max_range_m or 3.0,
         }
-        if DetourRule.for_profile(profile) is None:  # the reference's plain argmax
-            base["selection"] = SelectionConfig(detour_factor=0.0)
+        # The profile's shipped model; the reference's plain argmax in ``paper``.
+        argmax = DetourRule.for_profile(profile) is None
+        base["selection"] = SelectionConfig(
+            model_path=shipped_model(profile), detour_factor=0.0 if argmax else DETOUR_FACTOR
+        )
         if profile == "arena":
             base["follower"] = FollowerConfig(speed_m_s=0.5)
             base["spin"] = SpinConfig(yaw_rate_rad_s=0.5)

@@ -50,8 +50,11 @@ def test_env_reference_is_the_median_over_noise_streams(monkeypatch: pytest.Monk
     calls: list[tuple[int, float | None, int]] = []
     paths = {0: 118.8, 1: 126.9, 2: 126.7, 3: None, 4: 140.0}
 
-    def fake(seed: int, selector: str, model: Any, radius: float | None, draw: int) -> Any:
+    def fake(
+        seed: int, selector: str, model: Any, radius: float | None, draw: int, *world: str
+    ) -> Any:
         calls.append((seed, radius, draw))
+        assert world == ("default", "medium")
         return paths[draw]
 
     monkeypatch.setattr(acc, "env_path_m", fake)
@@ -72,7 +75,9 @@ def test_env_cache_reuses_episodes_and_misses_on_other_code_or_model(
     acc = _acceptance()
     calls: list[int] = []
 
-    def fake(seed: int, selector: str, model: Any, radius: float | None, draw: int) -> Any:
+    def fake(
+        seed: int, selector: str, model: Any, radius: float | None, draw: int, *world: str
+    ) -> Any:
         calls.append(draw)
         return 100.0 + draw
 
@@ -103,10 +108,12 @@ def test_env_code_digest_follows_the_env_sources(tmp_path: Path) -> None:
     for folder in acc.ENV_SOURCES:
         (tmp_path / folder).mkdir(parents=True)
         (tmp_path / folder / "a.py").write_text("x = 1\n")
-    (tmp_path / "flightstack" / "mission").mkdir()
+    (tmp_path / "flightstack" / "app").mkdir()
     before = acc.env_code_digest(tmp_path)
-    (tmp_path / "flightstack" / "mission" / "b.py").write_text("y = 2\n")
-    assert acc.env_code_digest(tmp_path) == before  # the flight code is not the env's
+    (tmp_path / "flightstack" / "app" / "b.py").write_text("y = 2\n")
+    assert acc.env_code_digest(tmp_path) == before  # the app layer is not the env's
+    (tmp_path / "flightstack" / "mission" / "a.py").write_text("x = 3\n")
+    assert acc.env_code_digest(tmp_path) != before  # the arena env stops at mission stand-offs
     (tmp_path / "training" / "a.py").write_text("x = 2\n")
     assert acc.env_code_digest(tmp_path) != before
 
@@ -123,3 +130,46 @@ def test_env_self_agreement_counts_each_seed_once_against_its_own_median() -> No
     ]
     assert acc.env_self_agreement(rows) == (4 + 3, 6 + 3)
     assert acc.env_self_agreement([]) == (0, 0)
+
+
+def _row(selector: str, ratio: float | None, flown: float, **extra: Any) -> dict[str, Any]:
+    row = {"selector_requested": selector, "path_ratio": ratio, "exploration_path_m": flown,
+           "env_path_m": flown / ratio if ratio else None, "landed": True,
+           "termination_reason": "complete", "coverage": 0.97, "collisions": 0,
+           "wall_time_s": 20.0, "decisions": 18}  # fmt: skip
+    row.update(extra)
+    return row
+
+
+def test_the_path_criterion_is_stated_over_the_rows_of_a_run() -> None:
+    acc = _acceptance()
+    # 19 of 20 within 15 %, mean 1.02: holds
+    rows = [_row("policy", 1.0, 20.0) for _ in range(18)]
+    rows += [_row("policy", 1.14, 22.8), _row("policy", 1.26, 25.2)]
+    fig = acc.path_criterion(rows)
+    assert (fig["rows"], fig["within"]) == (20, 19)
+    assert fig["mean_ratio"] == pytest.approx((18 + 1.14 + 1.26) / 20)
+    assert fig["holds"]
+    # two outside: 18/20 = 90 % < 95 %
+    assert not acc.path_criterion([*rows[:-2], _row("policy", 1.2, 24), _row("policy", 0.8, 16)])[
+        "holds"
+    ]
+    # every row within 15 % but the mean 1.10 is more than 5 % off 1
+    assert not acc.path_criterion([_row("policy", 1.10, 22.0) for _ in range(10)])["holds"]
+    # a row without a ratio counts as outside; no rows never hold
+    assert acc.path_criterion([_row("policy", None, 0.0)])["holds"] is False
+    assert acc.path_criterion([])["holds"] is False
+
+
+def test_pooled_figures_per_selector_and_policy_over_nearest() -> None:
+    acc = _acceptance()
+    rows = [_row("policy", 1.0, 18.0), _row("policy", 1.0, 20.0)]
+    rows += [_row("nearest", 1.0, 22.0), _row("nearest", 1.0, 24.0, coverage=0.9)]
+    figures = acc.pooled(rows)
+    assert list(figures) == ["policy", "nearest"]
+    assert figures["policy"]["flown_mean_m"] == pytest.approx(19.0)
+    assert figures["nearest"]["rows_pass"] == 1  # its 90 % coverage row fails on its own
+    assert figures["nearest"]["coverage_min"] == pytest.approx(0.9)
+    lines = acc.format_pooled(figures)
+    assert lines[-1] == "policy / nearest: flown 0.826, env 0.826"
+    assert "criterion holds" in lines[0]
