@@ -164,7 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the figures (or one JSON object with ``--json``)."""
     parser = argparse.ArgumentParser(prog="python -m flightstack.bench", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=200,
+        help="timed runs of each stage, a count (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     _pin_one_core()
     explored = _half_explored(seed=3)

@@ -97,33 +97,67 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="emulate a vehicle over MAVLink / CRTP / CAN")
     _world_args(s)
     s.add_argument("--world", type=Path, help="load this world file instead of generating one")
-    s.add_argument("--mavlink", action="append", default=[], help="pymavlink URL (repeatable)")
-    s.add_argument("--crtp", help="CRTP-over-UDP endpoint, udp://HOST:PORT")
-    s.add_argument("--can", help="DroneCAN range node bus, e.g. virtual:ch0")
+    s.add_argument(
+        "--mavlink",
+        action="append",
+        default=[],
+        help="pymavlink URL to serve, e.g. udpout:127.0.0.1:14550 (repeatable; default: none)",
+    )
+    s.add_argument(
+        "--crtp",
+        help="CRTP-over-UDP endpoint to serve, udp://HOST:PORT (port 0: a free one; default: none)",
+    )
+    s.add_argument("--can", help="DroneCAN range node bus, e.g. virtual:ch0 (default: none)")
     s.add_argument("--mocap", help="send the mocap frames to udp://HOST:PORT (simmocap: listens)")
     s.add_argument(
         "--signing-key",
         metavar="KEYFILE",
         help="MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits (or the hex)",
     )
-    s.add_argument("--speedup", type=float, default=1.0, help="vehicle s per wall s (0 = max)")
+    s.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="vehicle s per wall-clock s, 0 = as fast as possible (default: %(default)s)",
+    )
     s.add_argument("--faults", type=Path, help="fault-injection TOML file")
-    s.add_argument("--autopilot", choices=[k.value for k in AutopilotKind])
-    s.add_argument("--vehicle", choices=["crazyflie", "generic"], help="airframe parameters")
+    s.add_argument(
+        "--autopilot",
+        choices=[k.value for k in AutopilotKind],
+        help="autopilot to emulate (default: crazyflie with only --crtp, else arducopter)",
+    )
+    s.add_argument(
+        "--vehicle",
+        choices=["crazyflie", "generic"],
+        help="airframe parameters (default: crazyflie for the crazyflie autopilot, else generic)",
+    )
     s.add_argument("--lidar", action="store_true", help="fit the optional 360-degree lidar")
     s.add_argument("--no-internal-mocap", action="store_true", help="only client mocap/extpos")
     s.add_argument("--ground-truth", type=Path, help="write the ground truth JSON here on exit")
-    s.add_argument("--duration", type=float, help="stop after this much vehicle time, s")
+    s.add_argument(
+        "--duration",
+        type=float,
+        help="stop after this much vehicle time, s (default: run until SIGINT/SIGTERM)",
+    )
     w = sub.add_parser("world", help="generate a world file")
     _world_args(w)
-    w.add_argument("--out", type=Path, required=True, help="output JSON path")
+    w.add_argument("--out", type=Path, required=True, help="output world file path (JSON)")
     return p
 
 
 def _world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", choices=PROFILES, default="default")
-    p.add_argument("--density", choices=DENSITIES, default="medium")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="default",
+        help="world profile (default: %(default)s)",
+    )
+    p.add_argument(
+        "--density", choices=DENSITIES, default="medium", help="pole density (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="world seed, an integer (default: %(default)s)"
+    )
 
 
 def _kind(args: argparse.Namespace) -> AutopilotKind:

@@ -142,12 +142,34 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     p = argparse.ArgumentParser(prog="python -m sim_hil.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--duration", type=float, default=30.0, help="vehicle seconds per run")
-    p.add_argument("--physics-rate", type=float, default=1000.0, help="physics rate, Hz")
-    p.add_argument("--vehicle", choices=["crazyflie", "generic"], default="crazyflie")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=30.0,
+        help="vehicle time per run, s (default: %(default)s)",
+    )
+    p.add_argument(
+        "--physics-rate", type=float, default=1000.0, help="physics rate, Hz (default: %(default)s)"
+    )
+    p.add_argument(
+        "--vehicle",
+        choices=["crazyflie", "generic"],
+        default="crazyflie",
+        help="airframe parameters (default: %(default)s)",
+    )
     p.add_argument("--no-lidar", action="store_true", help="leave the 360-degree lidar off")
-    p.add_argument("--speedup", type=float, default=20.0, help="also run paced at this (0: skip)")
-    p.add_argument("--repeat", type=int, default=3, help="runs per figure (best and median)")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=20.0,
+        help="also run paced at this many vehicle s per wall s, 0 = skip (default: %(default)s)",
+    )
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="runs per figure (best and median), a count (default: %(default)s)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
     if args.repeat < 1:

@@ -515,7 +515,12 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
     parser = argparse.ArgumentParser(prog="python -m training.ablation", description=__doc__)
     parser.add_argument("run_dirs", type=Path, nargs="+", help="two or more run directories")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--max-steps", type=int, default=None, help="env-step budget of all runs")
+    parser.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="env-step budget of all runs, steps (default: the shortest run's last step)",
+    )
     args = parser.parse_args(argv)
     printer(run_ablation(args.run_dirs, args.out, args.max_steps))
     return 0

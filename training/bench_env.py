@@ -51,9 +51,15 @@ def bench_density(profile: str, density: str, steps: int, seed: int) -> dict[str
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print the figures."""
     p = argparse.ArgumentParser(prog="python -m training.bench_env", description=__doc__)
-    p.add_argument("--profile", default="default")
-    p.add_argument("--steps", type=int, default=400, help="timed steps per density")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--profile", default="default", help="paper | default | arena (default: %(default)s)"
+    )
+    p.add_argument(
+        "--steps", type=int, default=400, help="timed env steps per density (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the worlds and actions (default: %(default)s)"
+    )
     p.add_argument("--json", action="store_true", help="print only {density: steps/s}")
     args = p.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):

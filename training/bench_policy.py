@@ -135,9 +135,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--model", type=Path, default=None, help="exported .onnx (default: random init)"
     )
-    parser.add_argument("--iters", type=int, default=300)
     parser.add_argument(
-        "--views", type=int, default=DEFAULT_VIEWS, help="symmetric views of the budgeted decision"
+        "--iters", type=int, default=300, help="timed decisions per figure (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--views",
+        type=int,
+        default=DEFAULT_VIEWS,
+        help="symmetric views of the budgeted decision: 1, 2, 4 or 8 (default: %(default)s)",
     )
     parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
     args = parser.parse_args(argv)

@@ -765,28 +765,103 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     c = sub.add_parser("collect", help="record rollout-teacher episodes on training worlds")
-    c.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
-    c.add_argument("--first-seed", type=int, default=1_500_000)
-    c.add_argument("--episodes", type=int, default=800)
-    c.add_argument("--k", type=int, default=4, help="candidates tried per decision")
-    c.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    worlds_help = "0: roll out in the true world; M: in M worlds that agree with the map"
+    c.add_argument(
+        "--model",
+        type=Path,
+        default=Path("models/frontier_policy.onnx"),
+        help="ONNX policy the teacher rolls out (default: %(default)s)",
+    )
+    c.add_argument(
+        "--first-seed",
+        type=int,
+        default=1_500_000,
+        help="first training-world seed (default: %(default)s)",
+    )
+    c.add_argument(
+        "--episodes",
+        type=int,
+        default=800,
+        help="episodes (worlds) to record (default: %(default)s)",
+    )
+    c.add_argument(
+        "--k", type=int, default=4, help="candidates tried per decision (default: %(default)s)"
+    )
+    c.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes (default: %(default)s)",
+    )
+    worlds_help = (
+        "0: roll out in the true world; M: in M worlds that agree with the map "
+        "(default: %(default)s)"
+    )
     c.add_argument("--sampled-worlds", type=int, default=0, help=worlds_help)
-    c.add_argument("--out", type=Path, required=True)
+    c.add_argument(
+        "--out", type=Path, required=True, help="output directory (one .npz per episode)"
+    )
     f = sub.add_parser("fit", help="fine-tune the actor on recorded teacher episodes")
-    f.add_argument("--data", type=Path, required=True)
-    f.add_argument("--init-from", type=Path, required=True)
-    f.add_argument("--out", type=Path, required=True)
-    f.add_argument("--epochs", type=int, default=3)
-    f.add_argument("--batch-size", type=int, default=64)
-    f.add_argument("--lr", type=float, default=1e-4)
-    f.add_argument("--tau", type=float, default=1.0, help="soft-target temperature, m")
-    f.add_argument("--weighting", choices=("none", "spread"), default="none")
-    f.add_argument("--eval-episodes", type=int, default=100)
-    f.add_argument("--limit-episodes", type=int, default=None)
-    f.add_argument("--holdout-episodes", type=int, default=0)
-    f.add_argument("--seed", type=int, default=0)
-    f.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    f.add_argument("--data", type=Path, required=True, help="directory that collect wrote")
+    f.add_argument(
+        "--init-from", type=Path, required=True, help="starting weights (SB3 .zip or fp16 .pt)"
+    )
+    f.add_argument(
+        "--out", type=Path, required=True, help="run directory (best.zip, last.zip, logs)"
+    )
+    f.add_argument(
+        "--epochs", type=int, default=3, help="passes over the data (default: %(default)s)"
+    )
+    f.add_argument(
+        "--batch-size",
+        type=int,
+        default=64,
+        help="decisions per gradient step (default: %(default)s)",
+    )
+    f.add_argument(
+        "--lr",
+        type=float,
+        default=1e-4,
+        help="Adam learning rate, cosine-decayed to 10 %% (default: %(default)s)",
+    )
+    f.add_argument(
+        "--tau", type=float, default=1.0, help="soft-target temperature, m (default: %(default)s)"
+    )
+    f.add_argument(
+        "--weighting",
+        choices=("none", "spread"),
+        default="none",
+        help="per-decision loss weights (default: %(default)s)",
+    )
+    f.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=100,
+        help="validation worlds per epoch (default: %(default)s)",
+    )
+    f.add_argument(
+        "--limit-episodes",
+        type=int,
+        default=None,
+        help="train on the first N episodes only (default: all)",
+    )
+    f.add_argument(
+        "--holdout-episodes",
+        type=int,
+        default=0,
+        help="last N episodes held out of training (default: %(default)s)",
+    )
+    f.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="shuffling and initialisation seed (default: %(default)s)",
+    )
+    f.add_argument(
+        "--threads",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="torch threads (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     try:
         if args.command == "collect":

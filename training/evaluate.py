@@ -334,31 +334,68 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="python -m training.evaluate", description=__doc__.split("\n")[0]
     )
-    p.add_argument("--methods", default="all", help="comma list of methods, or 'all'")
-    p.add_argument("--profile", default="default", help="paper | default | arena")
-    p.add_argument("--densities", default="low,medium,high")
-    p.add_argument("--episodes", type=int, default=100, help="episodes per density")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the paired worlds")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in-process)")
+    p.add_argument(
+        "--methods", default="all", help="comma list of methods, or 'all' (default: %(default)s)"
+    )
+    p.add_argument(
+        "--profile", default="default", help="paper | default | arena (default: %(default)s)"
+    )
+    p.add_argument(
+        "--densities",
+        default="low,medium,high",
+        help="comma list of densities (default: %(default)s)",
+    )
+    p.add_argument(
+        "--episodes", type=int, default=100, help="episodes per density (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="base seed of the paired worlds (default: %(default)s)"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="worker processes, 1 = in-process (default: %(default)s)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--model", default=None, help="ONNX model for the 'policy' method")
+    p.add_argument(
+        "--model",
+        default=None,
+        help="ONNX model for the 'policy' method (default: none; 'all' then omits policy)",
+    )
     p.add_argument(
         "--policy-views",
         type=int,
         default=DEFAULT_VIEWS,
-        help="symmetric views the policy averages over: 1, 2, 4 or 8",
+        help="symmetric views the policy averages over: 1, 2, 4 or 8 (default: %(default)s)",
     )
-    p.add_argument("--max-steps", type=int, default=None, help="step cap (profile's if omitted)")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="decision cap per episode, steps (default: the profile's)",
+    )
     p.add_argument(
         "--arena-side-m",
         type=float,
         default=None,
-        help="rescale the profile's forest to this side at the same pole density, m",
+        help="rescale the profile's forest to this side at the same pole density, m "
+        "(default: the profile's)",
     )
-    p.add_argument("--ray", default=None, metavar="ADDRESS", help="Ray cluster address or 'local'")
-    p.add_argument("--timeout-s", type=float, default=6 * 3600.0, help="wall-clock cap, s")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="Ray cluster address or 'local' (default: no Ray, local processes)",
+    )
+    p.add_argument(
+        "--timeout-s",
+        type=float,
+        default=6 * 3600.0,
+        help="wall-clock cap, s (default: %(default)s)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="write the tables only, no figures")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p.parse_args(argv)
 
 

@@ -365,10 +365,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=Path,
         help="runs/NAME/best, a .zip, a run directory, or fp16 weights (.pt)",
     )
-    parser.add_argument("--out", type=Path, default=Path("models/frontier_policy.onnx"))
-    parser.add_argument("--random-obs", type=int, default=16, help="random observations per batch")
-    parser.add_argument("--real-obs", type=int, default=16, help="env observations (0: none)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("models/frontier_policy.onnx"),
+        help="ONNX file to write (metadata sidecar beside it) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--random-obs",
+        type=int,
+        default=16,
+        help="random observations per batch (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--real-obs", type=int, default=16, help="env observations, 0 = none (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the check observations (default: %(default)s)"
+    )
     args = parser.parse_args(argv)
     start = time.perf_counter()
     try:

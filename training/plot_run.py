@@ -55,8 +55,8 @@ def plot_run(run_dir: Path, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     parser = argparse.ArgumentParser(prog="python -m training.plot_run", description=__doc__)
-    parser.add_argument("run_dir", type=Path)
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("run_dir", type=Path, help="run directory of training.train")
+    parser.add_argument("--out", type=Path, required=True, help="output PNG path")
     args = parser.parse_args(argv)
     plot_run(args.run_dir, args.out)
     return 0

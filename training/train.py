@@ -407,29 +407,96 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     parser = argparse.ArgumentParser(
         prog="python -m training.train", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("--profile", default="default", choices=("paper", "default", "arena"))
-    parser.add_argument("--steps", type=int, default=200_000, help="total env steps")
-    parser.add_argument("--envs", type=int, default=1, help="vectorised envs")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, required=True, help="run directory, e.g. runs/NAME")
-    parser.add_argument("--resume", action="store_true")
-    parser.add_argument("--policy", default="attention", choices=("attention", "concat"))
-    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
-    parser.add_argument("--density", default="mixed", choices=DENSITY_CHOICES)
-    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
-    parser.add_argument("--env", default="real", choices=("real", "toy"), help="toy: stand-in env")
-    parser.add_argument("--toy-size", type=int, default=200, help="map side of the toy env")
-    parser.add_argument("--checkpoint-every", type=int, default=4096)
-    parser.add_argument("--eval-every", type=int, default=10_240, help="0 disables validation")
-    parser.add_argument("--eval-episodes", type=int, default=10)
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
     parser.add_argument(
-        "--init-from", type=Path, default=None, help="fine-tune: start from this model's weights"
+        "--profile",
+        default="default",
+        choices=("paper", "default", "arena"),
+        help="world and sensor profile (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--steps", type=int, default=200_000, help="total env steps (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--envs", type=int, default=1, help="vectorised envs (default: %(default)s)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="training seed (default: %(default)s)")
+    parser.add_argument("--out", type=Path, required=True, help="run directory, e.g. runs/NAME")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the run directory's last checkpoint"
+    )
+    parser.add_argument(
+        "--policy",
+        default="attention",
+        choices=("attention", "concat"),
+        help="policy network (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--device",
+        default="cpu",
+        choices=("cpu", "cuda"),
+        help="torch device (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--density",
+        default="mixed",
+        choices=DENSITY_CHOICES,
+        help="training forest density; mixed draws one per episode (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="torch threads (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--env",
+        default="real",
+        choices=("real", "toy"),
+        help="toy: stand-in env (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--toy-size",
+        type=int,
+        default=200,
+        help="map side of the toy env, cells (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=4096,
+        help="env steps between checkpoints (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--eval-every",
+        type=int,
+        default=10_240,
+        help="env steps between validation runs, 0 = none (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="validation episodes per run (default: %(default)s)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--precision",
+        default="auto",
+        choices=("auto", "fp32", "bf16"),
+        help="CNN precision in PPO updates (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="fine-tune: start from this model's weights (default: a new model)",
     )
     parser.add_argument("--lr", type=float, default=None, help="learning rate (default: Table 2)")
     parser.add_argument(
-        "--lr-final", type=float, default=None, help="decay the learning rate linearly to this"
+        "--lr-final",
+        type=float,
+        default=None,
+        help="decay the learning rate linearly to this (default: constant)",
     )
     parser.add_argument(
         "--gamma", type=float, default=None, help="discount factor (default: Table 2's 0.99)"
@@ -438,7 +505,8 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         "--augment-views",
         type=int,
         default=0,
-        help="show each training observation in a random symmetric view of this set (2, 4, 8)",
+        help="show each training observation in a random symmetric view of this set (2, 4, 8), "
+        "0 = off (default: %(default)s)",
     )
     parser.add_argument(
         "--eval-snapshots",

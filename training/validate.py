@@ -106,13 +106,28 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         prog="python -m training.validate", description=__doc__.split("\n")[0]
     )
     parser.add_argument("models", type=Path, nargs="+", help="ONNX models; the first is the base")
-    parser.add_argument("--worlds", type=int, default=300, help="validation worlds")
-    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help="1, 2, 4 or 8")
-    parser.add_argument("--profile", default="default")
-    parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--timeout-s", type=float, default=7200.0)
-    parser.add_argument("--out", type=Path, default=None, help="write the JSON summary here")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--worlds", type=int, default=300, help="validation worlds (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--views",
+        type=int,
+        default=DEFAULT_VIEWS,
+        help="symmetric views the policy averages: 1, 2, 4 or 8 (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--profile", default="default", help="paper | default | arena (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="worker processes (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--timeout-s", type=float, default=7200.0, help="wall-clock cap, s (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="write the JSON summary here (default: print only)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser.parse_args(argv)
 
 

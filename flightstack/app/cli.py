@@ -36,6 +36,23 @@ _DELEGATES = {
     "demo": "flightstack.demo",
 }
 
+# Help texts the subcommands share: unit and default of each option (argparse fills in
+# %(default)s); tests/unit/app/test_cli_help.py checks every option of every command has one.
+_LINK_KIND = (
+    "link kind: mavlink (MAVLink over UDP) or crazyflie (CRTP over UDP); sitl opens its own "
+    "loopback endpoint, a URI is for 'flightstack fly --link' (default: %(default)s)"
+)
+_PROFILE = (
+    "world, sensor and mission set-up: paper (the reference's), default (ours) or arena "
+    "(5x5 m) (default: %(default)s)"
+)
+_DENSITY = "forest density: 20, 40 or 80 poles on a 20x20 m world (default: %(default)s)"
+_SEED = "world seed, an integer: the same seed gives the same forest (default: %(default)s)"
+_SELECTOR = "frontier selection method; policy is the learned one (default: %(default)s)"
+_MODEL = "ONNX policy file for --selector policy (default: %(default)s)"
+_SPEEDUP = "emulator speed, vehicle s per wall-clock s, > 0 (default: %(default)s)"
+_VERBOSE = "show INFO logs on the console (the run folder keeps them anyway)"
+
 
 class ProgressLine:
     """One refreshing status line on stderr (state, coverage, path length, battery)."""
@@ -73,13 +90,13 @@ class ProgressLine:
 
 def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("sitl", help="fly a mission against the emulator (no hardware)")
-    p.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
-    p.add_argument("--profile", choices=PROFILES, default="default")
-    p.add_argument("--density", choices=DENSITIES, default="medium")
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
-    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
-    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink", help=_LINK_KIND)
+    p.add_argument("--profile", choices=PROFILES, default="default", help=_PROFILE)
+    p.add_argument("--density", choices=DENSITIES, default="medium", help=_DENSITY)
+    p.add_argument("--seed", type=int, default=7, help=_SEED)
+    p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy", help=_SELECTOR)
+    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"), help=_MODEL)
+    p.add_argument("--speedup", type=float, default=10.0, help=_SPEEDUP)
     p.add_argument(
         "--vehicle",
         choices=("crazyflie", "generic"),
@@ -91,18 +108,22 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="heading in flight (default: the profile's): face the path, keep it, or sweep",
     )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
-    p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("--timeout", type=float, default=300.0,
+                   help="wall-clock limit of the whole run, s (default: %(default)s)")  # fmt: skip
+    p.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE)
 
 
 def _fly_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("fly", help="fly a real mission (preflight report, confirmation)")
     p.add_argument("--link", help="vehicle link URI (overrides the config file)")
-    p.add_argument("--mocap", help="mocap source KIND:ADDRESS (overrides the config file)")
+    p.add_argument(
+        "--mocap",
+        help="mocap source URI, e.g. motioncapture:optitrack:HOST:cf1 (overrides the config file)",
+    )
     p.add_argument("--config", type=Path, help="flight TOML file")
-    p.add_argument("--out", type=Path, help="run folder")
+    p.add_argument("--out", type=Path, help="run folder (default: the config's log_dir/fly-<time>)")
     p.add_argument("--yes", action="store_true", help="skip the confirmation (scripted SITL use)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,24 +133,25 @@ def build_parser() -> argparse.ArgumentParser:
     _sitl_parser(sub)
     _fly_parser(sub)
     r = sub.add_parser("replay", help="re-run a log's decisions through another selector")
-    r.add_argument("log", type=Path)
+    r.add_argument("log", type=Path, help="flight log (flight.mcap) of a sitl or fly run")
     who = r.add_mutually_exclusive_group(required=True)
-    who.add_argument("--selector", choices=SELECTOR_NAMES)
-    who.add_argument("--model", type=Path)
+    who.add_argument("--selector", choices=SELECTOR_NAMES, help="replay with this method")
+    who.add_argument("--model", type=Path, help="replay with this ONNX policy file")
     r.add_argument("--json", action="store_true", help="print the report as JSON")
     pl = sub.add_parser("plot", help="PNG of a log's map and trajectory")
-    pl.add_argument("log", type=Path)
-    pl.add_argument("--out", type=Path)
+    pl.add_argument("log", type=Path, help="flight log (flight.mcap) of a sitl or fly run")
+    pl.add_argument("--out", type=Path, help="PNG path (default: the log's path with .png)")
     b = sub.add_parser("bench-mission", help="per-decision latency of a SITL mission, one core")
-    b.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
-    b.add_argument("--seed", type=int, default=7)
-    b.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
-    b.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
-    b.add_argument("--speedup", type=float, default=10.0)
+    b.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink", help=_LINK_KIND)
+    b.add_argument("--seed", type=int, default=7, help=_SEED)
+    b.add_argument("--selector", choices=SELECTOR_NAMES, default="policy", help=_SELECTOR)
+    b.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"), help=_MODEL)
+    b.add_argument("--speedup", type=float, default=10.0, help=_SPEEDUP)
     b.add_argument("--vehicle", choices=("crazyflie", "generic"), help="emulated airframe")
     b.add_argument("--replay-repeats", type=int, default=5,
-                   help="runs of each decision replayed after the flight (0: none)")  # fmt: skip
-    b.add_argument("--json", action="store_true")
+                   help="runs of each decision replayed after the flight, 0 = none "
+                        "(default: %(default)s)")  # fmt: skip
+    b.add_argument("--json", action="store_true", help="print the report as one JSON object")
     for name in _DELEGATES:
         sub.add_parser(name, help=f"see: flightstack {name} --help", add_help=False)
     return parser

@@ -198,9 +198,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--link", required=True, help="link URI, e.g. mavlink:udpin:0.0.0.0:14550")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    parser.add_argument("--timeout", type=float, default=60.0, help="connect / ready timeout, s")
-    parser.add_argument("--mocap", default=None, help="mocap source URI to relay to the vehicle")
-    parser.add_argument("--height", type=float, default=1.0, help="take-off height, m")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=60.0,
+        help="connect / ready timeout, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--mocap",
+        default=None,
+        help="mocap source URI to relay to the vehicle, e.g. motioncapture:optitrack:HOST:cf1 "
+        "(default: none)",
+    )
+    parser.add_argument(
+        "--height",
+        type=float,
+        default=1.0,
+        help="take-off height above the ground, m (default: %(default)s)",
+    )
     parser.add_argument("--verbose", action="store_true", help="log bridge progress to stderr")
     return parser
 

@@ -128,8 +128,15 @@ _SCENARIOS = (
 def main() -> None:
     """Print the benchmark table: medians in ms, and each large map's ratio to the 200x200."""
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=30,
+        help="timed runs of each case, a count (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="world seed, an integer (default: %(default)s)"
+    )
     args = parser.parse_args()
     results = [bench_size(n, res, args.repeats, args.seed) for _, n, res in _SCENARIOS]
     head = "".join(f"{name:>13s}" for name, _, _ in _SCENARIOS)
