@@ -49,6 +49,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from flightstack.core.errors import ConfigError, FlightstackError
+from flightstack.core.hints import with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
@@ -311,8 +312,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlightstackError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except OSError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except OSError as e:  # a port in use gets its fix: one line, no traceback
+        print(f"error: {with_hint(str(e), e)}", file=sys.stderr)
         return 1
 
 

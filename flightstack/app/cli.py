@@ -7,8 +7,10 @@ Subcommands:
 * ``replay LOG``: re-run a log's decisions with another selector or model;
 * ``plot LOG``: the map and trajectory of a log as a PNG;
 * ``bench-mission``: per-decision latency of a SITL mission on one core;
-* ``linktest``, ``bench``, ``demo``: delegated to ``flightstack.app.linktest``,
-  ``flightstack.bench`` and ``flightstack.demo``.
+* ``linktest``: delegated to ``flightstack.app.linktest``;
+* ``demo`` and ``bench`` moved to ``python -m training.demo`` and ``python -m
+  training.bench_core`` (they need the emulator, which ``flightstack`` does not import);
+  ``flightstack demo`` and ``flightstack bench`` say so.
 
 Exit status: 0 when the mission ended landed (``sitl``, ``fly``) or the command succeeded;
 1 when a mission did not end landed; 2 for configuration and usage errors.
@@ -24,17 +26,19 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
+from flightstack.app.about import VersionAction
 from flightstack.core.errors import FlightstackError
+from flightstack.core.hints import link_kind, require_model, with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
 from flightstack.exploration.selectors import SELECTOR_NAMES
 from flightstack.mission import Progress
 
 _DELEGATES = {
     "linktest": "flightstack.app.linktest",
-    "bench": "flightstack.bench",
-    "demo": "flightstack.demo",
 }
+_MOVED = {"demo": "python -m training.demo", "bench": "python -m training.bench_core"}
 
 # Help texts the subcommands share: unit and default of each option (argparse fills in
 # %(default)s); tests/unit/app/test_cli_help.py checks every option of every command has one.
@@ -88,9 +92,18 @@ class ProgressLine:
             sys.stderr.flush()
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line that points to ``--help``."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE (see PROG --help)`` on stderr and exit 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("sitl", help="fly a mission against the emulator (no hardware)")
-    p.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink", help=_LINK_KIND)
+    p.add_argument("--link", type=link_kind, choices=("mavlink", "crazyflie"), default="mavlink",
+                   help=_LINK_KIND)  # fmt: skip
     p.add_argument("--profile", choices=PROFILES, default="default", help=_PROFILE)
     p.add_argument("--density", choices=DENSITIES, default="medium", help=_DENSITY)
     p.add_argument("--seed", type=int, default=7, help=_SEED)
@@ -128,7 +141,8 @@ def _fly_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightstack`` argument parser."""
-    parser = argparse.ArgumentParser(prog="flightstack", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="flightstack", description=__doc__.split("\n")[0])
+    parser.add_argument("--version", action=VersionAction)
     sub = parser.add_subparsers(dest="command", required=True)
     _sitl_parser(sub)
     _fly_parser(sub)
@@ -142,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("log", type=Path, help="flight log (flight.mcap) of a sitl or fly run")
     pl.add_argument("--out", type=Path, help="PNG path (default: the log's path with .png)")
     b = sub.add_parser("bench-mission", help="per-decision latency of a SITL mission, one core")
-    b.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink", help=_LINK_KIND)
+    b.add_argument("--link", type=link_kind, choices=("mavlink", "crazyflie"), default="mavlink",
+                   help=_LINK_KIND)  # fmt: skip
     b.add_argument("--seed", type=int, default=7, help=_SEED)
     b.add_argument("--selector", choices=SELECTOR_NAMES, default="policy", help=_SELECTOR)
     b.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"), help=_MODEL)
@@ -154,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print the report as one JSON object")
     for name in _DELEGATES:
         sub.add_parser(name, help=f"see: flightstack {name} --help", add_help=False)
+    for name, command in _MOVED.items():
+        sub.add_parser(name, help=f"moved: {command}", add_help=False)
     return parser
 
 
@@ -190,11 +207,20 @@ def _delegate(name: str, argv: Sequence[str]) -> int:
     return int(status or 0)
 
 
+def _moved(name: str, argv: Sequence[str]) -> int:
+    command = " ".join([_MOVED[name], *argv])
+    print(f"error: 'flightstack {name}' moved: run {command} (it needs the train extra)",
+          file=sys.stderr)  # fmt: skip
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flightstack`` console script; returns the exit status."""
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] in _DELEGATES:
         return _delegate(args_list[0], args_list[1:])
+    if args_list and args_list[0] in _MOVED:
+        return _moved(args_list[0], args_list[1:])
     args = build_parser().parse_args(args_list)
     verbose = getattr(args, "verbose", False)
     console = logging.StreamHandler(sys.stderr)
@@ -206,14 +232,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _dispatch(args)
     except FlightstackError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {with_hint(str(e), e)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a port in use, an unwritable --out: one line, the fix if known
+        print(f"error: {with_hint(str(e), e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
 
 
+def _check_model(args: argparse.Namespace) -> None:
+    """Stop before anything starts when the model to fly or replay does not exist."""
+    if args.command in ("sitl", "bench-mission") and args.selector == "policy":
+        require_model(args.model)
+    elif args.command == "replay" and args.model is not None:
+        require_model(args.model, instead="--selector NAME")
+
+
 def _dispatch(args: argparse.Namespace) -> int:
+    _check_model(args)
     if args.command == "sitl":
         return _run_sitl(args)
     if args.command == "fly":

@@ -39,6 +39,7 @@ from flightstack.app.sitl import settle_gc
 from flightstack.app.summary import build_summary
 from flightstack.app.wiring import Closeable, make_vehicle, open_mocap, start_mocap_relay
 from flightstack.core.errors import ConfigError, TransportError
+from flightstack.core.hints import with_hint
 from flightstack.core.types import Pose
 from flightstack.mission import MissionContext, MissionExecutive, RunLimits, run_mission
 from flightstack.mission.decision import warm_up
@@ -205,7 +206,7 @@ def _connect(vehicle: Vehicle, cfg: FlightConfig) -> bool:
     try:
         vehicle.connect(timeout_s=cfg.connect_timeout_s)
     except TransportError as e:
-        detail = str(e).removeprefix(f"{uri}: ")
+        detail = with_hint(str(e).removeprefix(f"{uri}: "), e)
         _say(f"PREFLIGHT\nlink      {uri}: NOT connected\nresult    NO-GO (nothing was armed)")
         sys.stderr.write(
             f"error: link {uri} did not come up (connect timeout "

@@ -30,6 +30,7 @@ from flightstack.app.linktest_checks import (
 from flightstack.app.linktest_sequence import run_sequence
 from flightstack.app.wiring import Closeable, make_vehicle, open_mocap, start_mocap_relay
 from flightstack.core.errors import FlightstackError
+from flightstack.core.hints import with_hint
 
 logger = logging.getLogger(__name__)
 
@@ -180,7 +181,7 @@ def run_linktest(
             closers.append(start_mocap_relay(source, vehicle))
         outcome = run_sequence(vehicle, cfg, world=world, connect_timeout_s=timeout_s)
     except FlightstackError as e:
-        detail = f"{type(e).__name__}: {e}"
+        detail = with_hint(f"{type(e).__name__}: {e}", e)
         failed = CheckResult("connect", CheckStatus.FAIL, detail)
         return LinktestReport(
             uri, checks=(failed,), wall_s=time.monotonic() - t0, json_out=json_out

@@ -166,7 +166,9 @@ def test_plot_and_cli(flown: tuple[Path, MissionExecutive, FlightRecorder], tmp_
     assert cli.main(["replay", str(tmp_path / "missing.mcap"), "--selector", "nearest"]) == 2
 
 
-def test_cli_delegates_linktest_bench_and_demo(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_cli_delegates_linktest_and_points_to_moved_commands(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     calls: list[tuple[str, list[str]]] = []
 
     def fake_import(name: str) -> types.SimpleNamespace:
@@ -174,10 +176,11 @@ def test_cli_delegates_linktest_bench_and_demo(monkeypatch: pytest.MonkeyPatch) 
 
     monkeypatch.setattr(cli.importlib, "import_module", fake_import)
     assert cli.main(["linktest", "--link", "fake:"]) == 3
-    assert cli.main(["bench", "--json"]) == 3
-    assert cli.main(["demo"]) == 3
-    assert calls == [("flightstack.app.linktest", ["--link", "fake:"]),
-                     ("flightstack.bench", ["--json"]), ("flightstack.demo", [])]  # fmt: skip
+    assert cli.main(["bench", "--json"]) == 2  # moved to training: a pointer, nothing imported
+    assert "python -m training.bench_core --json" in capsys.readouterr().err
+    assert cli.main(["demo"]) == 2
+    assert "python -m training.demo" in capsys.readouterr().err
+    assert calls == [("flightstack.app.linktest", ["--link", "fake:"])]
 
 
 def test_reachable_coverage_counts_known_cells_of_the_free_area(tmp_path: Path) -> None:

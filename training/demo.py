@@ -1,25 +1,23 @@
 """Exploration demo: greedy nearest-frontier exploration with teleport and lidar, one process.
 
-``python -m flightstack.demo --profile default --density medium --seed 0 --out DIR``
+``python -m training.demo --profile default --density medium --seed 0 --out DIR``
 
 It proves the shared core end to end before any vehicle is involved: the world and the lidar
-come from the emulator package (``sim_hil``, loaded lazily by name, as the app layer loads
-bridges, so ``flightstack`` keeps no static dependency on it), and every decision runs through
-the same mapping, frontier, selection and planning code the training env and the executive
-use. It writes ``DIR/demo.png`` (final map, trajectory, frontiers) and ``DIR/demo.json`` and
-prints coverage and path length.
+come from the emulator package (``sim_hil``), and every decision runs through the same mapping,
+frontier, selection and planning code the training env and the executive use. It lives in
+``training`` (it was ``flightstack.demo``) because that is the package allowed to use both the
+emulator and the flight stack, as the training env does. It writes ``DIR/demo.png`` (final
+map, trajectory, frontiers) and ``DIR/demo.json`` and prints coverage and path length.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -28,6 +26,8 @@ from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
 from flightstack.mapping import MapperConfig, OccupancyGrid
 from flightstack.planning import PlannerConfig, astar, traversable_mask
+from sim_hil.sensors import Lidar, LidarConfig
+from sim_hil.world import World, world_for_seed
 
 RESOLUTION_M = 0.1
 
@@ -51,13 +51,9 @@ class DemoResult:
     wall_s: float = 0.0
 
 
-def _load_sim(profile: str, density: str, seed: int) -> tuple[Any, Any]:
-    """Build the world and lidar from ``sim_hil`` (imported lazily by name)."""
-    world_mod = importlib.import_module("sim_hil.world")
-    sensors_mod = importlib.import_module("sim_hil.sensors")
-    world = world_mod.world_for_seed(profile, density, seed)
-    lidar = sensors_mod.Lidar(sensors_mod.LidarConfig.for_profile(profile))
-    return world, lidar
+def _load_sim(profile: str, density: str, seed: int) -> tuple[World, Lidar]:
+    """The seed's world and the profile's lidar."""
+    return world_for_seed(profile, density, seed), Lidar(LidarConfig.for_profile(profile))
 
 
 def _nearest(frontiers: list[Frontier], pose: Pose) -> int:
@@ -76,7 +72,7 @@ def _path_length_m(cells: np.ndarray, spec: GridSpec) -> float:
 
 def run_demo(
     profile: str, density: str, seed: int, max_steps: int = 400
-) -> tuple[DemoResult, OccupancyGrid, list[Frontier], Any]:
+) -> tuple[DemoResult, OccupancyGrid, list[Frontier], World]:
     """Explore one seeded world greedily until no reachable frontier is left.
 
     Args:
@@ -133,7 +129,7 @@ def save_png(
     grid: OccupancyGrid,
     result: DemoResult,
     frontiers: list[Frontier],
-    world: Any,
+    world: World,
     title: str,
 ) -> None:
     """Write the final map with the trajectory, the remaining frontiers and the true poles."""
@@ -175,12 +171,26 @@ def save_png(
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
-    parser = argparse.ArgumentParser(prog="python -m flightstack.demo", description=__doc__)
-    parser.add_argument("--profile", choices=PROFILES, default="default")
-    parser.add_argument("--density", choices=DENSITIES, default="medium")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-steps", type=int, default=400)
-    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser = argparse.ArgumentParser(prog="python -m training.demo", description=__doc__)
+    parser.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="default",
+        help="world and sensor profile (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--density", choices=DENSITIES, default="medium", help="pole density (default: %(default)s)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="world seed (default: %(default)s)")
+    parser.add_argument(
+        "--max-steps", type=int, default=400, help="decision cap (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/demo"),
+        help="folder for demo.png and demo.json (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     result, grid, frontiers, world = run_demo(args.profile, args.density, args.seed, args.max_steps)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,8 @@
 """Benchmark of the exploration core on one core: integrate, frontiers, encode, plan.
 
-``python -m flightstack.bench [--json] [--repeats N]``
+``python -m training.bench_core [--json] [--repeats N]`` (it was ``flightstack.bench``; it
+builds its map from the emulator's world and lidar, which only ``training`` may combine with
+the flight stack)
 
 The map is realistic: a seeded 40-pole 20x20 m forest (profile ``default``, density
 ``medium``), explored by greedy nearest-frontier stops with the 720-beam lidar until about half
@@ -29,11 +31,11 @@ from typing import Any
 import numpy as np
 
 from flightstack.core.types import GridSpec, Pose, RangeScan
-from flightstack.demo import _load_sim, _nearest
 from flightstack.exploration.frontiers import FrontierConfig, detect_frontiers
 from flightstack.exploration.observation import ObservationSpec, encode
 from flightstack.mapping import MapperConfig, OccupancyGrid
 from flightstack.planning import PlannerConfig, astar, traversable_mask
+from training.demo import _load_sim, _nearest
 
 TARGETS_200_MS = {"integrate_ms": 1.0, "frontiers_ms": 2.0, "encode_ms": 2.0, "plan_ms": 5.0}
 SCALE_LIMIT = 30.0
@@ -162,7 +164,7 @@ def bench_size(
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print the figures (or one JSON object with ``--json``)."""
-    parser = argparse.ArgumentParser(prog="python -m flightstack.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m training.bench_core", description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
         "--repeats",
