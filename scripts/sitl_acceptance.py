@@ -76,7 +76,7 @@ def env_path_m(
 
         import numpy as np
 
-        from flightstack.exploration.selectors import make_selector
+        from flightstack.policy.registry import make_selector
         from training.env import FrontierSelectionEnv
         from training.profiles import EnvConfig
     except ImportError:

@@ -39,12 +39,8 @@ from tqdm import tqdm
 from flightstack.core.errors import ConfigError
 from flightstack.core.profiles import DENSITIES, check_density, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
-from flightstack.exploration.selectors import (
-    REFERENCE_NAMES,
-    SELECTOR_NAMES,
-    DetourRule,
-    make_selector,
-)
+from flightstack.exploration.selectors import DetourRule
+from flightstack.policy.registry import REFERENCE_NAMES, SELECTOR_NAMES, make_selector
 from training import eval_plots
 from training.env import FrontierSelectionEnv
 from training.eval_stats import (

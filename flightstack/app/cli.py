@@ -32,8 +32,8 @@ from flightstack.app.about import VersionAction
 from flightstack.core.errors import FlightstackError
 from flightstack.core.hints import link_kind, require_model, with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
-from flightstack.exploration.selectors import SELECTOR_NAMES
 from flightstack.mission import Progress
+from flightstack.policy.registry import SELECTOR_NAMES
 
 _DELEGATES = {
     "linktest": "flightstack.app.linktest",

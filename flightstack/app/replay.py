@@ -26,17 +26,14 @@ from flightstack.app.config import mission_from_table
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec, Pose
 from flightstack.exploration.observation import ObservationSpec
-from flightstack.exploration.selectors import (
-    DetourRule,
-    FrontierSelector,
-    make_selector,
-)
+from flightstack.exploration.selectors import DetourRule, FrontierSelector
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
 from flightstack.mission.context import geofence_for, mission_survey
 from flightstack.mission.decision import Survey
 from flightstack.mission.selection import flight_distances, run_selector, survey_context
+from flightstack.policy.registry import make_selector
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,6 @@ import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
 from flightstack.exploration.selectors import (
-    REFERENCE_NAMES,
     UNKNOWN,
     SelectionContext,
     euclidean_distances_m,
@@ -35,6 +34,15 @@ from flightstack.exploration.selectors import (
 from flightstack.exploration.visibility import make_kernel
 
 FloatArray = npt.NDArray[np.float64]
+
+REFERENCE_NAMES: Final[tuple[str, ...]] = (
+    "ig_ref",
+    "hybrid25_ref",
+    "hybrid50_ref",
+    "hybrid75_ref",
+    "tare_ref",
+)
+"""The reference code's versions of ig / hybrid / tare, for the reproduction of Table 3 only."""
 
 IG_RADIUS_CELLS: Final[int] = 10
 DIST_NORM_CELLS: Final[float] = math.sqrt(2.0) * 200.0

@@ -1,8 +1,10 @@
-"""Frontier selectors: the baselines of the paper's section 5.4 and their registry.
+"""Frontier selectors: the baselines of the paper's section 5.4 and what every selector shares.
 
 A selector is a function of (grid, frontiers, pose) to an index into the frontier list,
 packed as a :class:`SelectionContext`. The same objects run in the training evaluator and
-in the flying executive. Methods (names used by the evaluator, the executive and the CLI):
+in the flying executive. They are built by name with ``flightstack.policy.registry.make_selector``
+(the registry sits above this module and the learned policy both). Methods (names used by the
+evaluator, the executive and the CLI):
 
 * ``random``: uniform over the frontiers (Eq. 3);
 * ``nearest``: the smallest Euclidean distance from the robot (Eq. 4);
@@ -13,7 +15,7 @@ in the flying executive. Methods (names used by the evaluator, the executive and
   distance normalised by their per-step maxima;
 * ``tare``: TARE's local planner as the paper describes it (Eq. 8-10), see ``tare``;
 * ``omniscient``: a reference that knows the true world, see ``omniscient``;
-* ``policy``: the learned policy (``flightstack.policy.OnnxPolicySelector``, loaded lazily).
+* ``policy``: the learned policy (``flightstack.policy.OnnxPolicySelector``).
 
 Ties always go to the lowest index, so every deterministic selector is reproducible.
 """
@@ -21,11 +23,10 @@ Ties always go to the lowest index, so every deterministic selector is reproduci
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Final, Protocol, runtime_checkable
+from typing import Final, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -42,28 +43,6 @@ IntArray = npt.NDArray[np.int64]
 
 UNKNOWN: Final = -1
 OCCUPIED: Final = 1
-
-SELECTOR_NAMES: Final[tuple[str, ...]] = (
-    "random",
-    "nearest",
-    "nearest_path",
-    "ig",
-    "hybrid25",
-    "hybrid50",
-    "hybrid75",
-    "tare",
-    "omniscient",
-    "policy",
-)
-# The reference code's versions of ig / hybrid / tare (``reference_selectors``), for the
-# reproduction of Table 3 only.
-REFERENCE_NAMES: Final[tuple[str, ...]] = (
-    "ig_ref",
-    "hybrid25_ref",
-    "hybrid50_ref",
-    "hybrid75_ref",
-    "tare_ref",
-)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -404,72 +383,3 @@ class HybridSelector:
         """Return the index of the frontier with the best Eq. 7 utility."""
         require_frontiers(ctx)
         return int(np.argmax(hybrid_scores(ctx, self.alpha)))
-
-
-def _tare(**kwargs: Any) -> FrontierSelector:
-    from flightstack.exploration.tare import TareConfig, TareLocalSelector
-
-    return TareLocalSelector(TareConfig(**kwargs))
-
-
-def _omniscient(**kwargs: Any) -> FrontierSelector:
-    from flightstack.exploration.omniscient import OmniscientConfig, OmniscientSelector
-
-    return OmniscientSelector(OmniscientConfig(**kwargs))
-
-
-def _policy(**kwargs: Any) -> FrontierSelector:
-    # flightstack.policy sits above exploration; it is resolved by name (like the app's
-    # bridge registry) so exploration never imports it statically.
-    try:
-        module = importlib.import_module("flightstack.policy.onnx_selector")
-        cls = module.OnnxPolicySelector
-    except (ImportError, AttributeError) as e:
-        raise ConfigError(
-            "method 'policy' needs flightstack.policy.OnnxPolicySelector (and onnxruntime); "
-            "it is not available in this installation"
-        ) from e
-    selector: FrontierSelector = cls(**kwargs)
-    return selector
-
-
-_FACTORIES: Final[dict[str, Callable[..., FrontierSelector]]] = {
-    "random": lambda **kw: RandomSelector(**kw),
-    "nearest": lambda **kw: NearestSelector(**kw),
-    "nearest_path": lambda **kw: NearestPathSelector(**kw),
-    "ig": lambda **kw: InformationGainSelector(**kw),
-    "hybrid25": lambda **kw: HybridSelector(alpha=0.25, **kw),
-    "hybrid50": lambda **kw: HybridSelector(alpha=0.5, **kw),
-    "hybrid75": lambda **kw: HybridSelector(alpha=0.75, **kw),
-    "tare": _tare,
-    "omniscient": _omniscient,
-    "policy": _policy,
-}
-
-
-def make_selector(name: str, **kwargs: Any) -> FrontierSelector:
-    """Build a selector by method name.
-
-    Args:
-        name: One of ``SELECTOR_NAMES`` (or ``REFERENCE_NAMES``, which take no arguments).
-        **kwargs: Passed to the selector's constructor or config (e.g. ``model_path`` for
-            ``policy``, ``TareConfig`` fields for ``tare``).
-
-    Returns:
-        A fresh selector.
-
-    Raises:
-        ConfigError: Unknown name, bad arguments, or ``policy`` not installed.
-    """
-    if name in REFERENCE_NAMES and not kwargs:
-        from flightstack.exploration.reference_selectors import make_reference_selector
-
-        return make_reference_selector(name)
-    factory = _FACTORIES.get(name)
-    if factory is None:
-        known = ", ".join(SELECTOR_NAMES + REFERENCE_NAMES)
-        raise ConfigError(f"unknown selector {name!r}; expected one of {known}")
-    try:
-        return factory(**kwargs)
-    except TypeError as e:
-        raise ConfigError(f"bad arguments for selector {name!r}: {e}") from e

@@ -21,12 +21,12 @@ from flightstack.exploration.observation import DEFAULT_VIEWS, ObservationSpec, 
 from flightstack.exploration.selectors import (
     DETOUR_FACTOR,
     DETOUR_MARGIN_M,
-    SELECTOR_NAMES,
     DetourRule,
 )
 from flightstack.mapping import MapperConfig
 from flightstack.mapping.sweep import SweepFillConfig
 from flightstack.planning import PlannerConfig
+from flightstack.policy.registry import SELECTOR_NAMES
 
 # Reference spin (reference_spec.md 2.3 / 9.1): goal = yaw + pi/2 + 0.02 rad, stop within
 # 0.15 rad (real config). Stopping 0.15 rad short of pi/2 + 0.02 sweeps only 82.5 degrees
@@ -203,7 +203,7 @@ class SelectionConfig:
     """How goals are chosen, committed to and given up.
 
     Attributes:
-        selector: Method name (``flightstack.exploration.selectors.SELECTOR_NAMES``).
+        selector: Method name (``flightstack.policy.registry.SELECTOR_NAMES``).
         model_path: ONNX model for ``policy``.
         policy_views: Symmetric views the policy averages its logits over (1, 2, 4 or 8;
             ``flightstack.exploration.observation.VIEW_SETS``).

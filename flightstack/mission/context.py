@@ -20,13 +20,13 @@ from flightstack.control import FollowerConfig, Geofence, PathFollower, Position
 from flightstack.core.errors import InvalidInput, LinkTimeout
 from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan, Setpoint
 from flightstack.estimation import FilteredPose, PoseFilter
-from flightstack.exploration.selectors import make_selector
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
 from flightstack.mission.decision import FlightPath, Survey, survey
 from flightstack.mission.events import MissionObserver, NullObserver
 from flightstack.mission.selection import Choice, GoalSelector, SelectorFactory
+from flightstack.policy.registry import make_selector
 from flightstack.transport.vehicle import BatteryState, LinkStatus, Vehicle, VehicleState
 
 logger = logging.getLogger(__name__)

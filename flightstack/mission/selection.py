@@ -38,12 +38,12 @@ from flightstack.exploration.selectors import (
     SelectionContext,
     best_scored,
     euclidean_distances_m,
-    make_selector,
     path_distances_m,
 )
 from flightstack.mission.config import MissionConfig, SelectionConfig
 from flightstack.mission.decision import Survey, flight_distance_m
 from flightstack.planning import PlannerConfig
+from flightstack.policy.registry import make_selector
 
 logger = logging.getLogger(__name__)
 

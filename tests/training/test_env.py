@@ -11,7 +11,7 @@ import pytest
 
 import training  # noqa: F401  (registers the id)
 from flightstack.core.errors import ConfigError
-from flightstack.exploration.selectors import make_selector
+from flightstack.policy.registry import make_selector
 from training.env import FrontierSelectionEnv
 from training.profiles import EnvConfig
 from training.registration import ENV_ID

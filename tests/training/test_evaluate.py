@@ -198,7 +198,8 @@ def test_the_policy_defers_detours_except_in_the_paper_profile(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     import training.evaluate as ev
-    from flightstack.exploration.selectors import DetourRule, make_selector
+    from flightstack.exploration.selectors import DetourRule
+    from flightstack.policy.registry import make_selector
 
     seen: list[object] = []
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.errors import ConfigError, InvalidInput, PolicyError
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.cover import SetSystem
 from flightstack.exploration.omniscient import (
@@ -19,7 +19,6 @@ from flightstack.exploration.omniscient import (
 )
 from flightstack.exploration.reference_selectors import reference_ig
 from flightstack.exploration.selectors import (
-    SELECTOR_NAMES,
     DetourRule,
     FrontierSelector,
     HybridSelector,
@@ -32,13 +31,13 @@ from flightstack.exploration.selectors import (
     euclidean_distances_m,
     hybrid_scores,
     information_gain,
-    make_selector,
     planned_distance_m,
 )
 from flightstack.exploration.tare import TareConfig, TareLocalSelector
 from flightstack.exploration.tour import solve_open_tour, tour_cost
 from flightstack.exploration.visibility import count_visible, make_kernel, visible_mask
 from flightstack.planning import PlannerConfig, distance_field
+from flightstack.policy.registry import SELECTOR_NAMES, make_selector
 
 RES = 0.1
 PLANNER = PlannerConfig(robot_radius_m=0.0)
@@ -367,12 +366,9 @@ def test_registry_refuses_unknown_names_and_bad_arguments() -> None:
         make_selector("nearest", bogus=1)
 
 
-def test_policy_resolves_lazily_with_a_clear_error() -> None:
-    import flightstack.policy as policy
-
-    if hasattr(policy, "OnnxPolicySelector"):
-        pytest.skip("the policy runtime is installed; its own tests cover it")
-    with pytest.raises(ConfigError, match="OnnxPolicySelector"):
+def test_registry_builds_the_policy_and_names_a_missing_model() -> None:
+    # The registry sits above exploration and policy both: neither imports the other.
+    with pytest.raises(PolicyError, match=r"missing\.onnx: file not found"):
         make_selector("policy", model_path="missing.onnx")
 
 

@@ -13,7 +13,7 @@ import pytest
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.observation import Observation, ObservationSpec
-from flightstack.exploration.selectors import DetourRule, SelectionContext, make_selector
+from flightstack.exploration.selectors import DetourRule, SelectionContext
 from flightstack.mission.blacklist import BlacklistReason, FrontierBlacklist
 from flightstack.mission.config import SelectionConfig
 from flightstack.mission.decision import (
@@ -26,6 +26,7 @@ from flightstack.mission.decision import (
 )
 from flightstack.mission.selection import GoalSelector, load_selector, run_selector
 from flightstack.planning import PlannerConfig
+from flightstack.policy.registry import make_selector
 
 SPEC = GridSpec.centered(4.0, 0.1)
 

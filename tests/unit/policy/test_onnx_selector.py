@@ -29,11 +29,11 @@ from flightstack.exploration.selectors import (
     FrontierSelector,
     NearestSelector,
     SelectionContext,
-    make_selector,
 )
 from flightstack.mapping import CellState
 from flightstack.policy import OnnxPolicySelector
 from flightstack.policy import spec as contract
+from flightstack.policy.registry import make_selector
 
 onnx = pytest.importorskip("onnx")
 helper, TensorProto = onnx.helper, onnx.TensorProto
