@@ -28,7 +28,9 @@ SIGINT and SIGTERM stop the loop cleanly; the ground truth (trajectory, collisio
 then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lockstep with the
 clients' own pace is then the clients' job).
 
-``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world.
+``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world;
+``--format sdf --out forest.sdf`` writes it as a Gazebo world instead (``sim_hil.world_sdf``),
+``--world world.json`` converts a world file (a run folder's, say) instead of generating one.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from sim_hil.faults import FaultConfig
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
+from sim_hil.world_sdf import save_sdf
 
 _SIM_SEED_SALT = 0x51A7
 SIGNING_KEY_BYTES = 32
@@ -140,9 +143,16 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="stop after this much vehicle time, s (default: run until SIGINT/SIGTERM)",
     )
-    w = sub.add_parser("world", help="generate a world file")
+    w = sub.add_parser("world", help="generate a world file (JSON, or SDF for Gazebo)")
     _world_args(w)
-    w.add_argument("--out", type=Path, required=True, help="output world file path (JSON)")
+    w.add_argument("--out", type=Path, required=True, help="output world file path")
+    w.add_argument(
+        "--format",
+        choices=("json", "sdf"),
+        default="json",
+        help="json: our world file; sdf: a Gazebo world (default: %(default)s)",
+    )
+    w.add_argument("--world", type=Path, help="convert this world file instead of generating one")
     return p
 
 
@@ -295,8 +305,14 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _world(args: argparse.Namespace) -> int:
-    world = world_for_seed(args.profile, args.density, args.seed)
-    world.save(args.out)
+    if args.world is not None:
+        world = World.load(args.world)
+    else:
+        world = world_for_seed(args.profile, args.density, args.seed)
+    if args.format == "sdf":
+        save_sdf(world, args.out)
+    else:
+        world.save(args.out)
     print(f"wrote {args.out}: {world.n_poles} poles, start ({world.start.x:.2f}, "
           f"{world.start.y:.2f})")  # fmt: skip
     return 0

@@ -141,7 +141,9 @@ def _fly_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``flightstack`` argument parser."""
-    parser = OneLineParser(prog="flightstack", description=__doc__.split("\n")[0])
+    parser: argparse.ArgumentParser = OneLineParser(
+        prog="flightstack", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--version", action=VersionAction)
     sub = parser.add_subparsers(dest="command", required=True)
     _sitl_parser(sub)
