@@ -39,7 +39,7 @@ from flightstack.app.sitl import settle_gc
 from flightstack.app.summary import build_summary
 from flightstack.app.wiring import Closeable, make_vehicle, open_mocap, start_mocap_relay
 from flightstack.core.errors import ConfigError, TransportError
-from flightstack.core.hints import with_hint
+from flightstack.core.hints import require_model, with_hint
 from flightstack.core.types import Pose
 from flightstack.mission import MissionContext, MissionExecutive, RunLimits, run_mission
 from flightstack.mission.decision import warm_up
@@ -180,9 +180,15 @@ def run_fly_command(args: argparse.Namespace) -> int:
     """``flightstack fly``; returns 0 when the mission ended landed (see the module docstring).
 
     Raises:
-        ConfigError: Malformed link or mocap URI, or a bad config file (the CLI exits 2).
+        ConfigError: Malformed link or mocap URI, a bad config file, or a policy model file
+            that does not exist (the CLI exits 2).
     """
     cfg = _flight_config(args)
+    selection = cfg.mission.selection
+    if selection.selector == "policy" and selection.model_path is not None:
+        require_model(
+            selection.model_path, 'selector = "nearest" there', "[mission.selection] model_path"
+        )
     vehicle = make_vehicle(cfg.link_uri)  # a malformed URI fails here, before anything runs
     try:
         mocap = open_mocap(cfg.mocap_uri) if cfg.mocap_uri else None

@@ -42,19 +42,20 @@ def link_kind(value: str) -> str:
     )
 
 
-def require_model(path: Path, instead: str = "--selector nearest") -> Path:
+def require_model(path: Path, instead: str = "--selector nearest", what: str = "--model") -> Path:
     """Check a policy model file exists before anything starts.
 
     Args:
-        path: The ``--model`` path.
+        path: The model path.
         instead: What to pass to run without a model, named in the message.
+        what: Where the path came from (an option, a config key), named in the message.
 
     Raises:
         ConfigError: No file at ``path``; the message says how to make one or go without.
     """
     if not path.is_file():
         raise ConfigError(
-            f"--model {path}: no such file; export a policy there "
+            f"{what} {path}: no such file; export a policy there "
             f"(python -m training.export RUN_DIR --out {path}) or run without one ({instead})"
         )
     return path

@@ -112,3 +112,16 @@ def test_a_port_in_use_is_recognised_through_the_bridges_wrapping() -> None:
     assert with_hint("link down", wrapped) == f"link down: {PORT_IN_USE}"
     assert os_error_hint(OSError(errno.ENOENT, "no file")) is None
     assert with_hint("x", ValueError("y")) == "x"
+
+
+def test_fly_with_a_missing_model_stops_before_connecting(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "flight.toml"
+    missing = tmp_path / "nowhere.onnx"
+    config.write_text(f'[link]\nuri = "fake:"\n[mission.selection]\nmodel_path = "{missing}"\n')
+    assert cli.main(["fly", "--config", str(config), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert f"[mission.selection] model_path {missing}: no such file" in err
+    assert not (tmp_path / "run").exists()
