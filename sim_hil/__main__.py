@@ -28,7 +28,9 @@ SIGINT and SIGTERM stop the loop cleanly; the ground truth (trajectory, collisio
 then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lockstep with the
 clients' own pace is then the clients' job).
 
-``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world.
+``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world;
+``--format sdf --out forest.sdf`` writes it as a Gazebo world instead (``sim_hil.world_sdf``),
+``--world world.json`` converts a world file (a run folder's, say) instead of generating one.
 """
 
 from __future__ import annotations
@@ -49,12 +51,14 @@ from urllib.parse import urlparse
 import numpy as np
 
 from flightstack.core.errors import ConfigError, FlightstackError
+from flightstack.core.hints import with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
+from sim_hil.world_sdf import save_sdf
 
 _SIM_SEED_SALT = 0x51A7
 SIGNING_KEY_BYTES = 32
@@ -97,33 +101,74 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="emulate a vehicle over MAVLink / CRTP / CAN")
     _world_args(s)
     s.add_argument("--world", type=Path, help="load this world file instead of generating one")
-    s.add_argument("--mavlink", action="append", default=[], help="pymavlink URL (repeatable)")
-    s.add_argument("--crtp", help="CRTP-over-UDP endpoint, udp://HOST:PORT")
-    s.add_argument("--can", help="DroneCAN range node bus, e.g. virtual:ch0")
+    s.add_argument(
+        "--mavlink",
+        action="append",
+        default=[],
+        help="pymavlink URL to serve, e.g. udpout:127.0.0.1:14550 (repeatable; default: none)",
+    )
+    s.add_argument(
+        "--crtp",
+        help="CRTP-over-UDP endpoint to serve, udp://HOST:PORT (port 0: a free one; default: none)",
+    )
+    s.add_argument("--can", help="DroneCAN range node bus, e.g. virtual:ch0 (default: none)")
     s.add_argument("--mocap", help="send the mocap frames to udp://HOST:PORT (simmocap: listens)")
     s.add_argument(
         "--signing-key",
         metavar="KEYFILE",
         help="MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits (or the hex)",
     )
-    s.add_argument("--speedup", type=float, default=1.0, help="vehicle s per wall s (0 = max)")
+    s.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="vehicle s per wall-clock s, 0 = as fast as possible (default: %(default)s)",
+    )
     s.add_argument("--faults", type=Path, help="fault-injection TOML file")
-    s.add_argument("--autopilot", choices=[k.value for k in AutopilotKind])
-    s.add_argument("--vehicle", choices=["crazyflie", "generic"], help="airframe parameters")
+    s.add_argument(
+        "--autopilot",
+        choices=[k.value for k in AutopilotKind],
+        help="autopilot to emulate (default: crazyflie with only --crtp, else arducopter)",
+    )
+    s.add_argument(
+        "--vehicle",
+        choices=["crazyflie", "generic"],
+        help="airframe parameters (default: crazyflie for the crazyflie autopilot, else generic)",
+    )
     s.add_argument("--lidar", action="store_true", help="fit the optional 360-degree lidar")
     s.add_argument("--no-internal-mocap", action="store_true", help="only client mocap/extpos")
     s.add_argument("--ground-truth", type=Path, help="write the ground truth JSON here on exit")
-    s.add_argument("--duration", type=float, help="stop after this much vehicle time, s")
-    w = sub.add_parser("world", help="generate a world file")
+    s.add_argument(
+        "--duration",
+        type=float,
+        help="stop after this much vehicle time, s (default: run until SIGINT/SIGTERM)",
+    )
+    w = sub.add_parser("world", help="generate a world file (JSON, or SDF for Gazebo)")
     _world_args(w)
-    w.add_argument("--out", type=Path, required=True, help="output JSON path")
+    w.add_argument("--out", type=Path, required=True, help="output world file path")
+    w.add_argument(
+        "--format",
+        choices=("json", "sdf"),
+        default="json",
+        help="json: our world file; sdf: a Gazebo world (default: %(default)s)",
+    )
+    w.add_argument("--world", type=Path, help="convert this world file instead of generating one")
     return p
 
 
 def _world_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", choices=PROFILES, default="default")
-    p.add_argument("--density", choices=DENSITIES, default="medium")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="default",
+        help="world profile (default: %(default)s)",
+    )
+    p.add_argument(
+        "--density", choices=DENSITIES, default="medium", help="pole density (default: %(default)s)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help="world seed, an integer (default: %(default)s)"
+    )
 
 
 def _kind(args: argparse.Namespace) -> AutopilotKind:
@@ -260,8 +305,14 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _world(args: argparse.Namespace) -> int:
-    world = world_for_seed(args.profile, args.density, args.seed)
-    world.save(args.out)
+    if args.world is not None:
+        world = World.load(args.world)
+    else:
+        world = world_for_seed(args.profile, args.density, args.seed)
+    if args.format == "sdf":
+        save_sdf(world, args.out)
+    else:
+        world.save(args.out)
     print(f"wrote {args.out}: {world.n_poles} poles, start ({world.start.x:.2f}, "
           f"{world.start.y:.2f})")  # fmt: skip
     return 0
@@ -277,8 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlightstackError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except OSError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except OSError as e:  # a port in use gets its fix: one line, no traceback
+        print(f"error: {with_hint(str(e), e)}", file=sys.stderr)
         return 1
 
 

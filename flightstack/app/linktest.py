@@ -30,6 +30,7 @@ from flightstack.app.linktest_checks import (
 from flightstack.app.linktest_sequence import run_sequence
 from flightstack.app.wiring import Closeable, make_vehicle, open_mocap, start_mocap_relay
 from flightstack.core.errors import FlightstackError
+from flightstack.core.hints import with_hint
 
 logger = logging.getLogger(__name__)
 
@@ -180,7 +181,7 @@ def run_linktest(
             closers.append(start_mocap_relay(source, vehicle))
         outcome = run_sequence(vehicle, cfg, world=world, connect_timeout_s=timeout_s)
     except FlightstackError as e:
-        detail = f"{type(e).__name__}: {e}"
+        detail = with_hint(f"{type(e).__name__}: {e}", e)
         failed = CheckResult("connect", CheckStatus.FAIL, detail)
         return LinktestReport(
             uri, checks=(failed,), wall_s=time.monotonic() - t0, json_out=json_out
@@ -198,9 +199,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--link", required=True, help="link URI, e.g. mavlink:udpin:0.0.0.0:14550")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    parser.add_argument("--timeout", type=float, default=60.0, help="connect / ready timeout, s")
-    parser.add_argument("--mocap", default=None, help="mocap source URI to relay to the vehicle")
-    parser.add_argument("--height", type=float, default=1.0, help="take-off height, m")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=60.0,
+        help="connect / ready timeout, s (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--mocap",
+        default=None,
+        help="mocap source URI to relay to the vehicle, e.g. motioncapture:optitrack:HOST:cf1 "
+        "(default: none)",
+    )
+    parser.add_argument(
+        "--height",
+        type=float,
+        default=1.0,
+        help="take-off height above the ground, m (default: %(default)s)",
+    )
     parser.add_argument("--verbose", action="store_true", help="log bridge progress to stderr")
     return parser
 
