@@ -59,6 +59,11 @@ AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
 CLEARANCE_M = 0.25
 """Planner inflation beyond the airframe radius (tracking error, pole quantisation), m."""
+PROFILE_CLEARANCE_M = {"arena": 0.20}
+"""``CLEARANCE_M`` of the profiles that fly slower: the arena's 0.5 m/s (the forest's 1 m/s)
+tracks closer, and body + 0.20 m is its profile's own 0.25 m, the real-flight safety distance
+the training env plans with. With 0.30 m, Nearest's arena flights (low, seeds 2, 3, 6) flew
+31.2, 26.1 and 31.7 m against 20.4, 23.5 and 24.5 m with 0.25 m (env 22.4, 17.7, 20.1 m)."""
 SAFETY_MARGIN_M = 0.12
 """Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""
 UNKNOWN_MARGIN_M = 0.15
@@ -261,12 +266,14 @@ def write_world(opts: SitlOptions, path: Path, timeout_s: float = 60.0) -> TrueW
 
 
 def planner_radius_m(profile: str, airframe: str) -> float:
-    """The SITL planner's inflation radius for an airframe: its body plus ``CLEARANCE_M``, m.
+    """The SITL planner's inflation radius for an airframe: its body plus the clearance, m.
 
-    Never below the profile's own radius (the one the training env plans with).
+    The clearance is ``CLEARANCE_M`` (``PROFILE_CLEARANCE_M`` where a profile has its own);
+    never below the profile's own radius (the one the training env plans with).
     """
     base = MissionConfig.for_profile(profile).planner.robot_radius_m
-    return max(base, AIRFRAME_RADIUS_M[airframe] + CLEARANCE_M)
+    clearance = PROFILE_CLEARANCE_M.get(profile, CLEARANCE_M)
+    return max(base, AIRFRAME_RADIUS_M[airframe] + clearance)
 
 
 def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:

@@ -30,6 +30,9 @@ def test_planner_radius_is_body_plus_clearance_never_below_the_profile() -> None
     # the profile's own radius is a floor: default plans with 0.2 m, paper with none
     assert planner_radius_m("paper", "crazyflie") == pytest.approx(0.30)
     assert planner_radius_m("default", "generic") > planner_radius_m("default", "crazyflie")
+    # the arena flies slower: a Crazyflie plans with the profile's own 0.25 m, as its env
+    assert planner_radius_m("arena", "crazyflie") == pytest.approx(0.25)
+    assert planner_radius_m("arena", "generic") == pytest.approx(0.50)
 
 
 def test_acceptance_verdict_uses_the_chosen_ratio() -> None:
