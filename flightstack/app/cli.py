@@ -6,6 +6,7 @@ Subcommands:
 * ``fly``: a real flight (preflight report, explicit confirmation, mission);
 * ``replay LOG``: re-run a log's decisions with another selector or model;
 * ``plot LOG``: the map and trajectory of a log as a PNG;
+* ``recover LOG``: rewrite a log cut short by a crash as a whole MCAP file;
 * ``bench-mission``: per-decision latency of a SITL mission on one core;
 * ``linktest``, ``bench``, ``demo``: delegated to ``flightstack.app.linktest``,
   ``flightstack.bench`` and ``flightstack.demo``.
@@ -35,6 +36,8 @@ _DELEGATES = {
     "bench": "flightstack.bench",
     "demo": "flightstack.demo",
 }
+LIVE_DEFAULT = "127.0.0.1:8765"
+"""Where ``--live`` serves the Foxglove WebSocket protocol when given without a value."""
 
 
 class ProgressLine:
@@ -92,6 +95,9 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    p.add_argument("--live", nargs="?", const=LIVE_DEFAULT, metavar="HOST:PORT",
+                   help="serve the mission live to Foxglove (WebSocket; default "
+                        f"{LIVE_DEFAULT} when given without a value)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -102,6 +108,9 @@ def _fly_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.add_argument("--config", type=Path, help="flight TOML file")
     p.add_argument("--out", type=Path, help="run folder")
     p.add_argument("--yes", action="store_true", help="skip the confirmation (scripted SITL use)")
+    p.add_argument("--live", nargs="?", const=LIVE_DEFAULT, metavar="HOST:PORT",
+                   help="serve the mission live to Foxglove (WebSocket; default "
+                        f"{LIVE_DEFAULT} when given without a value)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -120,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="PNG of a log's map and trajectory")
     pl.add_argument("log", type=Path)
     pl.add_argument("--out", type=Path)
+    rc = sub.add_parser("recover", help="rewrite a cut flight log (a crash) as a whole MCAP")
+    rc.add_argument("log", type=Path, help="the flight log (.mcap)")
+    rc.add_argument("--out", type=Path, help="file to write (default LOG.recovered.mcap)")
     b = sub.add_parser("bench-mission", help="per-decision latency of a SITL mission, one core")
     b.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
     b.add_argument("--seed", type=int, default=7)
@@ -143,6 +155,7 @@ def _run_sitl(args: argparse.Namespace) -> int:
     opts = SitlOptions(link=args.link, profile=args.profile, density=args.density, seed=args.seed,
                        selector=args.selector, model=args.model, speedup=args.speedup, out=out,
                        wall_timeout_s=args.timeout, vehicle=args.vehicle,
+                       live=args.live,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
                        )  # fmt: skip
     line = ProgressLine()
@@ -208,6 +221,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         from flightstack.app.plots import plot_log
 
         print(plot_log(args.log, args.out))
+        return 0
+    if args.command == "recover":
+        from flightstack.app.flightlog import recover, recover_line
+
+        print(recover_line(*recover(args.log, args.out)))
         return 0
     if args.command == "bench-mission":
         from flightstack.app.bench_mission import run_bench

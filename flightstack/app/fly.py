@@ -191,7 +191,8 @@ def run_fly_command(args: argparse.Namespace) -> int:
             warm_up(cfg.mission.frontier, cfg.mission.planner)
             settle_gc()
             out: Path = args.out or cfg.log_dir / time.strftime("fly-%Y%m%d-%H%M%S")
-            return _relay_and_fly(vehicle, mocap, cfg, _Run(out, bool(args.yes)))
+            run = _Run(out, bool(args.yes), getattr(args, "live", None))
+            return _relay_and_fly(vehicle, mocap, cfg, run)
         finally:
             if mocap is not None:
                 mocap.close()
@@ -217,10 +218,11 @@ def _connect(vehicle: Vehicle, cfg: FlightConfig) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class _Run:
-    """One fly run: its folder, and whether the confirmation is skipped."""
+    """One fly run: its folder, whether the confirmation is skipped, the live view's address."""
 
     out: Path
     yes: bool
+    live: str | None = None
 
 
 def _relay_and_fly(
@@ -258,7 +260,7 @@ def _fly(vehicle: Vehicle, mocap: MocapSource | None, cfg: FlightConfig, run: _R
     wall0_s = time.monotonic()  # the mission's wall time starts at the confirmation
     run.out.mkdir(parents=True, exist_ok=True)
     recorder = FlightRecorder(run.out / "flight.mcap", cfg.mission.map_snapshot_period_s,
-                              cfg.mission.cruise_height_m)  # fmt: skip
+                              cfg.mission.cruise_height_m, live=run.live)  # fmt: skip
     try:
         recorder.write_config(cfg.mission)
         feed = MocapFeed(mocap, vehicle.clock) if mocap is not None else None
@@ -267,7 +269,7 @@ def _fly(vehicle: Vehicle, mocap: MocapSource | None, cfg: FlightConfig, run: _R
         if ctx.selector.load_note:
             logger.warning("%s", ctx.selector.load_note)
         limits = RunLimits(1.0 / cfg.mission.tick_rate_hz)
-        run_mission(executive, vehicle.clock, limits, stats=recorder.ticks)
+        run_mission(executive, vehicle.clock, limits, recorder.ticker(), stats=recorder.ticks)
         summary = _summary(cfg, executive, recorder, time.monotonic() - wall0_s)
         recorder.write_summary(ctx.now_s, summary)
     finally:

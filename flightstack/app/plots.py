@@ -6,7 +6,7 @@ writes ``LOG.png`` next to it.
 
 from __future__ import annotations
 
-import json
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,9 +19,8 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Circle
-from mcap.reader import make_reader
 
-from flightstack.app import schemas
+from flightstack.app import flightlog, schemas
 from flightstack.app.coverage import TrueWorld
 from flightstack.core.errors import InvalidInput
 from flightstack.core.types import GridSpec
@@ -91,21 +90,19 @@ def plot_log(log: Path, out: Path | None = None) -> Path:
     spec = None
     trajectory: list[tuple[float, float]] = []
     goals: list[tuple[float, float]] = []
-    with log.open("rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages(
-            topics=["/decision", "/pose"]
-        ):
-            data = json.loads(message.data)
-            if channel.topic == "/pose":
+    for m in flightlog.read_log(log, topics=["/decision", "/pose"]).messages:
+        data = m.data
+        try:
+            if m.topic == "/pose":
                 p = data["pose"]["position"]
-                trajectory.append((p["x"], p["y"]))
-            else:
-                s = data["spec"]
-                spec = GridSpec(
-                    s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"]
-                )
-                states = schemas.unpack_states(data["states"], spec.rows, spec.cols)
-                goals.append((data["goal_xy"][0], data["goal_xy"][1]))
+                trajectory.append((float(p["x"]), float(p["y"])))
+                continue
+            s = data["spec"]
+            spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
+            states = schemas.unpack_states(data["states"], spec.rows, spec.cols)
+            goals.append((float(data["goal_xy"][0]), float(data["goal_xy"][1])))
+        except (KeyError, TypeError, ValueError, zlib.error) as e:
+            raise InvalidInput(f"{log}: a {m.topic} message is malformed ({e!r})") from e
     if states is None or spec is None:
         raise InvalidInput(f"{log} holds no decision (no map to draw)")
     target = out if out is not None else log.with_suffix(".png")

@@ -1,24 +1,34 @@
-"""``FlightRecorder``: the flight log, an MCAP file with JSON channels, viewable in Foxglove.
+"""``FlightRecorder``: the flight log, an MCAP file viewable in Foxglove, and the live view.
 
-Channels (schemas in ``schemas``; log time = vehicle time):
+Channels (log time = vehicle time; publish time = host wall time, ns since the epoch):
 
-=================  ========================  ==============================================
-topic              schema                    content
-=================  ========================  ==============================================
-``/pose``          foxglove.PoseInFrame      filtered pose, every tick
-``/vehicle_pose``  foxglove.PoseInFrame      the raw fix the filter fused
-``/scan``          foxglove.LaserScan        every fused range reading, at its pose
-``/map``           foxglove.Grid             map snapshots (periodic and at each decision)
-``/decision/scene`` foxglove.SceneUpdate     frontiers (coloured by score), goal, path
-``/decision``      flightstack.Decision      map, pose, frontiers, scores, choice, timings
-``/state``         flightstack.MissionState  transitions with outcome and reason
-``/setpoint``      flightstack.Setpoint      setpoints sent
-``/log``           foxglove.Log              messages
-``/summary``       flightstack.Summary       the run's summary, last
-``/config``        flightstack.Config        the mission configuration, first
-=================  ========================  ==============================================
+==================  ========================  ==============================================
+topic               schema                    content
+==================  ========================  ==============================================
+``/pose``           foxglove.PoseInFrame      filtered pose, every tick
+``/vehicle_pose``   foxglove.PoseInFrame      the raw fix the filter fused
+``/trajectory``     foxglove.PosesInFrame     the flown path so far, with each map snapshot
+``/scan``           foxglove.LaserScan        every fused range reading, at its pose
+``/map``            foxglove.Grid             map snapshots (periodic and at each decision)
+``/decision/scene`` foxglove.SceneUpdate      frontiers (coloured, labelled by score), goal,
+                                              path
+``/decision``       flightstack.Decision      map, pose, frontiers, scores, choice, timings
+``/state``          flightstack.MissionState  transitions with outcome and reason
+``/status``         flightstack.Status        state, known fraction, battery, twice a second
+``/setpoint``       flightstack.Setpoint      setpoints sent
+``/log``            foxglove.Log              messages
+``/summary``        flightstack.Summary       the run's summary, last
+``/config``         flightstack.Config        the mission configuration, first
+==================  ========================  ==============================================
 
-The recorder also keeps what the summary and the PNG need (trajectory, decision timings,
+``foxglove.*`` channels are foxglove-sdk's typed messages, protobuf-encoded by the SDK
+(``foxglove_io``); ``flightstack.*`` channels are JSON (``schemas``). With a ``LiveServer``
+every message written is also served live, the same bytes on the same topics.
+
+Crash safety: the writer finishes its chunk and hands the file to the OS at least every
+``FLUSH_PERIOD_S`` of vehicle time and of wall time, so a ``kill -9`` loses at most that much
+(and what was queued); ``flightlog`` reads such a log, and ``flightstack recover`` rewrites it
+whole. The recorder also keeps what the summary and the PNG need (trajectory, decision timings,
 last map) in memory. ``close()`` finishes the file; it is idempotent and safe in ``finally``.
 """
 
@@ -30,39 +40,64 @@ import logging
 import math
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
+from flightstack.app import foxglove_io as fx
 from flightstack.app import schemas
 from flightstack.core.types import GridSpec, Pose, RangeScan, Setpoint
 from flightstack.estimation import FilteredPose
 from flightstack.mapping import OccupancyGrid
 from flightstack.mission.config import MissionConfig
-from flightstack.mission.events import DecisionRecord
+from flightstack.mission.events import DecisionRecord, Progress
 from flightstack.mission.runner import TickStats
 from flightstack.mission.states import MissionState, Outcome
 
+if TYPE_CHECKING:
+    from flightstack.mission import MissionExecutive
+
 logger = logging.getLogger(__name__)
 
-_TOPICS = {
+TOPICS = {
     "/pose": "foxglove.PoseInFrame",
     "/vehicle_pose": "foxglove.PoseInFrame",
+    "/trajectory": "foxglove.PosesInFrame",
     "/scan": "foxglove.LaserScan",
     "/map": "foxglove.Grid",
     "/decision/scene": "foxglove.SceneUpdate",
     "/decision": "flightstack.Decision",
     "/state": "flightstack.MissionState",
+    "/status": "flightstack.Status",
     "/setpoint": "flightstack.Setpoint",
     "/log": "foxglove.Log",
     "/summary": "flightstack.Summary",
     "/config": "flightstack.Config",
 }
+"""Topic -> schema name of every channel of the log (and of the live view)."""
+FLUSH_PERIOD_S = 0.5
+"""The writer finishes its chunk at least this often, in vehicle and in wall time, s."""
+STATUS_PERIOD_S = 0.5
+"""``/status`` period, s (vehicle time)."""
+TRAJECTORY_STEP_M = 0.1
+"""``/trajectory`` keeps a pose each time the vehicle has moved this far, m."""
+
+
+def channel_schemas() -> dict[str, fx.ChannelSchema]:
+    """Topic -> how it is encoded (foxglove-sdk protobuf, or our JSON schemas)."""
+    out: dict[str, fx.ChannelSchema] = {}
+    for topic, name in TOPICS.items():
+        if name in fx.STANDARD:
+            out[topic] = fx.STANDARD[name]
+        else:
+            out[topic] = fx.ChannelSchema(name, "jsonschema", schemas.SCHEMAS[name], "json")
+    return out
 
 
 @dataclass
@@ -99,8 +134,13 @@ class FlightRecorder:
         map_period_s: Map snapshot period, s (vehicle time).
         cruise_z: Height at which frontier markers are drawn, m.
         background: Encode and write messages on a writer thread (the tick only queues
-            them, so JSON encoding, map images and MCAP chunk compression and I/O stay out of
+            them, so encoding, map images and MCAP chunk compression and I/O stay out of
             the tick path); ``close()`` drains the queue.
+        live: ``HOST:PORT`` of a live view (``foxglove_io.LiveServer``) that gets every
+            message too, started here and stopped by ``close()``; port 0 picks a free one.
+
+    Raises:
+        ConfigError: ``live`` is malformed or cannot be listened on.
     """
 
     def __init__(
@@ -109,20 +149,25 @@ class FlightRecorder:
         map_period_s: float = 2.0,
         cruise_z: float = 1.0,
         background: bool = False,
+        live: str | None = None,
     ) -> None:
         self.path = path
+        self.live = fx.open_live(live, channel_schemas()) if live is not None else None
         self._stream: IO[bytes] = path.open("wb")
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="flightstack")
-        schema_ids = {
-            n: self._writer.register_schema(n, "jsonschema", d) for n, d in schemas.SCHEMAS.items()
-        }
-        self._channels = {
-            topic: self._writer.register_channel(topic, "json", schema_ids[name])
-            for topic, name in _TOPICS.items()
-        }
+        self._channels: dict[str, int] = {}
+        for topic, c in channel_schemas().items():
+            sid = self._writer.register_schema(c.name, c.encoding, c.data)
+            self._channels[topic] = self._writer.register_channel(topic, c.message_encoding, sid)
+        self._writer.flush()  # type: ignore[no-untyped-call]  # the header, schemas and channels are on disk from the start
         self._map_period = map_period_s
         self._next_map_s = 0.0
+        self._next_status_s = 0.0
+        self._flushed_t = 0.0
+        self._flushed_wall = time.monotonic()
+        self._dirty = False
+        self._path_xyz: list[tuple[float, float, float]] = []
         self._z = cruise_z
         self._closed = False
         self.memory = FlightMemory()
@@ -138,23 +183,50 @@ class FlightRecorder:
         """Write (or, in the background mode, queue) one message; a callable is called first."""
         if self._closed:
             return
+        item = (topic, t_s, time.time_ns(), message)
         if self._queue is not None:
-            self._queue.put((topic, t_s, message))
+            self._queue.put(item)
             return
-        self._encode_and_add(topic, t_s, message)
+        self._encode_and_add(*item)
 
-    def _encode_and_add(self, topic: str, t_s: float, message: _Message) -> None:
+    def _encode_and_add(self, topic: str, t_s: float, wall_ns: int, message: _Message) -> None:
         body = message() if callable(message) else message
-        ns = int(max(0.0, t_s) * 1e9)
-        data = json.dumps(body, separators=(",", ":"), allow_nan=False, default=_jsonable)
-        self._writer.add_message(self._channels[topic], ns, data.encode(), ns)
+        if body is not None:
+            ns = int(max(0.0, t_s) * 1e9)
+            if isinstance(body, bytes):
+                data = body
+            else:
+                text = json.dumps(body, separators=(",", ":"), allow_nan=False, default=_jsonable)
+                data = text.encode()
+            self._writer.add_message(self._channels[topic], ns, data, wall_ns)
+            self._dirty = True
+            if self.live is not None:
+                self.live.publish(topic, wall_ns, data)
+        self._maybe_flush(t_s)
+
+    def _maybe_flush(self, t_s: float) -> None:
+        """Finish the chunk when ``FLUSH_PERIOD_S`` of vehicle or wall time has passed."""
+        wall = time.monotonic()
+        if not self._dirty:
+            return
+        if t_s - self._flushed_t < FLUSH_PERIOD_S and wall - self._flushed_wall < FLUSH_PERIOD_S:
+            return
+        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._flushed_t, self._flushed_wall, self._dirty = t_s, wall, False
 
     def _drain(self) -> None:
         """Writer thread: encode and add queued messages until the end marker."""
         q = self._queue
         if q is None:
             return
-        while (item := q.get()) is not None:
+        while True:
+            try:
+                item = q.get(timeout=FLUSH_PERIOD_S)
+            except queue.Empty:  # a quiet spell: what is written reaches the OS anyway
+                self._maybe_flush(self._flushed_t)
+                continue
+            if item is None:
+                return
             try:
                 self._encode_and_add(*item)
             except Exception:  # a bad message must not stop the log
@@ -172,15 +244,16 @@ class FlightRecorder:
         """Log the filtered pose and the raw fix."""
         p = estimate.pose
         self.memory.trajectory.append((t_s, p.x, p.y, p.z))
-        self._write("/pose", t_s, schemas.pose_in_frame(t_s, p))
+        last = self._path_xyz[-1] if self._path_xyz else None
+        if last is None or math.dist(last, (p.x, p.y, p.z)) >= TRAJECTORY_STEP_M:
+            self._path_xyz.append((p.x, p.y, p.z))
+        self._write("/pose", t_s, lambda: fx.pose_in_frame(t_s, p))
         if raw is not None:
-            self._write("/vehicle_pose", t_s, schemas.pose_in_frame(raw.timestamp_s, raw))
+            self._write("/vehicle_pose", t_s, lambda: fx.pose_in_frame(raw.timestamp_s, raw))
 
     def on_scan(self, t_s: float, scan: RangeScan, pose: Pose) -> None:
         """Log a fused range reading."""
-        message = schemas.laser_scan(scan.timestamp_s, scan, pose)
-        if message is not None:
-            self._write("/scan", t_s, message)
+        self._write("/scan", t_s, lambda: fx.laser_scan(scan.timestamp_s, scan, pose))
 
     def on_map(self, t_s: float, grid: OccupancyGrid) -> None:
         """Log a map snapshot when one is due."""
@@ -193,7 +266,9 @@ class FlightRecorder:
         self.memory.last_states = states
         self.memory.spec = spec
         # ``states`` is an immutable snapshot: the image can be built later (writer thread).
-        self._write("/map", t_s, lambda: schemas.grid(t_s, states, spec))
+        self._write("/map", t_s, lambda: fx.grid(t_s, states, spec))
+        path = list(self._path_xyz)  # a copy: the tick goes on appending
+        self._write("/trajectory", t_s, lambda: fx.poses_in_frame(t_s, path))
 
     def on_decision(self, record: DecisionRecord) -> None:
         """Log a decision (map, frontiers, scores, choice, path, timings)."""
@@ -224,7 +299,7 @@ class FlightRecorder:
         })  # fmt: skip
         waypoints = path.waypoints if path else None
         frontiers = list(s.frontiers)
-        self._write("/decision/scene", t, lambda: schemas.decision_scene(
+        self._write("/decision/scene", t, lambda: fx.decision_scene(
             t, frontiers, c.scores, c.index, waypoints, self._z))  # fmt: skip
 
     def on_setpoint(self, t_s: float, setpoint: Setpoint) -> None:
@@ -238,9 +313,35 @@ class FlightRecorder:
         """Log a message."""
         if level >= logging.WARNING:
             self.memory.warnings.append(text)
-        self._write("/log", t_s, {"timestamp": schemas.stamp(t_s),
-                                  "level": schemas.LOG_LEVELS.get(level, 2), "message": text,
-                                  "name": "mission", "file": "", "line": 0})  # fmt: skip
+        self._write("/log", t_s, lambda: fx.log_message(t_s, level, text))
+
+    def on_tick(self, executive: MissionExecutive) -> None:
+        """Log the mission's status (state, known fraction, battery) when one is due."""
+        t_s = executive.ctx.now_s
+        if t_s < self._next_status_s:
+            return
+        self._next_status_s = t_s + STATUS_PERIOD_S
+        self.on_progress(executive.progress())
+
+    def ticker(
+        self, progress: Callable[[Progress], None] | None = None
+    ) -> Callable[[MissionExecutive], None]:
+        """A ``run_mission`` ``on_tick``: logs the status, then shows ``progress`` if given."""
+
+        def on_tick(executive: MissionExecutive) -> None:
+            self.on_tick(executive)
+            if progress is not None:
+                progress(executive.progress())
+
+        return on_tick
+
+    def on_progress(self, p: Progress) -> None:
+        """Log one status message."""
+        self._write("/status", p.time_s, {
+            "t": p.time_s, "state": p.state.value, "known_fraction": p.known_fraction,
+            "path_length_m": p.path_length_m, "battery_frac": p.battery_frac,
+            "battery_v": p.battery_v, "decisions": p.decisions, "selector": p.selector,
+        })  # fmt: skip
 
     def write_config(self, config: MissionConfig) -> None:
         """Log the mission configuration (first message; replay reads the planner set-up)."""
@@ -251,7 +352,7 @@ class FlightRecorder:
         self._write("/summary", t_s, summary)
 
     def close(self) -> None:
-        """Finish the MCAP file (idempotent)."""
+        """Finish the MCAP file and stop the live view (idempotent)."""
         if self._closed:
             return
         if self._queue is not None and self._thread is not None:
@@ -264,10 +365,13 @@ class FlightRecorder:
             self._writer.finish()  # type: ignore[no-untyped-call]
         finally:
             self._stream.close()
+            if self.live is not None:
+                self.live.close()
 
 
-_Message = dict[str, Any] | Callable[[], dict[str, Any]]
-_Item = tuple[str, float, _Message]
+_Body = dict[str, Any] | bytes | None
+_Message = _Body | Callable[[], _Body]
+_Item = tuple[str, float, int, _Message]
 _DRAIN_TIMEOUT_S = 30.0
 """How long ``close()`` waits for the writer thread to empty its queue, s."""
 

@@ -12,16 +12,15 @@ answers "what would it have chosen here", not "how would it have flown".
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.reader import make_reader
 
-from flightstack.app import schemas
+from flightstack.app import flightlog, schemas
 from flightstack.app.config import mission_from_table
 from flightstack.core.errors import ConfigError, InvalidInput
 from flightstack.core.types import GridSpec, Pose
@@ -100,21 +99,15 @@ class ReplayReport:
 
 
 def read_log(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    config: dict[str, Any] = {}
-    decisions: list[dict[str, Any]] = []
-    try:
-        with log.open("rb") as f:
-            for _s, channel, message in make_reader(f).iter_messages(
-                topics=["/config", "/decision"]
-            ):
-                data = json.loads(message.data)
-                if channel.topic == "/config":
-                    config = data
-                else:
-                    decisions.append(data)
-    except OSError as e:
-        raise ConfigError(f"cannot read the flight log {log}: {e}") from e
-    return config, decisions
+    """The ``/config`` and the ``/decision`` messages of a flight log (a cut log: its whole part).
+
+    Raises:
+        ConfigError: The file cannot be read.
+        InvalidInput: It is not a flight log.
+    """
+    contents = flightlog.read_log(log, topics=["/config", "/decision"])
+    configs = contents.topic("/config")
+    return (configs[0] if configs else {}), contents.topic("/decision")
 
 
 def logged_mission(config: dict[str, Any]) -> MissionConfig:
@@ -191,20 +184,31 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
     mission = logged_mission(config)
     rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))
     out: list[ReplayedDecision] = []
-    for d in decisions:
-        if not d["frontiers"] or d.get("selector") == "committed":
-            continue
-        s = logged_survey(d, mission)
-        ctx = survey_context(s, mission.planner, mission.sensor_range_m, rng)
-        distance = flight_distances(s, mission.planner, mission.standoff_max_m)
-        index, _scores, _note = run_selector(other, ctx, distance)
-        a = ctx.frontiers[int(d["chosen"])].goal_xy
-        b = ctx.frontiers[index].goal_xy
-        out.append(ReplayedDecision(int(d["index"]), float(d["t"]), len(ctx.frontiers),
-                                    int(d["chosen"]), str(d["selector"]), index,
-                                    math.dist(a, b)))  # fmt: skip
+    for n, d in enumerate(decisions):
+        try:
+            replayed = _replay_one(d, other, mission, rng)
+        except (KeyError, TypeError, ValueError, IndexError, zlib.error) as e:
+            raise InvalidInput(f"{log}: logged decision #{n} is malformed ({e!r})") from e
+        if replayed is not None:
+            out.append(replayed)
     name = str(model) if model is not None else other.name
     return ReplayReport(log, name, out)
+
+
+def _replay_one(
+    d: dict[str, Any], other: FrontierSelector, mission: MissionConfig, rng: np.random.Generator
+) -> ReplayedDecision | None:
+    if not d["frontiers"] or d.get("selector") == "committed":
+        return None
+    s = logged_survey(d, mission)
+    ctx = survey_context(s, mission.planner, mission.sensor_range_m, rng)
+    distance = flight_distances(s, mission.planner, mission.standoff_max_m)
+    index, _scores, _note = run_selector(other, ctx, distance)
+    a = ctx.frontiers[int(d["chosen"])].goal_xy
+    b = ctx.frontiers[index].goal_xy
+    return ReplayedDecision(int(d["index"]), float(d["t"]), len(ctx.frontiers),
+                            int(d["chosen"]), str(d["selector"]), index,
+                            math.dist(a, b))  # fmt: skip
 
 
 def format_report(report: ReplayReport) -> str:

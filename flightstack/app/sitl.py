@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from flightstack.app.coverage import TrueWorld, reachable_coverage
+from flightstack.app.foxglove_io import parse_endpoint
 from flightstack.app.plots import save_map_png
 from flightstack.app.recorder import FlightRecorder
 from flightstack.app.summary import build_summary
@@ -90,6 +91,7 @@ class SitlOptions:
             of 0.30 m radius); the emulator's default for the link when None.
         pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
+        live: ``HOST:PORT`` to serve the mission live to Foxglove on (port 0: a free one).
     """
 
     link: str = "mavlink"
@@ -105,9 +107,12 @@ class SitlOptions:
     vehicle: str | None = None
     pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
+    live: str | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
+        if self.live is not None:
+            parse_endpoint(self.live)
         if self.link not in LINKS:
             raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
         if not self.speedup > 0.0:
@@ -347,7 +352,7 @@ def _fly(
     progress: Callable[[Progress], None] | None,
 ) -> tuple[MissionExecutive, FlightRecorder]:
     recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
-                              config.cruise_height_m, background=True)  # fmt: skip
+                              config.cruise_height_m, background=True, live=opts.live)  # fmt: skip
     try:
         vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
         try:
@@ -357,8 +362,8 @@ def _fly(
             if ctx.selector.load_note:
                 logger.warning("%s", ctx.selector.load_note)
             limits = RunLimits(1.0 / config.tick_rate_hz, opts.wall_timeout_s)
-            on_tick = (lambda ex: progress(ex.progress())) if progress is not None else None
-            run_mission(executive, vehicle.clock, limits, on_tick, stats=recorder.ticks)
+            run_mission(executive, vehicle.clock, limits, recorder.ticker(progress),
+                        stats=recorder.ticks)  # fmt: skip
         finally:
             vehicle.close()
     except BaseException:

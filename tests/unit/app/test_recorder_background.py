@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
+import base64
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from flightstack.app import schemas
+from flightstack.app.flightlog import read_log
 from flightstack.app.recorder import FlightRecorder
 from flightstack.core.types import GridSpec
 from flightstack.mission.config import MissionConfig
@@ -17,11 +17,16 @@ from flightstack.mission.states import MissionState, Outcome
 
 
 def _messages(path: Path) -> list[tuple[str, int, dict[str, object]]]:
-    with path.open("rb") as f:
-        return [
-            (ch.topic, m.log_time, json.loads(m.data))
-            for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)
-        ]
+    """Every message in file order, decoded (JSON, or protobuf by the logged schema)."""
+    contents = read_log(path)
+    assert contents.complete
+    with path.open("rb") as f:  # the standard reader agrees on order and count
+        order = [(ch.topic, m.log_time) for _s, ch, m in make_reader(f).iter_messages(
+            log_time_order=False)]  # fmt: skip
+    by_key: dict[tuple[str, int], list[dict[str, object]]] = {}
+    for m in contents.messages:
+        by_key.setdefault((m.topic, m.log_time_ns), []).append(m.data)
+    return [(t, ns, by_key[(t, ns)].pop(0)) for t, ns in order]
 
 
 @pytest.mark.parametrize("background", [False, True])
@@ -50,7 +55,11 @@ def test_background_writer_logs_the_same_messages_in_order(
     assert topics[-1] == "/summary"
     assert [m["t"] for t, _, m in msgs if t == "/state"] == [float(i) for i in range(50)]
     grid = next(m for t, _, m in msgs if t == "/map")
-    assert grid == json.loads(json.dumps(schemas.grid(50.0, states, spec)))
+    assert grid["column_count"] == 30
+    assert grid["cell_size"] == {"x": 0.1, "y": 0.1}
+    rgba = np.frombuffer(base64.b64decode(str(grid["data"])), np.uint8).reshape(20, 30, 4)
+    assert (rgba[7, 7] == [255, 255, 255, 200]).all()  # free
+    assert (rgba[0, 0] == [160, 160, 160, 90]).all()  # unknown
 
 
 def test_nothing_is_written_after_close(tmp_path: Path) -> None:

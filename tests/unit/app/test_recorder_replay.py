@@ -52,7 +52,7 @@ def flown(
     recorder = FlightRecorder(out / "flight.mcap", cfg.map_snapshot_period_s)
     recorder.write_config(cfg)
     executive = MissionExecutive(MissionContext(cfg, fake, observer=recorder))
-    run_mission(executive, fake.clock, RunLimits(wall_timeout_s=60))
+    run_mission(executive, fake.clock, RunLimits(wall_timeout_s=60), recorder.ticker())
     summary = build_summary({"link": "fake:"}, executive, recorder, None, None, 1.0)
     recorder.write_summary(executive.ctx.now_s, summary)
     recorder.close()
@@ -60,23 +60,56 @@ def flown(
     return out / "flight.mcap", executive, recorder
 
 
-def test_log_has_every_channel_json_encoded(
+STANDARD = {"/pose": "foxglove.PoseInFrame", "/vehicle_pose": "foxglove.PoseInFrame",
+            "/trajectory": "foxglove.PosesInFrame", "/scan": "foxglove.LaserScan",
+            "/map": "foxglove.Grid", "/decision/scene": "foxglove.SceneUpdate",
+            "/log": "foxglove.Log"}  # fmt: skip
+
+
+def _protobuf_class(schema: object) -> type:
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)  # type: ignore[attr-defined]
+    pool = descriptor_pool.DescriptorPool()
+    for f in files.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))  # type: ignore[attr-defined]
+
+
+def test_standard_channels_are_foxglove_sdk_protobuf_and_ours_json(
     flown: tuple[Path, MissionExecutive, FlightRecorder],
 ) -> None:
     log, executive, _ = flown
     seen: dict[str, int] = {}
+    last: dict[str, object] = {}
     with log.open("rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f)  # the standard reader: the log is whole, with its index
         for schema, channel, message in reader.iter_messages():
-            assert channel.message_encoding == "json"
-            json.loads(message.data)
             seen[channel.topic] = seen.get(channel.topic, 0) + 1
-            if channel.topic in ("/pose", "/scan", "/map", "/decision/scene", "/log"):
-                assert schema.name.startswith("foxglove.")
-    for topic in ("/pose", "/vehicle_pose", "/scan", "/map", "/decision", "/decision/scene",
-                  "/state", "/setpoint", "/log", "/summary", "/config"):  # fmt: skip
+            if channel.topic in STANDARD:
+                assert channel.message_encoding == "protobuf"
+                assert schema.name == STANDARD[channel.topic]
+                assert schema.encoding == "protobuf"
+                last[channel.topic] = _protobuf_class(schema).FromString(message.data)
+            else:
+                assert channel.message_encoding == "json"
+                json.loads(message.data)
+    for topic in (*STANDARD, "/decision", "/state", "/status", "/setpoint", "/summary",
+                  "/config"):  # fmt: skip
         assert seen.get(topic, 0) > 0, topic
     assert seen["/decision"] == executive.ctx.decisions
+    pose = last["/pose"]
+    end = executive.ctx.estimate.pose
+    assert pose.frame_id == "world"  # type: ignore[attr-defined]
+    assert abs(pose.pose.position.x - end.x) < 0.2  # type: ignore[attr-defined]
+    grid = last["/map"]
+    spec = executive.ctx.spec
+    assert grid.column_count == spec.cols  # type: ignore[attr-defined]
+    assert len(grid.data) == spec.rows * spec.cols * 4  # type: ignore[attr-defined]
+    scene = last["/decision/scene"]
+    assert scene.entities[0].spheres  # type: ignore[attr-defined]
+    assert scene.entities[0].texts[0].text.startswith("#")  # type: ignore[attr-defined]
+    assert len(last["/trajectory"].poses) > 10  # type: ignore[attr-defined]
 
 
 def test_summary_reports_the_mission(flown: tuple[Path, MissionExecutive, FlightRecorder]) -> None:

@@ -1,0 +1,174 @@
+"""``flightstack sitl --live``: an independent Foxglove WebSocket client watches a real mission.
+
+The client is the ``websockets`` package speaking the Foxglove WebSocket protocol by hand
+(nothing of foxglove-sdk). foxglove-sdk serves it under the subprotocol name
+``foxglove.sdk.v1``, the same protocol as ``foxglove.websocket.v1`` renamed; the client offers
+both names. It reads ``serverInfo`` and ``advertise``, subscribes to every advertised channel,
+and decodes the binary message frames (opcode 1: subscription id, timestamp, payload) with the
+schema each channel advertised (protobuf ``FileDescriptorSet``s through ``google.protobuf``;
+JSON for our own channels) while the vehicle flies the 5 x 5 m arena.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import os
+import re
+import signal
+import statistics
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from flightstack.app.recorder import TOPICS
+
+websockets = pytest.importorskip("websockets")
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
+from websockets.asyncio.client import connect  # noqa: E402
+
+pytestmark = [pytest.mark.sil, pytest.mark.timeout(170)]
+
+ROOT = Path(__file__).resolve().parents[2]
+_SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+def _protobuf_decoder(schema_name: str, schema_b64: str) -> Callable[[bytes], Any]:
+    files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64))
+    pool = descriptor_pool.DescriptorPool()
+    for f in files.file:
+        pool.Add(f)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+    return cls.FromString  # type: ignore[no-any-return]
+
+
+class Watch:
+    """What the client saw."""
+
+    def __init__(self) -> None:
+        self.server_info: dict[str, Any] = {}
+        self.subprotocol = ""
+        self.advertised: dict[int, dict[str, Any]] = {}
+        self.decoders: dict[int, Callable[[bytes], Any]] = {}
+        self.by_sub: dict[int, int] = {}
+        self.received: dict[str, int] = {}
+        self.delays_ms: dict[str, list[float]] = {}
+        self.last: dict[str, Any] = {}
+
+    def done(self) -> bool:
+        wanted = {"/pose", "/map", "/decision/scene", "/status", "/scan"}
+        return wanted <= set(self.last) and self.received.get("/decision/scene", 0) >= 2
+
+
+async def _watch(url: str, watch: Watch, timeout_s: float) -> None:
+    async with connect(url, subprotocols=_SUBPROTOCOLS, max_size=None) as ws:  # type: ignore[arg-type]
+        assert ws.subprotocol in _SUBPROTOCOLS
+        watch.subprotocol = str(ws.subprotocol)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not watch.done():
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=2.0)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                await _control(ws, json.loads(frame), watch)
+            elif frame[0] == 1:  # message data
+                _data(frame, watch)
+
+
+async def _control(ws: Any, msg: dict[str, Any], watch: Watch) -> None:
+    if msg["op"] == "serverInfo":
+        watch.server_info = msg
+    elif msg["op"] == "advertise":
+        subs = []
+        for ch in msg["channels"]:
+            cid = int(ch["id"])
+            watch.advertised[cid] = ch
+            if ch["encoding"] == "protobuf":
+                assert ch["schemaEncoding"] == "protobuf"
+                watch.decoders[cid] = _protobuf_decoder(ch["schemaName"], ch["schema"])
+            else:
+                assert ch["encoding"] == "json"
+                watch.decoders[cid] = json.loads
+            sub_id = 100 + cid
+            watch.by_sub[sub_id] = cid
+            subs.append({"id": sub_id, "channelId": cid})
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+
+def _data(frame: bytes, watch: Watch) -> None:
+    now_ns = time.time_ns()
+    sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
+    cid = watch.by_sub[sub_id]
+    topic = watch.advertised[cid]["topic"]
+    watch.last[topic] = watch.decoders[cid](frame[13:])
+    watch.received[topic] = watch.received.get(topic, 0) + 1
+    watch.delays_ms.setdefault(topic, []).append((now_ns - log_ns) / 1e6)
+
+
+def _live_url(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    assert proc.stderr is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        found = re.search(r"live view: (ws://127\.0\.0\.1:\d+)", line)
+        if found:
+            return found.group(1)
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError("flightstack sitl --live printed no live view address")
+
+
+def test_an_independent_websocket_client_decodes_a_live_mission(tmp_path: Path) -> None:
+    # Arrange: a real SITL mission serving its live view on a free loopback port
+    argv = [sys.executable, "-m", "flightstack", "sitl", "--link", "mavlink", "--profile",
+            "arena", "--density", "low", "--seed", "3", "--vehicle", "crazyflie",
+            "--selector", "nearest", "--out", str(tmp_path / "run"), "--timeout", "120",
+            "--live", "127.0.0.1:0"]  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env=env, cwd=ROOT)  # fmt: skip
+    watch = Watch()
+    try:
+        url = _live_url(proc, 90.0)
+        # Act: watch while it flies
+        asyncio.run(_watch(url, watch, timeout_s=90.0))
+    finally:
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: the mission lands and the stack exits
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stderr is not None:
+            proc.stderr.close()
+    # Assert: every channel of the log is advertised, and the views decode
+    topics = {ch["topic"] for ch in watch.advertised.values()}
+    assert topics == set(TOPICS)
+    assert watch.server_info["op"] == "serverInfo"
+    pose, grid, scene = watch.last["/pose"], watch.last["/map"], watch.last["/decision/scene"]
+    assert pose.frame_id == "world"
+    assert -3.0 < pose.pose.position.x < 3.0  # inside the 5 x 5 m arena
+    assert grid.column_count > 0
+    assert grid.row_stride == grid.column_count * 4
+    assert len(grid.data) % grid.row_stride == 0
+    assert len(grid.data) > 0
+    assert scene.entities[0].spheres
+    assert scene.entities[0].texts[0].text.startswith("#")
+    status = watch.last["/status"]
+    assert status["state"] in {"spin_scan", "select", "plan", "fly", "return_home", "land"}
+    assert 0.0 <= status["known_fraction"] <= 1.0
+    figures = {t: {"received": n, "delay_ms_p50": round(statistics.median(watch.delays_ms[t]), 1),
+                   "delay_ms_max": round(max(watch.delays_ms[t]), 1)}
+               for t, n in sorted(watch.received.items())}  # fmt: skip
+    print(json.dumps({"subprotocol": watch.subprotocol, "advertised": sorted(topics),
+                      "topics": figures}, indent=1))  # fmt: skip
+    for t in ("/pose", "/map", "/decision/scene"):
+        assert statistics.median(watch.delays_ms[t]) < 2000.0, figures[t]
