@@ -4,10 +4,11 @@
 
 Flies the same in-process mission (``FakeVehicle`` in a 6 m room with four poles, the
 ``nearest`` selector, a manual clock: the same seed gives the same flight, tick for tick)
-once per tree and repeat (after one warm-up flight), each in its own interpreter with that tree first on ``sys.path``,
-and prints per tree: ticks, log size, the recorder's time per tick (every observer call plus
-``close()``, with the recorder in the foreground so encoding, compression and I/O all count)
-and the ratio new/old. ``--tree PATH`` runs one side and prints its JSON line.
+once per tree and repeat (after one warm-up flight), each in its own interpreter with that
+tree first on ``sys.path``, and prints per tree: ticks, log size, the recorder's time per tick
+(every observer call plus ``close()``, with the recorder in the foreground so encoding,
+compression and I/O all count) and the ratio new/old. ``--tree PATH`` runs one side and prints
+its JSON line.
 """
 
 from __future__ import annotations

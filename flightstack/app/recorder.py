@@ -7,7 +7,8 @@ topic               schema                    content
 ==================  ========================  ==============================================
 ``/pose``           foxglove.PoseInFrame      filtered pose, every tick
 ``/vehicle_pose``   foxglove.PoseInFrame      the raw fix the filter fused
-``/trajectory``     foxglove.PosesInFrame     the flown path so far, with each map snapshot
+``/trajectory``     foxglove.PosesInFrame     the flown path so far (at most 200 poses), every
+                                              5 s
 ``/scan``           foxglove.LaserScan        every fused range reading, at its pose
 ``/map``            foxglove.Grid             map snapshots (periodic and at each decision)
 ``/decision/scene`` foxglove.SceneUpdate      frontiers (coloured, labelled by score), goal,
@@ -65,39 +66,17 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-TOPICS = {
-    "/pose": "foxglove.PoseInFrame",
-    "/vehicle_pose": "foxglove.PoseInFrame",
-    "/trajectory": "foxglove.PosesInFrame",
-    "/scan": "foxglove.LaserScan",
-    "/map": "foxglove.Grid",
-    "/decision/scene": "foxglove.SceneUpdate",
-    "/decision": "flightstack.Decision",
-    "/state": "flightstack.MissionState",
-    "/status": "flightstack.Status",
-    "/setpoint": "flightstack.Setpoint",
-    "/log": "foxglove.Log",
-    "/summary": "flightstack.Summary",
-    "/config": "flightstack.Config",
-}
-"""Topic -> schema name of every channel of the log (and of the live view)."""
 FLUSH_PERIOD_S = 0.5
 """The writer finishes its chunk at least this often, in vehicle and in wall time, s."""
 STATUS_PERIOD_S = 0.5
 """``/status`` period, s (vehicle time)."""
 TRAJECTORY_STEP_M = 0.1
-"""``/trajectory`` keeps a pose each time the vehicle has moved this far, m."""
-
-
-def channel_schemas() -> dict[str, fx.ChannelSchema]:
-    """Topic -> how it is encoded (foxglove-sdk protobuf, or our JSON schemas)."""
-    out: dict[str, fx.ChannelSchema] = {}
-    for topic, name in TOPICS.items():
-        if name in fx.STANDARD:
-            out[topic] = fx.STANDARD[name]
-        else:
-            out[topic] = fx.ChannelSchema(name, "jsonschema", schemas.SCHEMAS[name], "json")
-    return out
+"""``/trajectory`` keeps a pose each time the vehicle has moved this far, m (at first)."""
+TRAJECTORY_MAX_POSES = 200
+"""When ``/trajectory`` would hold more poses, every other one is dropped and the step doubles:
+each message stays small (a whole path in every message, so a viewer joining late sees it)."""
+TRAJECTORY_PERIOD_S = 5.0
+"""``/trajectory`` period, s (vehicle time)."""
 
 
 @dataclass
@@ -152,12 +131,12 @@ class FlightRecorder:
         live: str | None = None,
     ) -> None:
         self.path = path
-        self.live = fx.open_live(live, channel_schemas()) if live is not None else None
+        self.live = fx.open_live(live, schemas.channel_schemas()) if live is not None else None
         self._stream: IO[bytes] = path.open("wb")
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="flightstack")
         self._channels: dict[str, int] = {}
-        for topic, c in channel_schemas().items():
+        for topic, c in schemas.channel_schemas().items():
             sid = self._writer.register_schema(c.name, c.encoding, c.data)
             self._channels[topic] = self._writer.register_channel(topic, c.message_encoding, sid)
         self._writer.flush()  # type: ignore[no-untyped-call]  # the header, schemas and channels are on disk from the start
@@ -168,6 +147,8 @@ class FlightRecorder:
         self._flushed_wall = time.monotonic()
         self._dirty = False
         self._path_xyz: list[tuple[float, float, float]] = []
+        self._path_step_m = TRAJECTORY_STEP_M
+        self._next_path_s = 0.0
         self._z = cruise_z
         self._closed = False
         self.memory = FlightMemory()
@@ -244,12 +225,23 @@ class FlightRecorder:
         """Log the filtered pose and the raw fix."""
         p = estimate.pose
         self.memory.trajectory.append((t_s, p.x, p.y, p.z))
-        last = self._path_xyz[-1] if self._path_xyz else None
-        if last is None or math.dist(last, (p.x, p.y, p.z)) >= TRAJECTORY_STEP_M:
-            self._path_xyz.append((p.x, p.y, p.z))
+        self._extend_path(t_s, p)
         self._write("/pose", t_s, lambda: fx.pose_in_frame(t_s, p))
         if raw is not None:
             self._write("/vehicle_pose", t_s, lambda: fx.pose_in_frame(raw.timestamp_s, raw))
+
+    def _extend_path(self, t_s: float, p: Pose) -> None:
+        """Keep the path for ``/trajectory`` (bounded), and log it when due."""
+        last = self._path_xyz[-1] if self._path_xyz else None
+        if last is None or math.dist(last, (p.x, p.y, p.z)) >= self._path_step_m:
+            self._path_xyz.append((p.x, p.y, p.z))
+            if len(self._path_xyz) > TRAJECTORY_MAX_POSES:
+                self._path_xyz = self._path_xyz[::2]
+                self._path_step_m *= 2.0
+        if t_s >= self._next_path_s:
+            self._next_path_s = t_s + TRAJECTORY_PERIOD_S
+            path = [*self._path_xyz, (p.x, p.y, p.z)]  # a copy ending at the vehicle
+            self._write("/trajectory", t_s, lambda: fx.poses_in_frame(t_s, path))
 
     def on_scan(self, t_s: float, scan: RangeScan, pose: Pose) -> None:
         """Log a fused range reading."""
@@ -267,8 +259,6 @@ class FlightRecorder:
         self.memory.spec = spec
         # ``states`` is an immutable snapshot: the image can be built later (writer thread).
         self._write("/map", t_s, lambda: fx.grid(t_s, states, spec))
-        path = list(self._path_xyz)  # a copy: the tick goes on appending
-        self._write("/trajectory", t_s, lambda: fx.poses_in_frame(t_s, path))
 
     def on_decision(self, record: DecisionRecord) -> None:
         """Log a decision (map, frontiers, scores, choice, path, timings)."""

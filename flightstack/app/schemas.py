@@ -16,6 +16,7 @@ from typing import Any, Final
 import numpy as np
 import numpy.typing as npt
 
+from flightstack.app import foxglove_io as fx
 from flightstack.core.types import Frontier, GridSpec
 
 JsonObject = dict[str, Any]
@@ -45,6 +46,35 @@ SCHEMAS: Final[dict[str, bytes]] = {
     "flightstack.Summary": _schema("flightstack.Summary", {"coverage": {"type": "number"}}),
     "flightstack.Config": _schema("flightstack.Config", {"profile": {"type": "string"}}),
 }
+
+
+TOPICS = {
+    "/pose": "foxglove.PoseInFrame",
+    "/vehicle_pose": "foxglove.PoseInFrame",
+    "/trajectory": "foxglove.PosesInFrame",
+    "/scan": "foxglove.LaserScan",
+    "/map": "foxglove.Grid",
+    "/decision/scene": "foxglove.SceneUpdate",
+    "/decision": "flightstack.Decision",
+    "/state": "flightstack.MissionState",
+    "/status": "flightstack.Status",
+    "/setpoint": "flightstack.Setpoint",
+    "/log": "foxglove.Log",
+    "/summary": "flightstack.Summary",
+    "/config": "flightstack.Config",
+}
+"""Topic -> schema name of every channel of the log (and of the live view)."""
+
+
+def channel_schemas() -> dict[str, fx.ChannelSchema]:
+    """Topic -> how it is encoded (foxglove-sdk protobuf, or our JSON schemas)."""
+    out: dict[str, fx.ChannelSchema] = {}
+    for topic, name in TOPICS.items():
+        if name in fx.STANDARD:
+            out[topic] = fx.STANDARD[name]
+        else:
+            out[topic] = fx.ChannelSchema(name, "jsonschema", SCHEMAS[name], "json")
+    return out
 
 
 def pack_states(states: npt.NDArray[np.int8]) -> str:

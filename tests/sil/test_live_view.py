@@ -28,7 +28,7 @@ from typing import Any
 
 import pytest
 
-from flightstack.app.recorder import TOPICS
+from flightstack.app.schemas import TOPICS
 
 websockets = pytest.importorskip("websockets")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402

@@ -32,13 +32,19 @@ SPEC = GridSpec(-1.0, -1.0, 0.1, 20, 20)
 
 @pytest.fixture(autouse=True)
 def _console_handlers() -> Iterator[None]:
-    """``cli.main`` adds a console handler per call: drop them with the captured stream."""
+    """``cli.main`` adds a console handler per call, on the stream of its test: set aside the
+    ones earlier tests left (their streams are closed) and drop this test's."""
     root = logging.getLogger()
     before = list(root.handlers)
+    stale = [h for h in before if type(h) is logging.StreamHandler]
+    for h in stale:
+        root.removeHandler(h)
     yield
     for h in list(root.handlers):
         if h not in before:
             root.removeHandler(h)
+    for h in stale:
+        root.addHandler(h)
 
 
 def _estimate(x: float, y: float) -> FilteredPose:
