@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import foxglove
 import numpy as np
@@ -291,3 +291,43 @@ def open_live(endpoint: str, channels: dict[str, ChannelSchema]) -> LiveServer:
     sys.stderr.write(f"live view: {server.url} (Foxglove: Open connection)\n")
     sys.stderr.flush()
     return server
+
+
+def layout_json() -> str:
+    """The Foxglove layout of the live view and the log (``docs/foxglove/flightstack.json``).
+
+    A 3D view of the world frame (map grid, pose, trajectory, range beams, frontiers with
+    their scores, the chosen goal and path), the battery and known fraction plotted, the
+    mission state over time, the status message and the mission log.
+    """
+    import foxglove.layouts as fl
+
+    topics: dict[str, Any] = {
+        "/map": fl.BaseRendererGridTopicSettings(visible=True, color_mode="rgba-fields",
+                                                 frame_locked=True),
+        "/pose": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow", color="#1f77b4"),
+        "/vehicle_pose": fl.BaseRendererPoseTopicSettings(visible=False),
+        "/trajectory": fl.BaseRendererPosesTopicSettings(visible=True, type="line",
+                                                         line_width=0.04),
+        "/scan": fl.BaseRendererLaserScanTopicSettings(visible=True, point_size=6.0,
+                                                       decay_time=2.0),
+        "/decision/scene": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+    }  # fmt: skip
+    three_d = fl.ThreeDeePanel(title="forest", config=fl.ThreeDeeConfig(
+        follow_tf=FRAME, topics=topics))  # fmt: skip
+    plot = fl.PlotPanel(title="battery and map", config=fl.PlotConfig(paths=[
+        fl.PlotSeries(value="/status.battery_frac", label="battery (0..1)"),
+        fl.PlotSeries(value="/status.known_fraction", label="map known (0..1)"),
+    ], show_legend=True))  # fmt: skip
+    states = fl.StateTransitionsPanel(title="mission state", config=fl.StateTransitionsConfig(
+        paths=[fl.StateTransitionsSeries(value="/status.state", label="state")]))  # fmt: skip
+    status = fl.RawMessagesPanel(title="status", config=fl.RawMessagesConfig(
+        topic_path="/status", expansion="all"))  # fmt: skip
+    log = fl.LogPanel(title="mission log", config=fl.LogConfig(topic_to_render="/log"))
+    side = fl.SplitContainer(direction="column", items=[
+        fl.SplitItem(content=plot), fl.SplitItem(content=states),
+        fl.SplitItem(content=status), fl.SplitItem(content=log)])  # fmt: skip
+    root = fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=2, content=three_d),
+        fl.SplitItem(proportion=1, content=side)])  # fmt: skip
+    return fl.Layout(content=root).to_json()
