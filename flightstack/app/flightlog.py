@@ -180,7 +180,11 @@ def _scan(path: Path, topics: list[str] | None, keep_raw: bool) -> tuple[LogCont
             for record in it:
                 _take(record, contents, records, decoder, wanted, keep_raw)
         except _BROKEN as e:
-            contents.problem = f"ends at byte {f.tell()} of {size}: {_why(e)}"
+            at = f.tell()
+            if at >= size:  # cut at or inside the last record: a writer stopped mid-file
+                contents.problem = f"cut short at byte {size}, no footer: its writer was stopped"
+            else:
+                contents.problem = f"corrupt record at byte {at} of {size}: {_why(e)}"
         else:
             contents.complete = reader._footer is not None
             if not contents.complete:

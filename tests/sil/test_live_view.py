@@ -7,16 +7,21 @@ both names. It reads ``serverInfo`` and ``advertise``, subscribes to every adver
 and decodes the binary message frames (opcode 1: subscription id, timestamp, payload) with the
 schema each channel advertised (protobuf ``FileDescriptorSet``s through ``google.protobuf``;
 JSON for our own channels) while the vehicle flies the 5 x 5 m arena.
+
+The same mission is then killed with SIGKILL (one mission for both checks: CI time): its log
+must read back to within 1 s of the kill, in wall and in vehicle time, with ``flightstack
+plot``, ``replay`` and ``recover``, and the recovered file with the ``mcap`` package's own
+indexed reader. The five-moment crash run on the 20 x 20 m forest is ``scripts/crash_log.py``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import base64
+import importlib.util
 import json
 import os
 import re
-import signal
 import statistics
 import struct
 import subprocess
@@ -24,6 +29,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import pytest
@@ -34,7 +40,7 @@ websockets = pytest.importorskip("websockets")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 from websockets.asyncio.client import connect  # noqa: E402
 
-pytestmark = [pytest.mark.sil, pytest.mark.timeout(170)]
+pytestmark = [pytest.mark.sil, pytest.mark.timeout(240)]
 
 ROOT = Path(__file__).resolve().parents[2]
 _SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
@@ -113,6 +119,17 @@ def _data(frame: bytes, watch: Watch) -> None:
     watch.delays_ms.setdefault(topic, []).append((now_ns - log_ns) / 1e6)
 
 
+def _crash_log() -> ModuleType:
+    """``scripts/crash_log.py`` (kill, stop the orphaned emulator, read back)."""
+    spec = importlib.util.spec_from_file_location("crash_log", ROOT / "scripts" / "crash_log.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["crash_log"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 def _live_url(proc: subprocess.Popen[str], timeout_s: float) -> str:
     assert proc.stderr is not None
     deadline = time.monotonic() + timeout_s
@@ -126,7 +143,10 @@ def _live_url(proc: subprocess.Popen[str], timeout_s: float) -> str:
     raise AssertionError("flightstack sitl --live printed no live view address")
 
 
-def test_an_independent_websocket_client_decodes_a_live_mission(tmp_path: Path) -> None:
+def test_a_websocket_client_decodes_a_live_mission_and_its_log_survives_kill_9(
+    tmp_path: Path,
+) -> None:
+    crash = _crash_log()
     # Arrange: a real SITL mission serving its live view on a free loopback port
     argv = [sys.executable, "-m", "flightstack", "sitl", "--link", "mavlink", "--profile",
             "arena", "--density", "low", "--seed", "3", "--vehicle", "crazyflie",
@@ -136,20 +156,26 @@ def test_an_independent_websocket_client_decodes_a_live_mission(tmp_path: Path) 
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
                             env=env, cwd=ROOT)  # fmt: skip
     watch = Watch()
+    orphans: list[int] = []
     try:
         url = _live_url(proc, 90.0)
-        # Act: watch while it flies
+        # Act: watch while it flies, then kill -9 the flight stack mid-mission
         asyncio.run(_watch(url, watch, timeout_s=90.0))
+        kill_ns, orphans = crash.kill_9(proc)
     finally:
-        proc.send_signal(signal.SIGINT)  # Ctrl-C: the mission lands and the stack exits
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
+        if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=10)
+        crash.stop_orphans(orphans)
         if proc.stderr is not None:
             proc.stderr.close()
-    # Assert: every channel of the log is advertised, and the views decode
+    row = crash.read_back(tmp_path / "run" / "flight.mcap", kill_ns)
+    _assert_live(watch)
+    _assert_read_back(row)
+
+
+def _assert_live(watch: Watch) -> None:
+    """Every channel of the log advertised; pose, map, scene and status decoded."""
     topics = {ch["topic"] for ch in watch.advertised.values()}
     assert topics == set(TOPICS)
     assert watch.server_info["op"] == "serverInfo"
@@ -172,3 +198,18 @@ def test_an_independent_websocket_client_decodes_a_live_mission(tmp_path: Path) 
                       "topics": figures}, indent=1))  # fmt: skip
     for t in ("/pose", "/map", "/decision/scene"):
         assert statistics.median(watch.delays_ms[t]) < 2000.0, figures[t]
+
+
+def _assert_read_back(row: dict[str, Any]) -> None:
+    """The killed log: read to within 1 s of the kill by every reader, no traceback."""
+    print(json.dumps(row, indent=1))
+    assert row["complete"] is False  # killed: no footer
+    assert row["poses"] > 50
+    assert row["lost_wall_s"] <= 1.0, row
+    assert row["lost_vehicle_s"] <= 1.0, row
+    for cmd in ("plot", "replay", "recover"):
+        assert row[cmd]["rc"] == 0, row[cmd]
+        assert not row[cmd]["traceback"], row[cmd]
+    assert "decisions replayed" in row["replay"]["line"]
+    assert row["mcap_reader"]["messages"] > row["poses"]
+    assert row["mcap_reader"]["end_t_s"] == pytest.approx(row["end_t_s"])

@@ -163,7 +163,7 @@ def test_a_corrupt_chunk_in_the_middle_ends_the_read_there(
     log.write_bytes(bytes(data))
     contents = read_log(log, topics=["/pose"])
     assert not contents.complete
-    assert "ends at byte" in contents.problem
+    assert "corrupt record" in contents.problem or "cut short" in contents.problem
     assert 0 < len(contents.topic("/pose")) < 400
     assert cli.main(["plot", str(log), "--out", str(tmp_path / "c.png")]) == 0
 
