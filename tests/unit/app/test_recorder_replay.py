@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import types
 from pathlib import Path
 
@@ -241,10 +242,13 @@ def test_fly_runs_the_preflight_then_the_mission(
     monkeypatch.setattr(fly, "confirm", lambda prompt, timeout_s=60.0: False)
     assert cli.main(["fly", "--link", "fake:room", "--out", str(tmp_path / "b")]) == 1
     assert "not armed" in capsys.readouterr().out
-    # the operator confirms: the mission flies and lands
+    # the operator confirms: the mission flies and lands, served live on a free port
     monkeypatch.setattr(fly, "confirm", lambda prompt, timeout_s=60.0: True)
-    assert cli.main(["fly", "--link", "fake:room", "--out", str(tmp_path / "c")]) == 0
-    out = capsys.readouterr().out
+    argv = ["fly", "--link", "fake:room", "--out", str(tmp_path / "c"), "--live", "127.0.0.1:0"]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    out = captured.out
+    assert re.search(r"live view: ws://127\.0\.0\.1:\d+", captured.err)
     assert "PREFLIGHT" in out
     assert "result    GO" in out
     assert "LANDED" in out
