@@ -4,8 +4,9 @@ The one reader of flight logs (``flightstack plot``, ``replay``, ``recover``, th
 reads the MCAP file record by record from the start instead of through its index, so a log
 whose writer was killed (no summary, no footer, a record cut in half) reads back up to its
 last whole chunk (the recorder finishes one at least every ``FLUSH_PERIOD_S``). A log that ends
-early, or holds a corrupt record, is read up to that point and says so in ``LogContents.problem``
-(one line); a file that is not a flight log at all is an ``InvalidInput``, never a traceback.
+early, or holds a corrupt record, is read up to that point and says so in ``LogContents.note``
+(one line: the commands print it as a warning, or within their error when the part read is not
+enough); a file that is not a flight log at all is an ``InvalidInput``, never a traceback.
 
 Messages decode by their channel's encoding: ``json`` (our own channels, and every channel of
 logs older than the foxglove-sdk messages) and ``protobuf`` (the standard channels, decoded
@@ -89,8 +90,12 @@ class LogContents:
         """One line on a log that is not whole ("" for a whole one)."""
         if self.complete and not self.skipped:
             return ""
-        end = "no message" if self.end_time_ns is None else f"t={self.end_time_ns / 1e9:.1f} s"
-        parts = [f"{self.path}: incomplete log ({self.problem}); read up to {end}"]
+        end = (
+            "no message read"
+            if self.end_time_ns is None
+            else (f"read up to t={self.end_time_ns / 1e9:.1f} s")
+        )
+        parts = [f"{self.path}: incomplete log ({self.problem}); {end}"]
         if self.skipped:
             parts.append(f"{self.skipped} undecodable messages skipped")
         return "; ".join(parts)
@@ -151,9 +156,21 @@ def read_log(path: Path, topics: list[str] | None = None, keep_raw: bool = False
         InvalidInput: It is not an MCAP file (no MCAP header).
     """
     contents, _ = _scan(path, topics, keep_raw)
+    return contents
+
+
+def warn_if_incomplete(contents: LogContents) -> None:
+    """Say in one warning line that a log was read only in part (nothing for a whole one)."""
     if contents.note():
         logger.warning("%s", contents.note())
-    return contents
+
+
+def lacking(contents: LogContents, what: str) -> InvalidInput:
+    """The one-line error of a log that lacks ``what``; a cut log says so in the same line."""
+    note = contents.note()
+    if note:
+        return InvalidInput(f"{note}; it holds {what}")
+    return InvalidInput(f"{contents.path} holds {what}")
 
 
 def _scan(path: Path, topics: list[str] | None, keep_raw: bool) -> tuple[LogContents, _Records]:
@@ -276,11 +293,21 @@ def recover(path: Path, out: Path | None = None) -> tuple[LogContents, Path | No
 
 def recover_line(contents: LogContents, written: Path | None) -> str:
     """The one-line answer of ``flightstack recover``."""
-    end = "no message" if contents.end_time_ns is None else f"t={contents.end_time_ns / 1e9:.1f} s"
     if written is None:
         return f"{contents.path}: a whole log (closed by its writer); nothing to recover"
+    if contents.end_time_ns is None:
+        return f"{contents.path}: {contents.problem}; no whole message in it; wrote {written}"
+    end = f"t={contents.end_time_ns / 1e9:.1f} s"
     return (f"{contents.path}: {contents.problem}; recovered every whole message up to {end} "
             f"into {written}")  # fmt: skip
 
 
-__all__ = ["LogContents", "LogMessage", "read_log", "recover", "recover_line"]
+__all__ = [
+    "LogContents",
+    "LogMessage",
+    "lacking",
+    "read_log",
+    "recover",
+    "recover_line",
+    "warn_if_incomplete",
+]

@@ -90,7 +90,8 @@ def plot_log(log: Path, out: Path | None = None) -> Path:
     spec = None
     trajectory: list[tuple[float, float]] = []
     goals: list[tuple[float, float]] = []
-    for m in flightlog.read_log(log, topics=["/decision", "/pose"]).messages:
+    contents = flightlog.read_log(log, topics=["/decision", "/pose"])
+    for m in contents.messages:
         data = m.data
         try:
             if m.topic == "/pose":
@@ -104,6 +105,7 @@ def plot_log(log: Path, out: Path | None = None) -> Path:
         except (KeyError, TypeError, ValueError, zlib.error) as e:
             raise InvalidInput(f"{log}: a {m.topic} message is malformed ({e!r})") from e
     if states is None or spec is None:
-        raise InvalidInput(f"{log} holds no decision (no map to draw)")
+        raise flightlog.lacking(contents, "no decision (no map to draw)")
+    flightlog.warn_if_incomplete(contents)
     target = out if out is not None else log.with_suffix(".png")
     return save_map_png(target, states, spec, trajectory, None, log.name, goals)

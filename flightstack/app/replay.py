@@ -103,11 +103,15 @@ def read_log(log: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
 
     Raises:
         ConfigError: The file cannot be read.
-        InvalidInput: It is not a flight log.
+        InvalidInput: It is not a flight log, or holds no decision.
     """
     contents = flightlog.read_log(log, topics=["/config", "/decision"])
+    decisions = contents.topic("/decision")
+    if not decisions:
+        raise flightlog.lacking(contents, "no decision to replay")
+    flightlog.warn_if_incomplete(contents)
     configs = contents.topic("/config")
-    return (configs[0] if configs else {}), contents.topic("/decision")
+    return (configs[0] if configs else {}), decisions
 
 
 def logged_mission(config: dict[str, Any]) -> MissionConfig:
@@ -178,8 +182,6 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
         InvalidInput: The log holds no decision.
     """
     config, decisions = read_log(log)
-    if not decisions:
-        raise InvalidInput(f"{log} holds no decision to replay")
     other = _build(selector, model, config)
     mission = logged_mission(config)
     rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))

@@ -148,9 +148,24 @@ def test_every_log_command_gives_a_one_line_error_for_a_broken_file(
         code = cli.main(argv)
         err = capsys.readouterr().err
         assert code == 2, (argv, err)
-        lines = [line for line in err.splitlines() if line.startswith("error:")]
-        assert len(lines) == 1, err
-        assert "Traceback" not in err
+        assert len(err.splitlines()) == 1, err
+        assert err.startswith("error:"), err
+
+
+def test_a_log_killed_before_its_first_decision_gets_one_line_each(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    whole = _recorded(tmp_path / "whole.mcap").read_bytes()
+    log = tmp_path / "early.mcap"
+    log.write_bytes(whole[:3000])  # header, schemas, channels, the config: no decision yet
+    for argv in (["plot", str(log)], ["replay", str(log), "--selector", "nearest"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1, err
+        assert "incomplete log" in err
+        assert "no decision" in err
+    assert cli.main(["recover", str(log)]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 1
 
 
 def test_a_corrupt_chunk_in_the_middle_ends_the_read_there(
