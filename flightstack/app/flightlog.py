@@ -38,7 +38,8 @@ logger = logging.getLogger(__name__)
 _BROKEN = (McapError, zstandard.ZstdError, struct.error, ValueError, EOFError, KeyError,
            IndexError, OverflowError, MemoryError, TypeError)  # fmt: skip
 """What a cut or corrupt MCAP raises while it is read record by record."""
-_UNDECODABLE = (DecodeError, ValueError, TypeError, KeyError, IndexError, RecursionError)
+_UNDECODABLE = (DecodeError, json_format.Error, ValueError, TypeError, KeyError, IndexError,
+                RecursionError)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,7 @@ def _take(
             LogMessage(channel.topic, record.log_time, record.publish_time, data)
         )
     elif isinstance(record, Footer):
-        return
+        contents.complete = True
 
 
 def _why(e: BaseException) -> str:

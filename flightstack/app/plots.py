@@ -102,7 +102,7 @@ def plot_log(log: Path, out: Path | None = None) -> Path:
             spec = GridSpec(s["origin_x"], s["origin_y"], s["resolution_m"], s["rows"], s["cols"])
             states = schemas.unpack_states(data["states"], spec.rows, spec.cols)
             goals.append((float(data["goal_xy"][0]), float(data["goal_xy"][1])))
-        except (KeyError, TypeError, ValueError, zlib.error) as e:
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, zlib.error) as e:
             raise InvalidInput(f"{log}: a {m.topic} message is malformed ({e!r})") from e
     if states is None or spec is None:
         raise flightlog.lacking(contents, "no decision (no map to draw)")

@@ -182,14 +182,17 @@ def replay(log: Path, selector: str | None = None, model: Path | None = None) ->
         InvalidInput: The log holds no decision.
     """
     config, decisions = read_log(log)
-    other = _build(selector, model, config)
-    mission = logged_mission(config)
-    rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))
+    try:
+        other = _build(selector, model, config)
+        mission = logged_mission(config)
+        rng = np.random.default_rng(int(config.get("selection", {}).get("seed", 0)))
+    except (TypeError, ValueError, AttributeError, KeyError) as e:
+        raise InvalidInput(f"{log}: its /config is malformed ({e!r})") from e
     out: list[ReplayedDecision] = []
     for n, d in enumerate(decisions):
         try:
             replayed = _replay_one(d, other, mission, rng)
-        except (KeyError, TypeError, ValueError, IndexError, zlib.error) as e:
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, zlib.error) as e:
             raise InvalidInput(f"{log}: logged decision #{n} is malformed ({e!r})") from e
         if replayed is not None:
             out.append(replayed)

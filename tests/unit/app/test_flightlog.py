@@ -261,3 +261,27 @@ def test_kill_9_of_a_recording_process_loses_at_most_the_last_second(
     assert not contents.complete
     last = contents.topic("/pose")[-1]["pose"]["position"]["x"]
     assert printed[-1] - last <= 1.0, (printed[-1], last)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("goal_xy", []), ("spec", {"rows": 3}), ("frontiers", [{"goal_cell": 1}]), ("states", "%%")],
+)
+def test_a_malformed_decision_is_a_one_line_error(
+    tmp_path: Path, field: str, value: object, capsys: pytest.CaptureFixture[str]
+) -> None:
+    decision = _decision_json(1.0, _states())
+    decision[field] = value
+    log = tmp_path / "odd.mcap"
+    with log.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="test")
+        ch = w.register_channel("/decision", "json", w.register_schema("d", "jsonschema", b"{}"))
+        w.add_message(ch, 10**9, json.dumps(decision).encode(), 10**9)
+        w.finish()
+    codes = [cli.main(["plot", str(log), "--out", str(tmp_path / "o.png")]),
+             cli.main(["replay", str(log), "--selector", "nearest"])]  # fmt: skip
+    err = capsys.readouterr().err
+    assert 2 in codes, err
+    assert "Traceback" not in err
+    assert all(line.startswith("error:") for line in err.splitlines()), err
