@@ -67,9 +67,14 @@ class Watch:
         self.received: dict[str, int] = {}
         self.delays_ms: dict[str, list[float]] = {}
         self.last: dict[str, Any] = {}
+        self.first_s: float | None = None
+        self.end_s = 0.0
 
     def done(self) -> bool:
+        """Pose, map, scan, status and two decision scenes seen, over at least 8 s."""
         wanted = {"/pose", "/map", "/decision/scene", "/status", "/scan"}
+        if self.first_s is None or time.monotonic() - self.first_s < 8.0:
+            return False
         return wanted <= set(self.last) and self.received.get("/decision/scene", 0) >= 2
 
 
@@ -87,6 +92,7 @@ async def _watch(url: str, watch: Watch, timeout_s: float) -> None:
                 await _control(ws, json.loads(frame), watch)
             elif frame[0] == 1:  # message data
                 _data(frame, watch)
+        watch.end_s = time.monotonic()
 
 
 async def _control(ws: Any, msg: dict[str, Any], watch: Watch) -> None:
@@ -111,6 +117,8 @@ async def _control(ws: Any, msg: dict[str, Any], watch: Watch) -> None:
 
 def _data(frame: bytes, watch: Watch) -> None:
     now_ns = time.time_ns()
+    if watch.first_s is None:
+        watch.first_s = time.monotonic()
     sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
     cid = watch.by_sub[sub_id]
     topic = watch.advertised[cid]["topic"]
@@ -191,11 +199,12 @@ def _assert_live(watch: Watch) -> None:
     status = watch.last["/status"]
     assert status["state"] in {"spin_scan", "select", "plan", "fly", "return_home", "land"}
     assert 0.0 <= status["known_fraction"] <= 1.0
+    span = watch.end_s - (watch.first_s or watch.end_s)
     figures = {t: {"received": n, "delay_ms_p50": round(statistics.median(watch.delays_ms[t]), 1),
                    "delay_ms_max": round(max(watch.delays_ms[t]), 1)}
                for t, n in sorted(watch.received.items())}  # fmt: skip
     print(json.dumps({"subprotocol": watch.subprotocol, "advertised": sorted(topics),
-                      "topics": figures}, indent=1))  # fmt: skip
+                      "watched_s": round(span, 1), "topics": figures}, indent=1))  # fmt: skip
     for t in ("/pose", "/map", "/decision/scene"):
         assert statistics.median(watch.delays_ms[t]) < 2000.0, figures[t]
 
