@@ -6,7 +6,8 @@ The client is the ``websockets`` package speaking the Foxglove WebSocket protoco
 both names. It reads ``serverInfo`` and ``advertise``, subscribes to every advertised channel,
 and decodes the binary message frames (opcode 1: subscription id, timestamp, payload) with the
 schema each channel advertised (protobuf ``FileDescriptorSet``s through ``google.protobuf``;
-JSON for our own channels) while the vehicle flies the 5 x 5 m arena.
+JSON for our own channels) while the vehicle flies the 5 x 5 m arena (at 5x real time, so the
+mission is still flying when the watch ends).
 
 The same mission is then killed with SIGKILL (one mission for both checks: CI time): its log
 must read back to within 1 s of the kill, in wall and in vehicle time, with ``flightstack
@@ -39,6 +40,7 @@ from flightstack.app.schemas import TOPICS
 websockets = pytest.importorskip("websockets")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 from websockets.asyncio.client import connect  # noqa: E402
+from websockets.exceptions import ConnectionClosed  # noqa: E402
 
 pytestmark = [pytest.mark.sil, pytest.mark.timeout(240)]
 
@@ -71,9 +73,9 @@ class Watch:
         self.end_s = 0.0
 
     def done(self) -> bool:
-        """Pose, map, scan, status and two decision scenes seen, over at least 8 s."""
+        """Pose, map, scan, status and two decision scenes seen, over at least 6 s."""
         wanted = {"/pose", "/map", "/decision/scene", "/status", "/scan"}
-        if self.first_s is None or time.monotonic() - self.first_s < 8.0:
+        if self.first_s is None or time.monotonic() - self.first_s < 6.0:
             return False
         return wanted <= set(self.last) and self.received.get("/decision/scene", 0) >= 2
 
@@ -88,6 +90,8 @@ async def _watch(url: str, watch: Watch, timeout_s: float) -> None:
                 frame = await asyncio.wait_for(ws.recv(), timeout=2.0)
             except TimeoutError:
                 continue
+            except ConnectionClosed:  # the mission ended (and its server) before the watch did
+                break
             if isinstance(frame, str):
                 await _control(ws, json.loads(frame), watch)
             elif frame[0] == 1:  # message data
@@ -158,8 +162,8 @@ def test_a_websocket_client_decodes_a_live_mission_and_its_log_survives_kill_9(
     # Arrange: a real SITL mission serving its live view on a free loopback port
     argv = [sys.executable, "-m", "flightstack", "sitl", "--link", "mavlink", "--profile",
             "arena", "--density", "low", "--seed", "3", "--vehicle", "crazyflie",
-            "--selector", "nearest", "--out", str(tmp_path / "run"), "--timeout", "120",
-            "--live", "127.0.0.1:0"]  # fmt: skip
+            "--selector", "nearest", "--out", str(tmp_path / "run"), "--timeout", "150",
+            "--speedup", "5", "--live", "127.0.0.1:0"]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
                             env=env, cwd=ROOT)  # fmt: skip
