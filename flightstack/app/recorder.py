@@ -139,7 +139,9 @@ class FlightRecorder:
         for topic, c in schemas.channel_schemas().items():
             sid = self._writer.register_schema(c.name, c.encoding, c.data)
             self._channels[topic] = self._writer.register_channel(topic, c.message_encoding, sid)
-        self._writer.flush()  # type: ignore[no-untyped-call]  # the header, schemas and channels are on disk from the start
+        # The header, schemas and channels reach the file at once: a log killed early is
+        # still an MCAP file that says what it would have held.
+        self._writer.flush()  # type: ignore[no-untyped-call]
         self._map_period = map_period_s
         self._next_map_s = 0.0
         self._next_status_s = 0.0
@@ -187,9 +189,9 @@ class FlightRecorder:
 
     def _maybe_flush(self, t_s: float) -> None:
         """Finish the chunk when ``FLUSH_PERIOD_S`` of vehicle or wall time has passed."""
-        wall = time.monotonic()
         if not self._dirty:
             return
+        wall = time.monotonic()
         if t_s - self._flushed_t < FLUSH_PERIOD_S and wall - self._flushed_wall < FLUSH_PERIOD_S:
             return
         self._writer.flush()  # type: ignore[no-untyped-call]
