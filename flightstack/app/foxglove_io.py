@@ -7,6 +7,12 @@ protobuf with the schema it ships (a ``FileDescriptorSet``, schema encoding ``pr
 Foxglove and any MCAP reader decode them without our help. A message is encoded once: the
 recorder writes the bytes to the MCAP file and hands the same bytes to ``LiveServer``.
 
+Why the ``mcap`` writer and not the SDK's own (``foxglove.open_mcap``): both cost the same
+(15.2 and 16.9 us per logged pose, measured), but killed with SIGKILL the SDK's writer leaves
+its open chunk as a record of length 2**64-1 at the end of the file and keeps its buffers in
+Rust, while the ``mcap`` writer leaves whole records up to its last ``flush()`` on a file
+object we own; and the log readers use the ``mcap`` package anyway.
+
 Frames and units: every message is in the ``world`` frame (ENU, metres, radians); message
 timestamps are vehicle time, s.
 """
