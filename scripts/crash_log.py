@@ -162,17 +162,22 @@ def ok(row: dict[str, Any]) -> bool:
     return bool(row.get("lost_wall_s", 0.0) <= 1.0 and row.get("lost_vehicle_s", 0.0) <= 1.0)
 
 
+def _t(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def _line(r: dict[str, Any]) -> str:
     def cmd(k: str) -> str:
         c = r.get(k) or {}
         return f"{k} rc={c.get('rc')}"
 
     mr = r.get("mcap_reader") or {}
+    lost = (f"lost {r['lost_wall_s']:.2f} s wall = {r['lost_vehicle_s']:.2f} s vehicle"
+            if "lost_wall_s" in r else "nothing to lose")  # fmt: skip
     return (f"{r['moment']:<15} log {r.get('log_bytes')} B, {r.get('poses')} poses to "
-            f"t={r.get('end_t_s')} s; lost {r.get('lost_wall_s', float('nan')):.2f} s wall = "
-            f"{r.get('lost_vehicle_s', float('nan')):.2f} s vehicle; {cmd('plot')}, "
-            f"{cmd('replay')}, {cmd('recover')}; mcap reader {mr.get('messages')} messages "
-            f"to t={mr.get('end_t_s')} s; {'OK' if ok(r) else 'FAIL'}")  # fmt: skip
+            f"t={_t(r.get('end_t_s'))} s; {lost}; {cmd('plot')}, {cmd('replay')}, "
+            f"{cmd('recover')}; mcap reader {mr.get('messages')} messages to "
+            f"t={_t(mr.get('end_t_s'))} s; {'OK' if ok(r) else 'FAIL'}")  # fmt: skip
 
 
 def main() -> int:
