@@ -139,8 +139,8 @@ class FlightRecorder:
         for topic, c in schemas.channel_schemas().items():
             sid = self._writer.register_schema(c.name, c.encoding, c.data)
             self._channels[topic] = self._writer.register_channel(topic, c.message_encoding, sid)
-        # The header, schemas and channels reach the file at once: a log killed early is
-        # still an MCAP file that says what it would have held.
+        # The header reaches the file at once (the schema and channel records go out with
+        # the first chunk): a log killed before its first message is still an MCAP file.
         self._writer.flush()  # type: ignore[no-untyped-call]
         self._map_period = map_period_s
         self._next_map_s = 0.0
