@@ -66,8 +66,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-FLUSH_PERIOD_S = 0.5
-"""The writer finishes its chunk at least this often, in vehicle and in wall time, s."""
+FLUSH_PERIOD_S = 0.25
+"""The writer finishes its chunk at least this often, in vehicle and in wall time, s: a kill
+loses at most this plus what is queued (0.25 s keeps the worst measured loss, 0.85 s of vehicle
+time at 0.5 s, well inside 1 s; each chunk costs about 0.6 kB of index)."""
 STATUS_PERIOD_S = 0.5
 """``/status`` period, s (vehicle time)."""
 TRAJECTORY_STEP_M = 0.1
