@@ -11,7 +11,8 @@ log read back with every command that reads logs (``flightstack plot``, ``replay
 moment: the log's size, what it read back (messages, last log time), how much was lost (wall
 time from the newest message on disk to the kill, and that in vehicle time at the mission's
 measured speed-up), each command's exit status and first line, and whether any printed a
-traceback. Exit status 0 when every log read back to within 1 s of the kill, with no traceback.
+traceback. Exit status 0 when every log read back to within 1 s (wall) of the kill, with no
+traceback (see ``ok``).
 """
 
 from __future__ import annotations
@@ -120,12 +121,15 @@ def read_back(log: Path, kill_ns: int) -> dict[str, Any]:
     row: dict[str, Any] = {"log_bytes": log.stat().st_size if log.exists() else None}
     if not log.exists():
         return row
-    c = read_log(log, topics=["/pose"])
+    c = read_log(log)
     row.update(complete=c.complete, problem=c.problem, poses=len(c.topic("/pose")),
                end_t_s=None if c.end_time_ns is None else c.end_time_ns / 1e9)  # fmt: skip
     if c.end_publish_ns is not None:
         lost_s = (kill_ns - c.end_publish_ns) / 1e9
         row.update(lost_wall_s=lost_s, lost_vehicle_s=lost_s * _speedup(c))
+        times = sorted(m.publish_time_ns for m in c.messages)
+        if len(times) > 1:  # the stack's own last pause: a stalled tick loop logs nothing
+            row["last_gap_wall_s"] = (times[-1] - times[-2]) / 1e9
     row["plot"] = _cli(["plot", str(log), "--out", str(log.with_suffix(".png"))])
     row["replay"] = _cli(["replay", str(log), "--selector", "nearest"])
     row["recover"] = _cli(["recover", str(log)])
@@ -155,11 +159,17 @@ def run_moment(name: str, ready: Callable[[LogContents], bool], out: Path,
 
 
 def ok(row: dict[str, Any]) -> bool:
-    """Read back to within 1 s of the kill, every command answered without a traceback."""
+    """Read back to within 1 s of the kill, every command answered without a traceback.
+
+    The second is wall time: the newest message on disk is at most 1 s older than the kill.
+    In vehicle time that gap also holds any stall of the host (at 10x real time a 0.1 s stall
+    is 1 s), so it is printed, not judged; the recorder's own vehicle-time bound is the unit
+    test that kills a process writing at a known rate.
+    """
     cmds = [row.get(k, {}) for k in ("plot", "replay", "recover")]
     if any(c.get("traceback") for c in cmds):
         return False
-    return bool(row.get("lost_wall_s", 0.0) <= 1.0 and row.get("lost_vehicle_s", 0.0) <= 1.0)
+    return bool(row.get("lost_wall_s", 0.0) <= 1.0)
 
 
 def _t(value: float | None) -> str:
@@ -172,7 +182,8 @@ def _line(r: dict[str, Any]) -> str:
         return f"{k} rc={c.get('rc')}"
 
     mr = r.get("mcap_reader") or {}
-    lost = (f"lost {r['lost_wall_s']:.2f} s wall = {r['lost_vehicle_s']:.2f} s vehicle"
+    lost = (f"lost {r['lost_wall_s']:.2f} s wall = {r['lost_vehicle_s']:.2f} s vehicle "
+            f"(the stack's last pause {r.get('last_gap_wall_s', 0.0):.2f} s)"
             if "lost_wall_s" in r else "nothing to lose")  # fmt: skip
     return (f"{r['moment']:<15} log {r.get('log_bytes')} B, {r.get('poses')} poses to "
             f"t={_t(r.get('end_t_s'))} s; {lost}; {cmd('plot')}, {cmd('replay')}, "

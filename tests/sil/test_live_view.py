@@ -10,7 +10,7 @@ JSON for our own channels) while the vehicle flies the 5 x 5 m arena (at 5x real
 mission is still flying when the watch ends).
 
 The same mission is then killed with SIGKILL (one mission for both checks: CI time): its log
-must read back to within 1 s of the kill, in wall and in vehicle time, with ``flightstack
+must read back to within 1 s (wall time) of the kill with ``flightstack
 plot``, ``replay`` and ``recover``, and the recovered file with the ``mcap`` package's own
 indexed reader. The five-moment crash run on the 20 x 20 m forest is ``scripts/crash_log.py``.
 """
@@ -218,8 +218,9 @@ def _assert_read_back(row: dict[str, Any]) -> None:
     print(json.dumps(row, indent=1))
     assert row["complete"] is False  # killed: no footer
     assert row["poses"] > 50
+    # Within 1 s of wall time; in vehicle time (5x here) a host stall counts 5-fold, so the
+    # recorder's own vehicle-time bound is tests/unit/app/test_flightlog.py's kill test.
     assert row["lost_wall_s"] <= 1.0, row
-    assert row["lost_vehicle_s"] <= 1.0, row
     for cmd in ("plot", "replay", "recover"):
         assert row[cmd]["rc"] == 0, row[cmd]
         assert not row[cmd]["traceback"], row[cmd]
