@@ -21,15 +21,12 @@ count, seeds and wall time of the run) and the PNG figures of ``training.eval_pl
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
 import json
 import multiprocessing as mp
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -37,141 +34,39 @@ import numpy as np
 from tqdm import tqdm
 
 from flightstack.core.errors import ConfigError
-from flightstack.core.profiles import DENSITIES, check_density, check_profile
+from flightstack.core.profiles import check_density, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
-from flightstack.exploration.selectors import (
-    REFERENCE_NAMES,
-    SELECTOR_NAMES,
-    DetourRule,
-    make_selector,
-)
-from training import eval_plots
-from training.env import FrontierSelectionEnv
+from flightstack.exploration.selectors import REFERENCE_NAMES, SELECTOR_NAMES
+from training import cluster, eval_plots
 from training.eval_stats import (
-    EpisodeRow,
     method_order,
     paired_vs_nearest,
     summarise,
     summary_markdown,
     write_episodes_csv,
 )
-from training.omniscient_runner import run_omniscient
-from training.profiles import EnvConfig
+from training.eval_tasks import (
+    EpisodeOutcome,
+    EvalTask,
+    episode_seed,
+    make_tasks,
+    run_episode,
+    run_task,
+)
+
+__all__ = [
+    "EpisodeOutcome",
+    "EvalTask",
+    "episode_seed",
+    "main",
+    "make_tasks",
+    "run_episode",
+    "run_local",
+    "run_ray",
+    "run_task",
+]
 
 HEURISTICS: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
-_EVAL_START, _EVAL_SIZE = 0, 100_000
-_STRIDE: Final[int] = 7_919  # a prime coprime to _EVAL_SIZE: episodes of a density never collide
-
-
-def episode_seed(base_seed: int, density: str, episode: int) -> int:
-    """The world seed of episode ``episode`` of ``density``: same for every method."""
-    offset = int(np.random.SeedSequence([base_seed, DENSITIES.index(density)]).generate_state(1)[0])
-    return _EVAL_START + (offset + episode * _STRIDE) % _EVAL_SIZE
-
-
-@dataclass(frozen=True)
-class EvalTask:
-    """One method on one seeded episode."""
-
-    method: str
-    density: str
-    episode: int
-    seed: int
-    profile: str
-    max_steps: int | None = None
-    model_path: str | None = None
-    policy_views: int = DEFAULT_VIEWS
-    record_trajectory: bool = False
-    arena_side_m: float | None = None
-
-
-@dataclass(frozen=True)
-class EpisodeOutcome:
-    """The result of one task: its CSV row, coverage curve and (maybe) its trajectory."""
-
-    row: EpisodeRow
-    curve: tuple[list[float], list[float]]
-    trajectory: list[tuple[float, float]] | None = None
-    world: dict[str, Any] | None = None
-
-
-@functools.lru_cache(maxsize=4)
-def _env(
-    profile: str, max_steps: int | None, arena_side_m: float | None = None
-) -> FrontierSelectionEnv:
-    """The cached env of a profile; ``arena_side_m`` rescales its forest at equal density."""
-    config = None
-    if arena_side_m is not None:
-        base = EnvConfig.for_profile(profile)
-        config = dataclasses.replace(base, world=base.world.scaled(arena_side_m))
-    return FrontierSelectionEnv(profile=profile, max_steps=max_steps, config=config)
-
-
-def run_episode(env: FrontierSelectionEnv, task: EvalTask) -> EpisodeOutcome:
-    """Run ``task.method`` for one episode on ``env`` (reset with ``task.seed``)."""
-    kwargs: dict[str, Any] = {}
-    if task.method == "policy":
-        # The paper's method is the plain argmax; the other profiles defer long detours as
-        # the flight does.
-        detour = DetourRule.for_profile(task.profile)
-        kwargs = {"model_path": task.model_path, "views": task.policy_views, "detour": detour}
-    rng = np.random.default_rng([task.seed, 2])
-    start = time.perf_counter()
-    env.reset(seed=task.seed, options={"density": task.density})
-    if task.method == "omniscient":
-        terminated, truncated = run_omniscient(env, rng)
-    else:
-        selector = make_selector(task.method, **kwargs)
-        terminated, truncated = not env.has_reachable_frontier, False
-        while not (terminated or truncated):
-            _, _, terminated, truncated, _ = env.run_selector(selector, rng)
-    ep = env.episode
-    row = EpisodeRow(
-        method=task.method,
-        density=task.density,
-        episode=task.episode,
-        seed=task.seed,
-        n_poles=ep.world.n_poles,
-        path_length_m=ep.path_m,
-        steps=ep.steps,
-        failed_steps=ep.failed_steps,
-        known_fraction=ep.coverage[-1][1],
-        terminated=terminated,
-        truncated=truncated,
-        wall_s=time.perf_counter() - start,
-    )
-    curve = ([c[0] for c in ep.coverage], [c[1] for c in ep.coverage])
-    if not task.record_trajectory:
-        return EpisodeOutcome(row, curve)
-    world = {
-        "poles": ep.world.poles_xy.tolist(),
-        "pole_radius_m": ep.world.pole_radius_m,
-        "arena_side_m": ep.world.arena_side_m,
-        "start": [ep.world.start.x, ep.world.start.y],
-    }
-    return EpisodeOutcome(row, curve, list(ep.trajectory), world)
-
-
-def run_task(task: EvalTask) -> EpisodeOutcome:
-    """Worker entry point: one task on this process's cached env."""
-    return run_episode(_env(task.profile, task.max_steps, task.arena_side_m), task)
-
-
-def make_tasks(
-    methods: Sequence[str],
-    densities: Sequence[str],
-    episodes: int,
-    base_seed: int,
-    profile: str,
-    **extra: Any,
-) -> list[EvalTask]:
-    """Every (density, episode, method) task, episode-major so partial runs stay paired."""
-    return [
-        EvalTask(m, d, k, episode_seed(base_seed, d, k), profile, record_trajectory=k == 0, **extra)
-        for d in densities
-        for k in range(episodes)
-        for m in methods
-    ]
 
 
 def run_local(
@@ -203,42 +98,12 @@ def run_local(
 def run_ray(
     tasks: Sequence[EvalTask], address: str, timeout_s: float, progress: bool = True
 ) -> list[EpisodeOutcome]:
-    """Fan the tasks out over a Ray cluster (``address`` ``local`` starts a local one)."""
-    try:
-        import ray
-    except ImportError as e:
-        raise ConfigError(
-            "--ray needs the optional 'ray' extra: pip install 'forest-explorer[ray]'"
-        ) from e
-    connected = ray.is_initialized()
-    if not connected:
-        if address == "local":
-            ray.init(include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-    try:
-        return _gather_ray(ray, tasks, timeout_s, progress)
-    finally:
-        if not connected:
-            ray.shutdown()
+    """One Ray task per episode on the cluster at ``address`` (``training.cluster``).
 
-
-def _gather_ray(
-    ray: Any, tasks: Sequence[EvalTask], timeout_s: float, progress: bool
-) -> list[EpisodeOutcome]:
-    remote = ray.remote(run_task)
-    pending = [remote.remote(t) for t in tasks]
-    out: list[EpisodeOutcome] = []
-    deadline = time.monotonic() + timeout_s
-    with tqdm(total=len(tasks), desc="episodes", disable=not progress, file=sys.stderr) as bar:
-        while pending:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"{len(pending)} Ray tasks still running after {timeout_s} s")
-            done, pending = ray.wait(pending, num_returns=1, timeout=min(left, 60.0))
-            out.extend(ray.get(done, timeout=60.0))
-            bar.update(len(done))
-    return out
+    Returns:
+        The outcomes in the order of ``tasks`` (as ``run_local``).
+    """
+    return cluster.ray_map(run_task, tasks, address, timeout_s, progress, desc="episodes")
 
 
 def _best_method(summary: dict[str, dict[str, dict[str, Any]]]) -> str | None:
@@ -309,7 +174,8 @@ def write_run_record(
         "policy_views": args.policy_views if "policy" in methods else None,
         "max_steps": args.max_steps,
         "arena_side_m": args.arena_side_m,
-        "workers": args.workers,
+        "workers": None if args.ray else args.workers,
+        "ray": args.ray,
         "wall_s": wall_s,
     }
     (args.out / "run.json").write_text(json.dumps(record, indent=2), encoding="utf-8")
@@ -355,7 +221,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default=None,
         help="rescale the profile's forest to this side at the same pole density, m",
     )
-    p.add_argument("--ray", default=None, metavar="ADDRESS", help="Ray cluster address or 'local'")
+    p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run one Ray task per episode instead of the process pool: 'local' (a private "
+        "one-node Ray for this run), 'auto' (the cluster this machine joined) or the head's "
+        "HOST:PORT; default: none (--workers processes)",
+    )
     p.add_argument("--timeout-s", type=float, default=6 * 3600.0, help="wall-clock cap, s")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
@@ -390,9 +263,10 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
     write_outputs(outcomes, args.out, profile, plots=not args.no_plots)
     write_run_record(args, methods, densities, wall)
     printer((args.out / "summary.md").read_text(encoding="utf-8"))
+    where = f"Ray cluster {args.ray}" if args.ray else f"{args.workers} workers"
     printer(
         f"{len(tasks)} episodes ({len(methods)} methods x {len(densities)} densities x "
-        f"{args.episodes}) in {wall:.1f} s wall on {args.workers} workers; wrote {args.out}"
+        f"{args.episodes}) in {wall:.1f} s wall on {where}; wrote {args.out}"
     )
     return 0
 

@@ -5,6 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -165,12 +168,50 @@ def test_bad_command_lines_raise(tmp_path: Path) -> None:
         main(["--methods", "policy", "--out", str(tmp_path)])
 
 
-def test_ray_backend_on_a_local_cluster() -> None:
+def _rows_without_wall(path: Path) -> list[list[str]]:
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    drop = rows[0].index("wall_s")
+    return [r[:drop] + r[drop + 1 :] for r in rows]
+
+
+def test_the_ray_command_gives_the_process_pool_figures(tmp_path: Path) -> None:
+    # As a user runs it: the module is __main__ in its own process, so the Ray workers must
+    # find the task function elsewhere (the reported failure: "Can't get attribute '_env'
+    # on <module '__main__'>"). The paired design makes both backends' figures identical.
     pytest.importorskip("ray")
-    tasks = make_tasks(["nearest"], ["low"], 1, 0, "paper")
-    out = run_ray(tasks, "local", 600.0, progress=False)
-    assert len(out) == 1
-    assert out[0].row.terminated
+    argv = ["--methods", "nearest,random", "--profile", "default", "--densities", "low"]
+    argv += ["--episodes", "2", "--no-plots", "--no-progress"]
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    cmd = [sys.executable, "-m", "training.evaluate", *argv, "--ray", "local", "--out"]
+    done = subprocess.run([*cmd, str(tmp_path / "ray")], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=150)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert main([*argv, "--workers", "1", "--out", str(tmp_path / "pool")], lambda _: None) == 0
+    ray_summary = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert ray_summary == json.loads((tmp_path / "pool" / "summary.json").read_text())
+    assert set(ray_summary["low"]) == {"nearest", "random"}
+    # Same rows in the same (task) order, whichever worker finished first.
+    rows = _rows_without_wall(tmp_path / "ray" / "episodes.csv")
+    assert rows == _rows_without_wall(tmp_path / "pool" / "episodes.csv")
+    assert json.loads((tmp_path / "ray" / "run.json").read_text())["ray"] == "local"
+
+
+def test_a_ray_task_must_be_importable_by_name() -> None:
+    from training.cluster import check_task
+    from training.eval_tasks import run_task
+
+    check_task(run_task)
+    with pytest.raises(ConfigError, match="module-level"):
+        check_task(lambda t: t)
+
+    def local(t: object) -> object:
+        return t
+
+    local.__module__ = "__main__"
+    with pytest.raises(ConfigError, match="__main__"):
+        check_task(local)
 
 
 def test_ray_missing_gives_a_clear_error() -> None:
@@ -197,7 +238,7 @@ def test_a_policy_run_records_its_model_and_view_count(tmp_path: Path) -> None:
 def test_the_policy_defers_detours_except_in_the_paper_profile(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import training.evaluate as ev
+    import training.eval_tasks as ev
     from flightstack.exploration.selectors import DetourRule, make_selector
 
     seen: list[object] = []
