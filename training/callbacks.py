@@ -163,12 +163,17 @@ class CheckpointCallback(BaseCallback):
     Args:
         run_dir: The run directory.
         every_steps: Env steps (all envs together) between checkpoints.
+        on_save: Called with the step count after each checkpoint is complete on disk (a
+            sweep reports it to Ray Tune); None: nothing.
     """
 
-    def __init__(self, run_dir: Path, every_steps: int) -> None:
+    def __init__(
+        self, run_dir: Path, every_steps: int, on_save: Callable[[int], None] | None = None
+    ) -> None:
         super().__init__()
         self.run_dir = run_dir
         self.every_steps = every_steps
+        self.on_save = on_save
         self._last_saved = 0
 
     def _on_training_start(self) -> None:
@@ -185,6 +190,8 @@ class CheckpointCallback(BaseCallback):
     def _save(self) -> None:
         save_checkpoint(self._model, self.run_dir)
         self._last_saved = self.num_timesteps
+        if self.on_save is not None:
+            self.on_save(int(self.num_timesteps))
 
     @property
     def _model(self) -> MaskablePPO:

@@ -325,12 +325,18 @@ def _summary(
     }
 
 
-def _learn(cfg: TrainConfig, model: MaskablePPO, validation_env: ValidationEnv) -> dict[str, Any]:
+def _learn(
+    cfg: TrainConfig,
+    model: MaskablePPO,
+    validation_env: ValidationEnv,
+    on_checkpoint: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
     write_run_config(cfg, model)
     for name, count in parameter_table(model.policy):
         say(f"  {name:<40s} {count:>10,d}")
     meter = cb.ThroughputCallback()
-    callbacks: list[Any] = [meter, cb.CheckpointCallback(cfg.out_dir, cfg.checkpoint_every)]
+    checkpoints = cb.CheckpointCallback(cfg.out_dir, cfg.checkpoint_every, on_checkpoint)
+    callbacks: list[Any] = [meter, checkpoints]
     validation = None
     if cfg.eval_every > 0:
         validation = cb.ValidationCallback(
@@ -367,11 +373,14 @@ def _close_quietly(venv: VecEnv) -> None:
         venv.close()
 
 
-def train(cfg: TrainConfig) -> dict[str, Any]:
+def train(cfg: TrainConfig, on_checkpoint: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Run (or resume) one training run and return its summary (also in ``summary.json``).
 
     Args:
         cfg: The run settings.
+        on_checkpoint: Called with the step count after each rolling checkpoint (the last
+            one included) is complete in ``cfg.out_dir``; ``training.sweep`` reports it to
+            Ray Tune.
 
     Returns:
         The summary: steps, wall time, steps per second (updates included), validation.
@@ -392,7 +401,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             load_initial_weights(model, cfg.init_from)
         model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
         try:
-            summary = _learn(cfg, model, validation_env)
+            summary = _learn(cfg, model, validation_env, on_checkpoint)
         finally:
             model.logger.close()
     finally:
