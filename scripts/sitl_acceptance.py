@@ -4,10 +4,13 @@
     python scripts/sitl_acceptance.py [--seeds 0-9] [--links mavlink crazyflie]
         [--vehicle crazyflie] [--selector policy] [--model models/frontier_policy.onnx]
         [--speedup 10] [--env-draws 8] [--env-cache runs/env_reference_cache.json]
-        [--out runs/acceptance]
+        [--out runs/acceptance] [--ray ADDRESS]
 
 Every (link, seed) is one ``flightstack sitl`` run in its own process (so a crash of one
-cannot hide in another). A row passes when the mission ended landed, with termination reason
+cannot hide in another), on free loopback ports of its own; with ``--ray ADDRESS`` each is
+one task of a Ray cluster, as is each env episode below (missions then run side by side:
+their wall time, a verdict criterion, grows where they share cores).
+A row passes when the mission ended landed, with termination reason
 ``complete``, at least 95 % of the reachable free area known, no collision, a flown path
 within 15 % of the training env's planned path for the same seed and selector, and at most
 90 s of wall time. The flown path compared is ``exploration_path_m`` of the summary: the
@@ -165,10 +168,10 @@ class EnvCache:
         return False, None
 
     def put(self, key: str, value: float | None) -> None:
-        """Store one episode's path and write the file."""
+        """Store one episode's path (and write the file, if there is one)."""
+        self._data[key] = value
         if self.path is None:
             return
-        self._data[key] = value
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps(self._data, indent=0, sort_keys=True) + "\n")
@@ -237,6 +240,58 @@ def run_one(link: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     summary["process_wall_s"] = wall
     summary["exit_status"] = status
     return summary
+
+
+def mission_task(job: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
+    """One Ray task: ``run_one(link, seed, args)`` (its own emulator on its own free ports)."""
+    return run_one(*job)
+
+
+def env_task(job: tuple[int, str, Path | None, float | None, int]) -> float | None:
+    """One Ray task: ``env_path_m(seed, selector, model, radius, draw)``."""
+    return env_path_m(*job)
+
+
+def _importable() -> Any:
+    """This script as the module ``sitl_acceptance`` (a Ray worker imports it by that name).
+
+    Run as ``__main__``, its functions could not be found on a worker; the cluster's
+    ``PYTHONPATH`` holds the scripts folder (``training.cluster.runtime_env``).
+    """
+    import importlib
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    return importlib.import_module("sitl_acceptance")
+
+
+def run_on_ray(
+    args: argparse.Namespace, seeds: list[int], radii: dict[str, float], cache: EnvCache
+) -> dict[tuple[str, int], dict[str, Any]]:
+    """Every mission and every env episode not in ``cache``, one Ray task each.
+
+    The env paths go into ``cache`` (so ``env_reference`` finds them all); returns the
+    missions' rows by (link, seed).
+    """
+    from training.cluster import ray_map
+
+    me = _importable()
+    # A worker's current directory is not ours: every path it is given is absolute.
+    args = argparse.Namespace(**{**vars(args), "out": args.out.resolve(),
+                                 "model": args.model.resolve()})  # fmt: skip
+    jobs: list[tuple[int, str, Path | None, float | None, int]] = []
+    for seed in seeds:
+        for radius in dict.fromkeys([None, *radii.values()]):
+            for k in range(args.env_draws):
+                if not cache.get(cache.key(seed, args.selector, radius, k))[0]:
+                    jobs.append((seed, args.selector, args.model, radius, k))
+    missions = [(link, seed, args) for seed in seeds for link in args.links]
+    timeout = (args.timeout + 180) * max(len(missions), 1)
+    paths = ray_map(me.env_task, jobs, args.ray, timeout, desc="env episodes")
+    for (seed, selector, _m, radius, k), path in zip(jobs, paths, strict=True):
+        cache.put(cache.key(seed, selector, radius, k), path)
+    cache.hits = 0  # count only the hits of earlier runs' results below
+    rows = ray_map(me.mission_task, missions, args.ray, timeout, desc="missions")
+    return {(link, seed): row for (link, seed, _a), row in zip(missions, rows, strict=True)}
 
 
 def verdict(row: dict[str, Any]) -> list[str]:
@@ -310,6 +365,10 @@ def main() -> int:
                    help="lidar-noise streams of the env path (median); 1: one episode")  # fmt: skip
     p.add_argument("--env-cache", default="runs/env_reference_cache.json",
                    help="file of env paths already computed ('' = none)")  # fmt: skip
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="one Ray task per mission and per env episode: 'local', 'auto' or "
+                        "the head's HOST:PORT (training.cluster); default: none, one "
+                        "mission after the other")  # fmt: skip
     args = p.parse_args()
     if args.env_draws < 1:
         p.error("--env-draws must be >= 1")
@@ -325,18 +384,22 @@ def main() -> int:
     cache = EnvCache(Path(args.env_cache) if args.env_cache else None,
                      env_code_digest(root), args.model)  # fmt: skip
     veh_env: dict[tuple[int, float], dict[str, Any]] = {}
-    for seed in parse_seeds(args.seeds):
+    seeds = parse_seeds(args.seeds)
+    radii = {link: planner_radius_m("default", SitlOptions(link=link, vehicle=args.vehicle
+                                                           or None).airframe)
+             for link in args.links}  # fmt: skip
+    missions = run_on_ray(args, seeds, radii, cache) if args.ray else {}
+    for seed in seeds:
         env = env_reference(seed, args.selector, args.model, args.env_draws, cache=cache)
         env_m = env["median"]
         for link in args.links:
-            airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
-            radius = planner_radius_m("default", airframe)
+            radius = radii[link]
             if (seed, radius) not in veh_env:
                 veh_env[seed, radius] = env_reference(
                     seed, args.selector, args.model, args.env_draws, radius, cache
                 )
             veh_m = veh_env[seed, radius]["median"]
-            row = run_one(link, seed, args)
+            row = missions[link, seed] if args.ray else run_one(link, seed, args)
             row["env_path_m"] = env_m
             row["env_paths_m"] = env["paths"]
             row["env_draw0_path_m"] = env["draw0"]

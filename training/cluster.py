@@ -72,7 +72,9 @@ def runtime_env(ship_code: bool | None = None) -> dict[str, Any]:
         ship_code = os.environ.get(SHIP_CODE_ENV, "") not in ("", "0")
     if ship_code:
         return {"py_modules": [str(_ROOT / p) for p in PACKAGES], "excludes": list(_EXCLUDES)}
-    return {"env_vars": {"PYTHONPATH": str(_ROOT)}}
+    # The scripts folder too: its scripts import each other by name, and a script's Ray
+    # tasks are found by its module name (scripts/sitl_acceptance.py).
+    return {"env_vars": {"PYTHONPATH": os.pathsep.join([str(_ROOT), str(_ROOT / "scripts")])}}
 
 
 @contextlib.contextmanager

@@ -21,6 +21,7 @@ count, seeds and wall time of the run) and the PNG figures of ``training.eval_pl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import sys
@@ -103,7 +104,12 @@ def run_ray(
     Returns:
         The outcomes in the order of ``tasks`` (as ``run_local``).
     """
-    return cluster.ray_map(run_task, tasks, address, timeout_s, progress, desc="episodes")
+    # A worker's current directory is not ours: the model path it is given is absolute.
+    absolute = [
+        dataclasses.replace(t, model_path=str(Path(t.model_path).resolve())) if t.model_path else t
+        for t in tasks
+    ]
+    return cluster.ray_map(run_task, absolute, address, timeout_s, progress, desc="episodes")
 
 
 def _best_method(summary: dict[str, dict[str, dict[str, Any]]]) -> str | None:

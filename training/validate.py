@@ -8,9 +8,11 @@ Usage::
 Every model runs the same worlds: the first ``--worlds`` seeds of
 ``training.seeds.VALIDATION`` (never trained on, never used by the final evaluation), the
 density cycling low / medium / high with the seed, the default profile's env, the
-evaluator's episode (``training.evaluate.run_episode``). It prints each model's mean total
-path (m), per density too, and the paired difference to the first model with its standard
-error, so a checkpoint is chosen here and scored on the test worlds only once.
+evaluator's episode (``training.evaluate.run_episode``), one world and model per task of a
+process pool (``--workers``) or of a Ray cluster (``--ray ADDRESS``). It prints each
+model's mean total path (m), per density too, and the paired difference to the first model
+with its standard error, so a checkpoint is chosen here and scored on the test worlds only
+once.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.profiles import DENSITIES, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
-from training.evaluate import EvalTask, run_local
+from training.evaluate import EvalTask, run_local, run_ray
 from training.seeds import validation_seeds
 
 
@@ -110,6 +112,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help="1, 2, 4 or 8")
     parser.add_argument("--profile", default="default")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run one Ray task per (world, model) episode instead of --workers processes: "
+        "'local', 'auto' or the head's HOST:PORT (training.cluster); default: none",
+    )
     parser.add_argument("--timeout-s", type=float, default=7200.0)
     parser.add_argument("--out", type=Path, default=None, help="write the JSON summary here")
     parser.add_argument("--no-progress", action="store_true")
@@ -130,7 +139,10 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
             raise ConfigError("a model is named twice")
         seeds = validation_seeds(args.worlds)
         tasks = make_tasks(args.models, args.worlds, args.views, args.profile)
-        outcomes = run_local(tasks, args.workers, args.timeout_s, progress=not args.no_progress)
+        if args.ray:
+            outcomes = run_ray(tasks, args.ray, args.timeout_s, progress=not args.no_progress)
+        else:
+            outcomes = run_local(tasks, args.workers, args.timeout_s, not args.no_progress)
     except (ConfigError, PolicyError) as e:
         printer(f"validate: {e}")
         return 1
@@ -139,6 +151,7 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
         paths[str(task.model_path)][task.episode] = outcome.row.path_length_m
     summary = summarise(args.models, seeds, paths)
     summary.update(views=args.views, profile=args.profile, wall_s=time.perf_counter() - start)
+    summary["ray"] = args.ray
     report(summary, printer)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
