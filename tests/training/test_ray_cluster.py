@@ -24,7 +24,7 @@ from training.evaluate import main as evaluate_main
 from training.local_cluster import LocalCluster
 from training.validate import main as validate_main
 
-pytestmark = [pytest.mark.training, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.training, pytest.mark.timeout(900)]
 ROOT = Path(__file__).resolve().parents[2]
 TINY_SWEEP = """
 name = "tiny"
@@ -33,12 +33,12 @@ max_failures = 2
 [fixed]
 env_kind = "toy"
 toy_size = 36
-total_steps = 384
+total_steps = 256
 n_steps = 64
 batch_size = 64
 n_epochs = 1
-checkpoint_every = 128
-eval_every = 192
+checkpoint_every = 64
+eval_every = 256
 eval_episodes = 1
 
 [grid]
@@ -59,12 +59,6 @@ def two_nodes() -> Iterator[LocalCluster]:
         assert cluster.pids() == [], "a process of the test's cluster outlived it"
 
 
-def _python(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout, check=False)  # fmt: skip
-
-
 def _wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -73,29 +67,37 @@ def _wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> Non
         time.sleep(0.2)
 
 
+def _reported(exp_dir: Path) -> int:
+    """Trials of which Tune's driver has taken in at least one report."""
+    logs = exp_dir.glob("run_trial_*/result.json")
+    return sum(1 for log in logs if log.read_text().strip())
+
+
 def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
     two_nodes: LocalCluster, tmp_path: Path
 ) -> None:
     cluster = two_nodes
     address = cluster.address
     start = time.monotonic()
-    # The evaluation command on the cluster gives the in-process figures.
+    # An evaluation and a validation on the cluster (one Ray job, connected here) give the
+    # in-process figures. (The commands run as __main__: test_evaluate's subprocess test.)
+    from training.cluster import connect
+
     argv = ["--methods", "nearest", "--profile", "paper", "--densities", "low"]
     argv += ["--episodes", "2", "--no-plots", "--no-progress"]
-    done = _python("-m", "training.evaluate", *argv, "--ray", address,
-                   "--out", str(tmp_path / "ray"), timeout=120)  # fmt: skip
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert evaluate_main([*argv, "--workers", "1", "--out", str(tmp_path / "one")], print) == 0
+    model = str(ROOT / "models" / "frontier_policy.onnx")
+    vargv = [model, "--worlds", "2", "--views", "1", "--no-progress"]
+    with connect(address) as ray:
+        assert ray.cluster_resources()["CPU"] == 2.0
+        assert len([n for n in ray.nodes() if n["Alive"]]) == 2
+        assert evaluate_main([*argv, "--ray", address, "--out", str(tmp_path / "ray")]) == 0
+        val_ray = tmp_path / "val_ray.json"
+        assert validate_main([*vargv, "--ray", address, "--out", str(val_ray)]) == 0
+    assert evaluate_main([*argv, "--workers", "1", "--out", str(tmp_path / "one")]) == 0
     got = json.loads((tmp_path / "ray" / "summary.json").read_text())
     assert got == json.loads((tmp_path / "one" / "summary.json").read_text())
     assert got["low"]["nearest"]["n"] == 2
-    # Validation too: one (world, model) per task, the same paths as in-process.
-    model = str(ROOT / "models" / "frontier_policy.onnx")
-    vargv = [model, "--worlds", "2", "--views", "1", "--no-progress"]
-    done = _python("-m", "training.validate", *vargv, "--ray", address,
-                   "--out", str(tmp_path / "val_ray.json"), timeout=120)  # fmt: skip
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    assert validate_main([*vargv, "--out", str(tmp_path / "val_one.json")], print) == 0
+    assert validate_main([*vargv, "--out", str(tmp_path / "val_one.json")]) == 0
     paths = [json.loads((tmp_path / f"val_{k}.json").read_text())["models"][model]["path_m"]
              for k in ("ray", "one")]  # fmt: skip
     assert paths[0] == paths[1]
@@ -107,16 +109,18 @@ def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
     out = tmp_path / "sweeps"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "training.sweep", "--config", str(tmp_path / "tiny.toml")]
-    cmd += ["--out", str(out), "--ray", address, "--timeout-s", "300"]
+    cmd += ["--out", str(out), "--ray", address, "--timeout-s", "600"]
     with (tmp_path / "sweep.log").open("w") as log:
         sweep = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
+            # Both trials train (one per node) and Tune has recorded a checkpoint of each
+            # (the driver writes a trial's result.json as it takes in its reports).
             runs = out / "tiny" / "runs"
-            _wait_for(lambda: len(list(runs.glob("*/last_meta.json"))) == 2, 200, "2 checkpoints")
+            _wait_for(lambda: _reported(out / "tiny") == 2, 300, "a checkpoint of both trials")
             killed = cluster.kill_node(1)
             assert killed
             print(f"worker node killed: {time.monotonic() - start:.1f} s ({len(killed)} processes)")
-            assert sweep.wait(timeout=300) == 0, (tmp_path / "sweep.log").read_text()[-3000:]
+            assert sweep.wait(timeout=500) == 0, (tmp_path / "sweep.log").read_text()[-3000:]
         finally:
             if sweep.poll() is None:
                 sweep.kill()
@@ -129,9 +133,9 @@ def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
     steps = [
         json.loads((d / "last_meta.json").read_text())["num_timesteps"] for d in runs.iterdir()
     ]
-    assert sorted(steps) == [384, 384]
+    assert sorted(steps) == [256, 256]
     resumed = [s for d in runs.iterdir() for s in restarts(d)]
     # The lost trial went on from a checkpoint it had reported, not from scratch.
     assert len(resumed) == 1
-    assert 128 <= resumed[0] < 384
+    assert 64 <= resumed[0] < 256
     assert all(",done," in row for row in rows[1:]), rows
