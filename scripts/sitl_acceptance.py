@@ -160,6 +160,10 @@ class EnvCache:
         """The entry of one episode."""
         return f"{self._prefix}/{selector}/{seed}/{radius}/{draw}"
 
+    def has(self, key: str) -> bool:
+        """Whether the entry is there (not counted as a hit)."""
+        return key in self._data
+
     def get(self, key: str) -> tuple[bool, float | None]:
         """(found, path m)."""
         if key in self._data:
@@ -282,14 +286,14 @@ def run_on_ray(
     for seed in seeds:
         for radius in dict.fromkeys([None, *radii.values()]):
             for k in range(args.env_draws):
-                if not cache.get(cache.key(seed, args.selector, radius, k))[0]:
+                if not cache.has(cache.key(seed, args.selector, radius, k)):
                     jobs.append((seed, args.selector, args.model, radius, k))
     missions = [(link, seed, args) for seed in seeds for link in args.links]
     timeout = (args.timeout + 180) * max(len(missions), 1)
     paths = ray_map(me.env_task, jobs, args.ray, timeout, desc="env episodes")
     for (seed, selector, _m, radius, k), path in zip(jobs, paths, strict=True):
         cache.put(cache.key(seed, selector, radius, k), path)
-    cache.hits = 0  # count only the hits of earlier runs' results below
+    cache.hits -= len(jobs)  # the table finds these in the cache: this run's, not a hit
     rows = ray_map(me.mission_task, missions, args.ray, timeout, desc="missions")
     return {(link, seed): row for (link, seed, _a), row in zip(missions, rows, strict=True)}
 
