@@ -99,6 +99,15 @@ def _parents() -> dict[int, int]:
     return out
 
 
+def _ancestors(pid: int, parents: dict[int, int]) -> set[int]:
+    """``pid`` and its parent, grandparent... up to init."""
+    found = set()
+    while pid > 1 and pid not in found:
+        found.add(pid)
+        pid = parents.get(pid, 0)
+    return found
+
+
 def descendants(roots: Sequence[int]) -> list[int]:
     """``roots`` and every process below them (from ``/proc``)."""
     parents = _parents()
@@ -208,15 +217,16 @@ class LocalCluster:
                 text = (self.temp_dir / "ray_current_cluster").read_text()
                 self.port = int(text.strip().rsplit(":", 1)[1])
         gcs = re.compile(rf"--(gcs-)?address=[\w.]+:{self.port}(\D|$)") if self.port else None
-        me = os.getpid()
+        parents = _parents()
+        spared = _ancestors(os.getpid(), parents)  # this process and whoever started it
         roots = []
-        for entry in Path("/proc").iterdir():
-            if not entry.name.isdigit() or int(entry.name) == me:
+        for pid in parents:
+            if pid in spared:
                 continue
-            line = _cmdline(int(entry.name))
+            line = _cmdline(pid)
             if temp in line or (gcs is not None and "ray" in line and gcs.search(line)):
-                roots.append(int(entry.name))
-        return descendants(roots)
+                roots.append(pid)
+        return [p for p in descendants(roots) if p not in spared]
 
     def raylet_pid(self, node: int) -> int:
         """The raylet of node ``node`` (0: the head, 1...: the worker nodes).
