@@ -276,7 +276,7 @@ def run_on_ray(
     The env paths go into ``cache`` (so ``env_reference`` finds them all); returns the
     missions' rows by (link, seed).
     """
-    from training.cluster import ray_map
+    from training.cluster import connect, ray_map
 
     me = _importable()
     # A worker's current directory is not ours: every path it is given is absolute.
@@ -290,11 +290,12 @@ def run_on_ray(
                     jobs.append((seed, args.selector, args.model, radius, k))
     missions = [(link, seed, args) for seed in seeds for link in args.links]
     timeout = (args.timeout + 180) * max(len(missions), 1)
-    paths = ray_map(me.env_task, jobs, args.ray, timeout, desc="env episodes")
-    for (seed, selector, _m, radius, k), path in zip(jobs, paths, strict=True):
-        cache.put(cache.key(seed, selector, radius, k), path)
-    cache.hits -= len(jobs)  # the table finds these in the cache: this run's, not a hit
-    rows = ray_map(me.mission_task, missions, args.ray, timeout, desc="missions")
+    with connect(args.ray):  # one connection (and one local Ray) for both maps
+        paths = ray_map(me.env_task, jobs, args.ray, timeout, desc="env episodes")
+        for (seed, selector, _m, radius, k), path in zip(jobs, paths, strict=True):
+            cache.put(cache.key(seed, selector, radius, k), path)
+        cache.hits -= len(jobs)  # the table finds these in the cache: this run's, not a hit
+        rows = ray_map(me.mission_task, missions, args.ray, timeout, desc="missions")
     return {(link, seed): row for (link, seed, _a), row in zip(missions, rows, strict=True)}
 
 

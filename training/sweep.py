@@ -272,6 +272,9 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
     done = sum(r["status"] == "done" for r in rows)
     restarts = sum(int(r["restarts"] or 0) for r in rows)
     printer(f"{done}/{len(rows)} trials finished ({restarts} restarts); wrote {csv_path}")
+    if any(r["status"] == "unfinished" for r in rows):
+        printer(f"go on with: python -m training.sweep --config {args.config} --out {args.out} "
+                f"--ray {args.ray} --resume")  # fmt: skip
     return 0 if done == len(rows) else 1
 
 
