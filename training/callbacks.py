@@ -160,6 +160,8 @@ def save_checkpoint(model: MaskablePPO, run_dir: Path) -> None:
 class CheckpointCallback(BaseCallback):
     """Save the rolling checkpoint every ``every_steps`` env steps and at the end.
 
+    (At the end only when the last one is older: the same state is not saved twice.)
+
     Args:
         run_dir: The run directory.
         every_steps: Env steps (all envs together) between checkpoints.
@@ -185,7 +187,8 @@ class CheckpointCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
-        self._save()
+        if self.num_timesteps != self._last_saved or self.num_timesteps == 0:
+            self._save()
 
     def _save(self) -> None:
         save_checkpoint(self._model, self.run_dir)

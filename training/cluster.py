@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -90,6 +91,8 @@ def connect(address: str) -> Iterator[Any]:
     if ray.is_initialized():
         yield ray
         return
+    if address not in ("local", "auto"):
+        check_reachable(address)
     kwargs: dict[str, Any] = {"log_to_driver": False, "runtime_env": runtime_env()}
     if address == "local":
         kwargs["include_dashboard"] = False
@@ -102,6 +105,22 @@ def connect(address: str) -> Iterator[Any]:
         yield ray
     finally:
         ray.shutdown()
+
+
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a ``HOST:PORT`` nobody listens on (``ray.init`` would retry for minutes).
+
+    Raises:
+        ConfigError: Not ``HOST:PORT``, or no TCP listener there within ``timeout_s``.
+    """
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--ray {address!r}: expected 'local', 'auto' or HOST:PORT")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise ConfigError(f"--ray {address}: no Ray head listening there ({e})") from e
 
 
 def check_task(fn: Callable[..., Any]) -> None:

@@ -278,4 +278,8 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except ConfigError as e:  # bad input: one line, no traceback
+        sys.stderr.write(f"training.evaluate: {e}\n")
+        sys.exit(2)

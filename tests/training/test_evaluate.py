@@ -214,6 +214,24 @@ def test_a_ray_task_must_be_importable_by_name() -> None:
         check_task(local)
 
 
+def test_an_address_without_a_ray_head_is_refused_at_once() -> None:
+    import socket
+
+    from training.cluster import check_reachable
+
+    with socket.socket() as s:  # a port that was just free: nobody listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(ConfigError, match="no Ray head listening"):
+        check_reachable(f"127.0.0.1:{port}", timeout_s=2.0)
+    with pytest.raises(ConfigError, match="HOST:PORT"):
+        check_reachable("headnode")
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        check_reachable(f"127.0.0.1:{server.getsockname()[1]}")
+
+
 def test_ray_missing_gives_a_clear_error() -> None:
     try:
         import ray  # noqa: F401

@@ -143,8 +143,15 @@ def _cfg(tmp_path, steps: int, resume: bool = False) -> TrainConfig:
 
 
 def test_train_writes_a_run_and_resumes(tmp_path, one_thread):
-    summary = train(_cfg(tmp_path, 128))
     run = tmp_path / "run"
+    seen: list[tuple[int, int]] = []  # (reported steps, steps of the checkpoint on disk)
+
+    def on_checkpoint(steps: int) -> None:
+        seen.append((steps, json.loads((run / "last_meta.json").read_text())["num_timesteps"]))
+
+    summary = train(_cfg(tmp_path, 128), on_checkpoint=on_checkpoint)
+    # Each checkpoint once, reported when complete on disk (training.sweep reports them).
+    assert seen == [(64, 64), (128, 128)]
     for name in (
         "last.zip",
         "last_weights_fp16.pt",
@@ -161,8 +168,9 @@ def test_train_writes_a_run_and_resumes(tmp_path, one_thread):
     assert config["obs_spec"]["size"] == 48
     assert config["ppo"]["n_steps"] == 64
     assert any((run / "logs").glob("events.out.tfevents*"))
-    train(_cfg(tmp_path, 192, resume=True))
+    train(_cfg(tmp_path, 192, resume=True), on_checkpoint=on_checkpoint)
     assert json.loads((run / "last_meta.json").read_text())["num_timesteps"] == 192
+    assert seen[2:] == [(192, 192)]
     (run / "last.zip").unlink()
     train(_cfg(tmp_path, 256, resume=True))
     assert MaskablePPO.load(run / "last.zip", device="cpu").num_timesteps == 256
