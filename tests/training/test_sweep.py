@@ -61,6 +61,15 @@ init_from = ["", "{SHIPPED}"]
     assert resumed.init_from is None
 
 
+def test_the_example_sweep_loads(monkeypatch: pytest.MonkeyPatch) -> None:
+    root = Path(__file__).resolve().parents[2]
+    monkeypatch.chdir(root)  # its init_from is relative to the repository root
+    spec = load_spec(root / "docs" / "sweep.toml")
+    assert len(spec.trials()) == 32
+    assert {t["init_from"] for t in spec.trials()} == {"", str(SHIPPED)}
+    assert all(t["threads"] == 2 and t["n_envs"] == 2 for t in spec.trials())
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [
