@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import sys
 import time
@@ -165,9 +166,20 @@ def ray_map(
     """
     check_task(fn)
     with connect(address) as ray:
-        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(fn)
-        refs = [remote.remote(x) for x in items]
+        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(run_unblocked)
+        refs = [remote.remote(fn, x) for x in items]
         return _gather(ray, refs, timeout_s, progress, desc)
+
+
+def run_unblocked(fn: Callable[[T], R], item: T) -> R:
+    """``fn(item)`` with SIGINT and SIGTERM unblocked in this thread (a Ray task's wrapper).
+
+    Ray runs a task in a thread that blocks SIGINT, and a child process inherits that mask:
+    an emulator that ``flightstack sitl`` stops with SIGINT (to write its ground truth)
+    never saw the signal and was killed 15 s later, without its collision count.
+    """
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    return fn(item)
 
 
 def _gather(ray: Any, refs: list[Any], timeout_s: float, progress: bool, desc: str) -> list[Any]:

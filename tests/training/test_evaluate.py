@@ -214,6 +214,31 @@ def test_a_ray_task_must_be_importable_by_name() -> None:
         check_task(local)
 
 
+def test_a_ray_task_runs_with_sigint_unblocked() -> None:
+    # Ray blocks SIGINT in its task thread, and children inherit the mask: the SITL emulator
+    # then never saw the SIGINT that makes it write its ground truth.
+    import signal
+    import threading
+
+    from training.cluster import run_unblocked
+
+    def mask(_: object) -> set[int]:
+        return set(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+    seen: dict[str, set[int]] = {}
+
+    def like_ray() -> None:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        seen["blocked"] = mask(None)
+        seen["task"] = run_unblocked(mask, None)
+
+    thread = threading.Thread(target=like_ray)
+    thread.start()
+    thread.join(timeout=10)
+    assert signal.SIGINT in seen["blocked"]
+    assert signal.SIGINT not in seen["task"]
+
+
 def test_an_address_without_a_ray_head_is_refused_at_once() -> None:
     import socket
 
