@@ -180,6 +180,10 @@ class EnvCache:
         """The entry of one episode."""
         return f"{self._prefix}/{selector}/{seed}/{radius}/{draw}"
 
+    def has(self, key: str) -> bool:
+        """Whether the entry is there (not counted as a hit)."""
+        return key in self._data
+
     def get(self, key: str) -> tuple[bool, float | None]:
         """(found, path m)."""
         if key in self._data:
@@ -188,10 +192,10 @@ class EnvCache:
         return False, None
 
     def put(self, key: str, value: float | None) -> None:
-        """Store one episode's path and write the file."""
+        """Store one episode's path (and write the file, if there is one)."""
+        self._data[key] = value
         if self.path is None:
             return
-        self._data[key] = value
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps(self._data, indent=0, sort_keys=True) + "\n")
@@ -262,6 +266,68 @@ def run_one(link: str, seed: int, args: argparse.Namespace, selector: str) -> di
     summary["process_wall_s"] = wall
     summary["exit_status"] = status
     return summary
+
+
+def mission_task(job: tuple[str, int, argparse.Namespace, str]) -> dict[str, Any]:
+    """One Ray task: ``run_one(link, seed, args, selector)`` (its own emulator and ports)."""
+    return run_one(*job)
+
+
+def env_task(job: tuple[int, str, Path | None, float | None, int, str, str]) -> float | None:
+    """One Ray task: ``env_path_m(seed, selector, model, radius, draw, profile, density)``."""
+    return env_path_m(*job)
+
+
+def _importable() -> Any:
+    """This script as the module ``sitl_acceptance`` (a Ray worker imports it by that name).
+
+    Run as ``__main__``, its functions could not be found on a worker; the cluster's
+    ``PYTHONPATH`` holds the scripts folder (``training.cluster.runtime_env``).
+    """
+    import importlib
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    return importlib.import_module("sitl_acceptance")
+
+
+def run_on_ray(
+    args: argparse.Namespace, radii: dict[str, float], cache: EnvCache
+) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """Every mission and every env episode not in ``cache``, one Ray task each.
+
+    The env paths go into ``cache`` (so ``env_reference`` finds them all); returns the
+    missions' rows by (selector, link, seed).
+    """
+    from training.cluster import connect, ray_map
+
+    me = _importable()
+    # A worker's current directory is not ours: every path it is given is absolute.
+    args = argparse.Namespace(**{**vars(args), "out": args.out.resolve(),
+                                 "model": args.model.resolve()})  # fmt: skip
+    seeds = parse_seeds(args.seeds)
+    jobs: list[tuple[int, str, Path | None, float | None, int, str, str]] = []
+    for selector in args.selectors:
+        for seed in seeds:
+            for radius in dict.fromkeys([None, *radii.values()]):
+                for k in range(args.env_draws):
+                    if not cache.has(cache.key(seed, selector, radius, k)):
+                        jobs.append((seed, selector, args.model, radius, k, args.profile,
+                                     args.density))  # fmt: skip
+    missions = [
+        (link, seed, args, selector)
+        for selector in args.selectors
+        for seed in seeds
+        for link in args.links
+    ]
+    timeout = (args.timeout + 180) * max(len(missions), 1)
+    with connect(args.ray):  # one connection (and one local Ray) for both maps
+        paths = ray_map(me.env_task, jobs, args.ray, timeout, desc="env episodes")
+        for job, path in zip(jobs, paths, strict=True):
+            cache.put(cache.key(job[0], job[1], job[3], job[4]), path)
+        cache.hits -= len(jobs)  # the table finds these in the cache: this run's, not a hit
+        rows = ray_map(me.mission_task, missions, args.ray, timeout, desc="missions")
+    return {(sel, link, seed): row for (link, seed, _a, sel), row in zip(missions, rows,
+                                                                          strict=True)}  # fmt: skip
 
 
 def verdict(row: dict[str, Any], path: bool = True) -> list[str]:
@@ -469,6 +535,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--env-cache", default="runs/env_reference_cache.json",
                    help="file of env paths already computed ('' = none)")  # fmt: skip
+    p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="one Ray task per mission and per env episode: 'local', 'auto' or the head's "
+        "HOST:PORT (training.cluster); missions then run side by side, so their wall time "
+        "grows where they share cores (default: none, one mission after the other)",
+    )
     return p
 
 
@@ -548,13 +622,18 @@ def main() -> int:
             )
         return refs[selector, seed, radius]
 
+    radii = {link: planner_radius_m(args.profile, SitlOptions(
+        link=link, vehicle=args.vehicle or None).airframe) for link in args.links}  # fmt: skip
+    missions = run_on_ray(args, radii, cache) if args.ray else {}
     rows = []
     for selector in args.selectors:
         for seed in parse_seeds(args.seeds):
             for link in args.links:
-                airframe = SitlOptions(link=link, vehicle=args.vehicle or None).airframe
-                radius = planner_radius_m(args.profile, airframe)
-                row = run_one(link, seed, args, selector)
+                radius = radii[link]
+                if args.ray:
+                    row = missions[selector, link, seed]
+                else:
+                    row = run_one(link, seed, args, selector)
                 row.update(link=link, seed=seed, selector_requested=selector)
                 row["vehicle_planner_radius_m"] = radius
                 env = ref(selector, seed, None)

@@ -160,15 +160,22 @@ def save_checkpoint(model: MaskablePPO, run_dir: Path) -> None:
 class CheckpointCallback(BaseCallback):
     """Save the rolling checkpoint every ``every_steps`` env steps and at the end.
 
+    (At the end only when the last one is older: the same state is not saved twice.)
+
     Args:
         run_dir: The run directory.
         every_steps: Env steps (all envs together) between checkpoints.
+        on_save: Called with the step count after each checkpoint is complete on disk (a
+            sweep reports it to Ray Tune); None: nothing.
     """
 
-    def __init__(self, run_dir: Path, every_steps: int) -> None:
+    def __init__(
+        self, run_dir: Path, every_steps: int, on_save: Callable[[int], None] | None = None
+    ) -> None:
         super().__init__()
         self.run_dir = run_dir
         self.every_steps = every_steps
+        self.on_save = on_save
         self._last_saved = 0
 
     def _on_training_start(self) -> None:
@@ -180,11 +187,14 @@ class CheckpointCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
-        self._save()
+        if self.num_timesteps != self._last_saved or self.num_timesteps == 0:
+            self._save()
 
     def _save(self) -> None:
         save_checkpoint(self._model, self.run_dir)
         self._last_saved = self.num_timesteps
+        if self.on_save is not None:
+            self.on_save(int(self.num_timesteps))
 
     @property
     def _model(self) -> MaskablePPO:
