@@ -29,6 +29,9 @@ then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lo
 clients' own pace is then the clients' job).
 
 ``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world.
+
+``python -m sim_hil physics --autopilot arducopter --world world.json [--port 9002] ...``: be
+the physics of a real ArduCopter SITL over its JSON interface (``sim_hil.json_server``).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ import numpy as np
 
 from flightstack.core.errors import ConfigError, FlightstackError
 from flightstack.core.profiles import DENSITIES, PROFILES
+from sim_hil import json_server
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
 from sim_hil.simulator import SimConfig, Simulator
@@ -117,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     w = sub.add_parser("world", help="generate a world file")
     _world_args(w)
     w.add_argument("--out", type=Path, required=True, help="output JSON path")
+    ph = sub.add_parser("physics", help="be the physics of a real autopilot (ArduPilot JSON)")
+    _world_args(ph)
+    json_server.add_arguments(ph)
     return p
 
 
@@ -273,6 +280,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "world":
             return _world(args)
+        if args.command == "physics":
+            return json_server.run_physics(args)
         return _serve(args)
     except FlightstackError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -90,6 +90,18 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         choices=("path", "keep", "sweep"),
         help="heading in flight (default: the profile's): face the path, keep it, or sweep",
     )
+    p.add_argument(
+        "--autopilot",
+        choices=("emulated", "arducopter"),
+        default="emulated",
+        help="emulated (sim_hil's autopilot) or arducopter (a real ArduCopter SITL binary "
+        "flying sim_hil's physics; needs --link mavlink)",
+    )
+    p.add_argument(
+        "--arducopter",
+        type=Path,
+        help="ArduCopter SITL binary for --autopilot arducopter (default: $ARDUCOPTER_SITL)",
+    )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
     p.add_argument("-v", "--verbose", action="store_true")
@@ -144,6 +156,7 @@ def _run_sitl(args: argparse.Namespace) -> int:
                        selector=args.selector, model=args.model, speedup=args.speedup, out=out,
                        wall_timeout_s=args.timeout, vehicle=args.vehicle,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
+                       autopilot=args.autopilot, arducopter=args.arducopter,
                        )  # fmt: skip
     line = ProgressLine()
     try:

@@ -51,11 +51,13 @@ from flightstack.mission import (
 )
 from flightstack.mission.config import MapConfig, SelectionConfig
 from flightstack.mission.decision import warm_up
+from flightstack.transport.vehicle import Vehicle
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_MODEL = Path("models/frontier_policy.onnx")
 LINKS = ("mavlink", "crazyflie")
+AUTOPILOTS = ("emulated", "arducopter")
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
 CLEARANCE_M = 0.25
@@ -90,6 +92,9 @@ class SitlOptions:
             of 0.30 m radius); the emulator's default for the link when None.
         pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
+        autopilot: ``emulated`` (``sim_hil``'s autopilot) or ``arducopter`` (a real ArduCopter
+            SITL binary flying ``sim_hil``'s physics: ``flightstack.app.ardupilot``).
+        arducopter: The ArduCopter SITL binary (None: ``$ARDUCOPTER_SITL``).
     """
 
     link: str = "mavlink"
@@ -105,9 +110,15 @@ class SitlOptions:
     vehicle: str | None = None
     pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
+    autopilot: str = "emulated"
+    arducopter: Path | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
+        if self.autopilot not in AUTOPILOTS:
+            raise ConfigError(f"--autopilot must be one of {', '.join(AUTOPILOTS)}")
+        if self.autopilot == "arducopter" and (self.link, self.airframe) != ("mavlink", "generic"):
+            raise ConfigError("--autopilot arducopter flies the generic quad over --link mavlink")
         if self.link not in LINKS:
             raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
         if not self.speedup > 0.0:
@@ -321,13 +332,18 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         config = mission_config(opts, world)
         warm_up(config.frontier, config.planner)
         settle_gc()
-        args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
-        with Emulator(args, run_dir / "emulator.log") as emulator:
-            emulator.start()
-            if opts.pin_cpu is not None:
-                emulator.run_on(other_cpus(opts.pin_cpu))
-                pin_to_cpu(opts.pin_cpu)
-            executive, recorder = _fly(opts, config, uri, run_dir, progress)
+        if opts.autopilot == "arducopter":
+            from flightstack.app.ardupilot import fly_on_arducopter
+
+            executive, recorder = fly_on_arducopter(opts, config, run_dir, progress, _fly)
+        else:
+            args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+            with Emulator(args, run_dir / "emulator.log") as emulator:
+                emulator.start()
+                if opts.pin_cpu is not None:
+                    emulator.run_on(other_cpus(opts.pin_cpu))
+                    pin_to_cpu(opts.pin_cpu)
+                executive, recorder = _fly(opts, config, uri, run_dir, progress)
         gt = _read_json(run_dir / "ground_truth.json")
         summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
                                 time.monotonic() - wall0)  # fmt: skip
@@ -345,12 +361,16 @@ def _fly(
     uri: str,
     run_dir: Path,
     progress: Callable[[Progress], None] | None,
+    vehicle_opts: dict[str, Any] | None = None,
+    on_connect: Callable[[Vehicle], None] | None = None,
 ) -> tuple[MissionExecutive, FlightRecorder]:
     recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
                               config.cruise_height_m, background=True)  # fmt: skip
     try:
-        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
+        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s, **(vehicle_opts or {}))
         try:
+            if on_connect is not None:
+                on_connect(vehicle)
             recorder.write_config(config)
             ctx = MissionContext(config, vehicle, observer=recorder)
             executive = MissionExecutive(ctx)
@@ -372,7 +392,7 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
     return {
         "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
         "selector": opts.selector, "model": str(opts.model) if opts.model else None,
-        "speedup": opts.speedup, "vehicle": opts.airframe,
+        "speedup": opts.speedup, "vehicle": opts.airframe, "autopilot": opts.autopilot,
     }  # fmt: skip
 
 
