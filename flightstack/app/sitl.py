@@ -321,6 +321,10 @@ def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[
 
 def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = None) -> SitlResult:
     """Fly one SITL mission (see the module docstring)."""
+    if opts.autopilot == "arducopter":
+        from flightstack.app.ardupilot import find_arducopter
+
+        find_arducopter(opts.arducopter)  # a missing binary fails before anything starts
     run_dir = opts.out
     run_dir.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(run_dir / "mission.log", mode="w")
