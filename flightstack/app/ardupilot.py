@@ -279,3 +279,49 @@ def fly_on_arducopter(
         stack.start()
         return fly(opts, arducopter_mission(config), stack.uri, run_dir, progress,
                    vehicle_opts=stack.vehicle_opts, on_connect=stack.on_connect)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m flightstack.app.ardupilot``: run physics + ArduCopter until Ctrl-C.
+
+    For tools that fly on their own (``flightstack linktest``, MAVProxy): prints the world
+    line, ``link mavlink:tcp:...`` (ArduPilot's SERIAL0) and ``mocap simmocap:udp://...``
+    (where the emulated mocap frames go: relay them to the vehicle, e.g. linktest's
+    ``--mocap``), then waits. Exit status 2 on a configuration error.
+    """
+    import argparse
+
+    from flightstack.app.sitl import SitlOptions, write_world
+
+    p = argparse.ArgumentParser(
+        prog="python -m flightstack.app.ardupilot",
+        description="sim_hil physics + ArduCopter SITL, until Ctrl-C",
+    )
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--density", default="medium")
+    p.add_argument("--speedup", type=float, default=1.0)
+    p.add_argument("--arducopter", type=Path, help=f"the binary (default: ${ENV_VAR})")
+    p.add_argument("--out", type=Path, default=Path("runs/arducopter-stack"))
+    args = p.parse_args(argv)
+    try:
+        opts = SitlOptions(seed=args.seed, density=args.density, speedup=args.speedup,
+                           out=args.out, autopilot="arducopter",
+                           arducopter=args.arducopter)  # fmt: skip
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_world(opts, args.out / "world.json")
+        with ArduPilotStack(opts, args.out, args.out / "world.json") as stack:
+            stack.start()
+            sys.stdout.write(f"link {stack.uri}\nmocap simmocap:udp://127.0.0.1:"
+                             f"{stack.mocap_port}\nready\n")  # fmt: skip
+            sys.stdout.flush()
+            with contextlib.suppress(KeyboardInterrupt):
+                while all(proc.proc.poll() is None for proc, _ in stack._procs):
+                    time.sleep(0.5)
+    except FlightstackError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
