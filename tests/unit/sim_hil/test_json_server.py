@@ -64,7 +64,8 @@ def test_physics_command_line_serves_and_writes_ground_truth(tmp_path: Path) -> 
         assert first[:2] == ["serving", "json"]
         port = int(first[2].rsplit(":", 1)[1])
         lines = [proc.stdout.readline().strip() for _ in range(2)]
-        assert lines[0].startswith("world default/medium") and lines[1] == "ready"
+        assert lines[0].startswith("world default/medium")
+        assert lines[1] == "ready"
         sitl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sitl.settimeout(5.0)
         for count in range(1, 201):  # 0.5 s at 400 Hz: the --duration
@@ -77,7 +78,6 @@ def test_physics_command_line_serves_and_writes_ground_truth(tmp_path: Path) -> 
             proc.kill()
             proc.wait()
     assert proc.returncode == 0
-    assert "ready" in out
     assert "stopped at t=0.50 s" in out
     data = json.loads(gt.read_text())
     assert data["autopilot"] == "arducopter-sitl"
