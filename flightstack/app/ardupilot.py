@@ -29,6 +29,7 @@ import dataclasses
 import logging
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -50,7 +51,14 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 ENV_VAR = "ARDUCOPTER_SITL"
-PARAM_FILES = ("frame.parm", "extnav.parm", "rangefinders.parm", "streams.parm", "arming.parm")
+PARAM_FILES = (
+    "frame.parm",
+    "extnav.parm",
+    "rangefinders.parm",
+    "streams.parm",
+    "arming.parm",
+    "guided.parm",
+)
 HOME = (47.397742, 8.545594, 488.0)
 """SITL home (lat, lon, alt AMSL): the MAVLink bridge's default EKF origin, so the origin it
 sends with the first mocap pose is ArduPilot's home and local frames agree."""
@@ -64,6 +72,7 @@ MOCAP_RELAY_RATE_HZ = 200.0
 PREFLIGHT_TIMEOUT_S = 120.0
 """Vehicle time the mission's PREFLIGHT waits for ArduPilot's EKF (aligned after about 20 s
 on external navigation, 41 s on GPS), s."""
+_LISTEN_GRACE_S = 0.3
 _SERVING = re.compile(r"serving json udp://[\d.]+:(\d+)")
 
 
@@ -212,13 +221,16 @@ class ArduPilotStack:
         physics.wait_for(re.compile(r"^ready$", re.M), ready_timeout_s)
         params = copy_param_files(self.run_dir)
         self.tcp_port = free_tcp_base()
-        cmd = [str(self.binary), "-w", "--model", "JSON:127.0.0.1", "--speedup",
+        # Line-buffered stdout (glibc), so its log is readable while it runs.
+        line_buffered = ["stdbuf", "-oL"] if shutil.which("stdbuf") else []
+        cmd = [*line_buffered, str(self.binary), "-w", "--model", "JSON:127.0.0.1", "--speedup",
                f"{self.opts.speedup:g}", "--base-port", str(self.tcp_port), "--sim-port-out",
                str(json_port), "--home", ",".join(f"{v:g}" for v in (*HOME, 0.0)),
                "--defaults", ",".join(str(p) for p in params)]  # fmt: skip
         ardu = GroupProcess("arducopter", cmd, self.run_dir / "arducopter.log", self.run_dir)
         self._procs.append((ardu, signal.SIGTERM))
-        ardu.wait_for(re.compile(r"Waiting for connection|bind port"), ready_timeout_s)
+        ardu.wait_for(re.compile(r"bind port \d+ for SERIAL0"), ready_timeout_s)
+        time.sleep(_LISTEN_GRACE_S)  # it listens right after binding
 
     def _physics_cmd(self) -> list[str]:
         o = self.opts

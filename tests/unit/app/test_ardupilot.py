@@ -111,6 +111,16 @@ def test_shipped_parameter_files_match_the_physics(tmp_path: Path) -> None:
     assert checks & (1 << 18)
 
 
+def test_shipped_flight_envelope_is_the_emulated_autopilots(tmp_path: Path) -> None:
+    from sim_hil.autopilot import Autopilot, AutopilotKind
+
+    params = _params(copy_param_files(tmp_path)[PARAM_FILES.index("guided.parm")])
+    emulated = Autopilot(AutopilotKind.ARDUCOPTER).params
+    for name, value in params.items():
+        assert emulated.get(name) == value, name
+    assert {"WPNAV_SPEED", "WPNAV_ACCEL", "WPNAV_SPEED_UP", "LAND_SPEED"} <= set(params)
+
+
 def test_free_tcp_base_leaves_serial_ports_free() -> None:
     base = free_tcp_base()
     assert all(ardupilot._tcp_free(base + k) for k in (0, 2, 3))
