@@ -19,6 +19,7 @@ from flightstack.app.ardupilot import ENV_VAR, ArduPilotStack
 from flightstack.app.linktest import run_linktest
 from flightstack.app.sitl import SitlOptions, write_world
 from flightstack.app.wiring import open_vehicle
+from sim_hil.world import World
 
 BINARY = os.environ.get(ENV_VAR, "")
 pytestmark = [
@@ -31,10 +32,12 @@ pytestmark = [
 ]
 
 
-def _stack(tmp_path: Path, seed: int = 3, speedup: float = 5.0) -> tuple[ArduPilotStack, object]:
+def _stack(tmp_path: Path, seed: int = 3, speedup: float = 5.0) -> tuple[ArduPilotStack, World]:
     opts = SitlOptions(seed=seed, speedup=speedup, out=tmp_path, autopilot="arducopter")
-    world = write_world(opts, tmp_path / "world.json")
-    return ArduPilotStack(opts, tmp_path, tmp_path / "world.json"), world
+    write_world(opts, tmp_path / "world.json")
+    return ArduPilotStack(opts, tmp_path, tmp_path / "world.json"), World.load(
+        tmp_path / "world.json"
+    )
 
 
 def test_ekf_aligns_on_mocap_and_ranges_come_from_distance_sensor(tmp_path: Path) -> None:
@@ -46,7 +49,7 @@ def test_ekf_aligns_on_mocap_and_ranges_come_from_distance_sensor(tmp_path: Path
             stack.on_connect(vehicle)
             vehicle.link.wait_ready(120.0)
             pose = vehicle.telemetry.pose()
-            start = world.start  # type: ignore[attr-defined]
+            start = world.start
             assert pose is not None
             assert math.hypot(pose.x - start.x, pose.y - start.y) < 0.2
             assert abs(math.remainder(pose.yaw - start.yaw, math.tau)) < 0.1
