@@ -104,6 +104,10 @@ class MavlinkOffboard:
             raise CommandRejected("offboard.send()", f"vehicle left {expected} (now {mode})")
         self._transmit(setpoint)
 
+    def transmit(self, setpoint: Setpoint) -> None:
+        """Send one setpoint whatever the stream's state (the bridge's own hold uses it)."""
+        self._transmit(setpoint)
+
     def _transmit(self, setpoint: Setpoint) -> None:
         v = self._v
         t = codec.setpoint_to_target(setpoint)

@@ -31,6 +31,7 @@ from firmware_bridge.mavlink.link import Ack, MavlinkLink, command_sender
 from firmware_bridge.mavlink.offboard import MavlinkMocap, MavlinkOffboard
 from firmware_bridge.mavlink.state import MavlinkState
 from flightstack.core.errors import CommandRejected, LinkTimeout, TransportError
+from flightstack.core.types import Setpoint
 from flightstack.transport.errors import LinkLost, NotConnected, NotReady, UnsupportedLink
 from flightstack.transport.store import EventQueue, TelemetryStore
 from flightstack.transport.timing import LinkClock
@@ -340,6 +341,14 @@ class _MavActions:
         v = self._v
         v.require_link("hold()")
         v.offboard.deactivate()
+        pose = v.store.pose()
+        if v.flavour is Flavour.ARDUPILOT and pose is not None:
+            # ArduCopter's LOITER flies the RC sticks: with no pilot (offboard flight, or
+            # SITL's default RC with the throttle at its minimum) it descends. GUIDED holds
+            # a position target for ever, so hold where the vehicle is, in GUIDED.
+            v.ensure_mode("GUIDED", timeout_s)
+            v.offboard.transmit(Setpoint(pose.x, pose.y, pose.z, pose.yaw))
+            return
         v.ensure_mode(HOLD_MODE[v.flavour], timeout_s)
 
 
