@@ -7,7 +7,7 @@ the control rate; ``control`` returns the ``AttitudeCommand`` the physics kernel
 
 Behaviour per ``AutopilotKind`` (mimicking the real firmware, see ``shared/protocol_notes.md``):
 
-* ``ARDUCOPTER``: boots in GUIDED (configurable). Arming runs the pre-arm checks and refuses
+* ``ARDUCOPTER``: boots in STABILIZE (configurable), as the real firmware does. Arming runs the pre-arm checks and refuses
   with ``"PreArm: <reason>"``; take-off (NAV_TAKEOFF) needs GUIDED and armed; a position target
   is held forever, a velocity target times out after ``GUID_TIMEOUT`` (3 s) and the vehicle
   holds; LAND descends at ``LAND_SPEED`` and disarms on touchdown; auto-disarm after

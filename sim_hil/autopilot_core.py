@@ -119,7 +119,7 @@ class AutopilotConfig:
 
     Attributes:
         control_rate_hz: Rate of the position/velocity loops and the supervisor, Hz.
-        initial_mode: Boot mode; None = the firmware's (GUIDED, POSCTL, GUIDED for CF).
+        initial_mode: Boot mode; None = the firmware's (STABILIZE, POSCTL, GUIDED for CF).
         estimator: Estimator gains and position timeout.
         max_level_tilt_rad: Pre-arm "not level" threshold, rad.
         landed_debounce_s: Ground contact must last this long to count as landed, s.
@@ -510,7 +510,8 @@ class AutopilotCore:
 
 
 _BOOT_MODE: dict[AutopilotKind, Mode] = {
-    AutopilotKind.ARDUCOPTER: Mode.GUIDED,
+    # Real ArduCopter boots in STABILIZE (mode 0; seen on ArduCopter 4.7 SITL), not GUIDED.
+    AutopilotKind.ARDUCOPTER: Mode.STABILIZE,
     AutopilotKind.PX4: Mode.POSCTL,
     AutopilotKind.CRAZYFLIE: Mode.GUIDED,
 }

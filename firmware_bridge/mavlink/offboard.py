@@ -152,13 +152,27 @@ class MavlinkMocap:
         v = self._v
         v.require_link("send_external_pose()")
         self._maybe_send_origin()
-        usec = int((time.monotonic() - v.io.boot_host_s) * 1e6)
+        usec = self._stamp_usec()
         if v.config.mocap_message == "att_pos_mocap":
             q, n, e, d = codec.mocap_fields(pose)
             v.io.send(lambda mav: mav.att_pos_mocap_send(usec, q, n, e, d))
         else:
             fields = codec.vision_fields(pose)
             v.io.send(lambda mav: mav.vision_position_estimate_send(usec, *fields))
+
+    def _stamp_usec(self) -> int:
+        """The pose's time on the vehicle's clock, us (host time before any telemetry).
+
+        ArduPilot maps the stamp onto its own clock with a jitter filter that assumes both
+        clocks run at the same rate; stamped with host time, a 10x SITL saw every pose up
+        to 500 ms old (the filter's clamp), the EKF rejected the innovations of a moving
+        vehicle and dead-reckoned away from it.
+        """
+        v = self._v
+        now = v.clock.now_s()
+        if now > 0.0:
+            return int(now * 1e6)
+        return int((time.monotonic() - v.io.boot_host_s) * 1e6)
 
     def _maybe_send_origin(self) -> None:
         v = self._v

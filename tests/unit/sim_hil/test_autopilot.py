@@ -47,6 +47,8 @@ def _airborne(kind: AutopilotKind, height_m: float = 1.0, **kw: object) -> Simul
     ap = sim.autopilot
     if kind is PX4:
         assert ap.set_mode(Mode.HOLD).accepted
+    if kind is ARDU:  # it boots in STABILIZE, as the real ArduCopter does
+        assert ap.set_mode(Mode.GUIDED).accepted
     if kind is not CF:
         assert ap.arm().accepted
     assert ap.takeoff(height_m, 2.0 if kind is CF else None).accepted
