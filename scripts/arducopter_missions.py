@@ -2,7 +2,7 @@
 """Missions on the real ArduCopter firmware against the emulated one (issue 20, point 3).
 
     ARDUCOPTER_SITL=/path/to/arducopter python scripts/arducopter_missions.py
-        [--seeds 0-9] [--autopilots arducopter emulated] [--speedup 10]
+        [--seeds 0-9] [--autopilots arducopter emulated] [--speedup 5] [--emulated-speedup 10]
         [--selector policy] [--out runs/arducopter] [--timeout 600]
 
 Per seed (default profile, medium density, the generic quad over MAVLink), one
@@ -44,7 +44,8 @@ def run_one(autopilot: str, seed: int, args: argparse.Namespace) -> dict[str, An
     out = args.out / f"{autopilot}-{seed}"
     cmd = [sys.executable, "-m", "flightstack", "sitl", "--link", "mavlink", "--vehicle",
            "generic", "--autopilot", autopilot, "--seed", str(seed), "--profile", "default",
-           "--density", "medium", "--selector", args.selector, "--speedup", str(args.speedup),
+           "--density", "medium", "--selector", args.selector, "--speedup",
+           str(args.speedup if autopilot == "arducopter" else args.emulated_speedup),
            "--out", str(out), "--timeout", str(args.timeout)]  # fmt: skip
     t0 = time.monotonic()
     try:
@@ -126,7 +127,8 @@ def main() -> int:
     p.add_argument("--seeds", default="0-9")
     p.add_argument("--autopilots", nargs="+", default=["arducopter", "emulated"])
     p.add_argument("--selector", default="policy")
-    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--speedup", type=float, default=5.0, help="real firmware's speed-up")
+    p.add_argument("--emulated-speedup", type=float, default=10.0)
     p.add_argument("--timeout", type=float, default=600.0)
     p.add_argument("--out", type=Path, default=Path("runs/arducopter"))
     args = p.parse_args()

@@ -7,12 +7,13 @@ the control rate; ``control`` returns the ``AttitudeCommand`` the physics kernel
 
 Behaviour per ``AutopilotKind`` (mimicking the real firmware, see ``shared/protocol_notes.md``):
 
-* ``ARDUCOPTER``: boots in STABILIZE (configurable), as the real firmware does. Arming runs the pre-arm checks and refuses
-  with ``"PreArm: <reason>"``; take-off (NAV_TAKEOFF) needs GUIDED and armed; a position target
-  is held forever, a velocity target times out after ``GUID_TIMEOUT`` (3 s) and the vehicle
-  holds; LAND descends at ``LAND_SPEED`` and disarms on touchdown; auto-disarm after
-  ``DISARM_DELAY`` on the ground; battery and position-loss failsafes land; optional GCS
-  heartbeat failsafe (``FS_GCS_ENABLE``) once ``gcs_heartbeat`` has been called.
+* ``ARDUCOPTER``: boots in STABILIZE (configurable), as the real firmware does. Arming runs
+  the pre-arm checks and refuses with ``"PreArm: <reason>"``; take-off (NAV_TAKEOFF) needs
+  GUIDED and armed; a position target is held forever, a velocity target times out after
+  ``GUID_TIMEOUT`` (3 s) and the vehicle holds; LAND descends at ``LAND_SPEED`` and disarms
+  on touchdown ("Disarming motors"); auto-disarm after ``DISARM_DELAY`` on the ground;
+  battery and position-loss failsafes land; optional GCS heartbeat failsafe
+  (``FS_GCS_ENABLE``) once ``gcs_heartbeat`` has been called.
 * ``PX4``: boots in POSCTL. OFFBOARD needs a live setpoint stream to enter (and to arm in);
   when the stream stops for ``COM_OF_LOSS_T`` (0.5 s) the vehicle switches to HOLD and, after
   ``COM_FAIL_ACT_T`` (5 s), to LAND; disarms ``COM_DISARM_LAND`` after landing.
@@ -93,6 +94,7 @@ class Autopilot(AutopilotCore):
         home_enu: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         super().__init__(kind, vehicle, battery, config, home_enu)
+        self._extnav_announced = False
         self._stream_last_s: float | None = None
         self._stream_target: Target | None = None
         self._velocity_last_s = 0.0
@@ -328,6 +330,10 @@ class Autopilot(AutopilotCore):
         now = self._now_s
         t = now if timestamp_s is None or not now - 1.0 <= timestamp_s <= now else timestamp_s
         yaw = yaw_rad if yaw_rad is not None and math.isfinite(yaw_rad) else None
+        if self.kind is AutopilotKind.ARDUCOPTER and not self._extnav_announced:
+            # ArduCopter's EKF3 announces the source it aligned on (seen on 4.7 SITL).
+            self._extnav_announced = True
+            self._say(SEV_INFO, "EKF3 IMU0 is using external nav data")
         self.estimator.correct(x, y, z, t, yaw)
         self._est = self.estimator.estimate(now)
         self._version += 1

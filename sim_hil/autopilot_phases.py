@@ -31,6 +31,11 @@ if TYPE_CHECKING:
     from sim_hil.autopilot import Autopilot
 
 
+ARDUCOPTER_DISARM_TEXT = "Disarming motors"
+"""What ArduCopter says when it disarms, whatever the reason (landed in LAND, auto disarm):
+ArduCopter 4.7 SITL said exactly this after a LAND touchdown."""
+
+
 def battery_checks(ap: Autopilot, dt_s: float) -> None:
     """Update the battery level; announce a change and run the firmware's failsafe action."""
     old, new = ap._update_battery_level(dt_s)
@@ -68,7 +73,7 @@ def on_touchdown(ap: Autopilot) -> None:
     if ap._mode in (Mode.LAND, Mode.RTL):
         ap._rtl_returning = False
         if ap.kind is AutopilotKind.ARDUCOPTER:
-            ap._disarm("Disarming: landed")
+            ap._disarm(ARDUCOPTER_DISARM_TEXT)
         else:
             ap._target = Target(TargetKind.IDLE)
 
@@ -82,7 +87,7 @@ def auto_disarm(ap: Autopilot) -> None:
         delay = ap.params.get_float("DISARM_DELAY")
         since = max(ap._armed_at_s, ap._landed_at_s or 0.0)
         if delay > 0.0 and now - since >= delay:
-            ap._disarm("Disarming motors: auto disarm")
+            ap._disarm(ARDUCOPTER_DISARM_TEXT)
         return
     if ap._landed_at_s is not None:
         delay = ap.params.get_float("COM_DISARM_LAND")
@@ -122,7 +127,7 @@ def enter_mode(ap: Autopilot, mode: Mode) -> None:
         return
     if not flying:
         if mode is Mode.LAND and ap.kind is AutopilotKind.ARDUCOPTER:
-            ap._disarm("Disarming: landed")
+            ap._disarm(ARDUCOPTER_DISARM_TEXT)
         elif mode is Mode.OFFBOARD and ap._stream_target is not None:
             ap._target = ap._stream_target
         else:

@@ -106,16 +106,16 @@ def link() -> Iterator[tuple[Autopilot, MavlinkServer, Lockstep, Client]]:
     server.close()
 
 
-def test_heartbeat_identifies_an_arducopter_in_guided(link: Any) -> None:
+def test_heartbeat_identifies_an_arducopter_booted_in_stabilize(link: Any) -> None:
     _ap, _server, _loop, client = link
     hb = client.wait("HEARTBEAT")
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
     assert hb.type == M.MAV_TYPE_QUADROTOR
     assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
-    assert hb.custom_mode == 4
+    assert hb.custom_mode == 0  # STABILIZE: real ArduCopter boots in it (4.7 SITL), not GUIDED
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    assert client.conn.flightmode == "GUIDED"
+    assert client.conn.flightmode == "STABILIZE"
     assert hb.get_header().mlen
     assert client.conn.WIRE_PROTOCOL_VERSION == "2.0"
 

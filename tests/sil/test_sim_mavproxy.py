@@ -97,10 +97,8 @@ def test_mavproxy_shows_mode_and_arms_guided_takeoff(tmp_path: Path) -> None:
     try:
         console = Console(proc)
         console.expect("Detected vehicle 1:1")
-        console.expect("Mode GUIDED")
+        console.expect("Mode STABILIZE")  # it boots in STABILIZE, as ArduCopter does
         console.expect(f"Received {len(sim.autopilot.params)} parameters")  # FTP NAKed first
-        console.send("mode stabilize")
-        console.expect("Mode STABILIZE")
         console.send("mode guided")
         console.expect("DO_SET_MODE: ACCEPTED")
         console.send("arm throttle")
