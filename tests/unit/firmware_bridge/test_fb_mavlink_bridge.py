@@ -29,7 +29,14 @@ M = mavlink2
 class _Peer:
     """A fake autopilot: ArduPilot (GUIDED) or PX4 flavour, refusing arm when told to."""
 
-    def __init__(self, px4: bool = False, refuse_arm: str | None = None, key: bytes | None = None):
+    def __init__(
+        self,
+        px4: bool = False,
+        refuse_arm: str | None = None,
+        key: bytes | None = None,
+        boot_offset_s: float = 0.0,
+    ):
+        self.boot_offset_s = boot_offset_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.005)
@@ -63,7 +70,7 @@ class _Peer:
             now = time.monotonic()
             if self.silent.is_set() or self.client is None:
                 continue
-            boot_ms = int((now - t0) * 1000)
+            boot_ms = int((now - t0 + self.boot_offset_s) * 1000)
             if now >= next_hb:
                 next_hb = now + 0.2
                 self._heartbeat()
@@ -336,3 +343,43 @@ def test_tcp_link_is_reopened_after_the_vehicle_hangs_up() -> None:
     finally:
         v.close()
         peer.close()
+
+
+def test_ardupilot_hold_stays_in_guided_at_the_current_position(peer: _Peer) -> None:
+    # Real ArduCopter's LOITER flies the RC sticks: with none (or SITL's default RC, throttle
+    # at its minimum) it descends, so the bridge holds in GUIDED where the vehicle is.
+    v = _connect(peer)
+    try:
+        deadline = time.monotonic() + 3.0
+        while v.telemetry.pose() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        peer.custom_mode = 0  # STABILIZE
+        deadline = time.monotonic() + 3.0
+        while v.state.snapshot_mode()[0] != "STABILIZE" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        v.action.hold(timeout_s=3.0)
+        time.sleep(0.1)
+        modes = [int(m.param2) for k, m in peer.log if k == "COMMAND_LONG" and
+                 m.command == M.MAV_CMD_DO_SET_MODE]  # fmt: skip
+        assert modes == [4]  # GUIDED, never LOITER (5)
+        target = [m for k, m in peer.log if k == "SET_POSITION_TARGET_LOCAL_NED"][-1]
+        assert (target.x, target.y, target.z) == pytest.approx((1.0, 2.0, -0.5))
+        assert (target.vx, target.vy, target.vz) == (0.0, 0.0, 0.0)
+    finally:
+        v.close()
+
+
+def test_external_poses_are_stamped_on_the_vehicle_clock() -> None:
+    # ArduPilot's jitter filter assumes the sender's clock runs at its rate: host stamps made
+    # a 10x SITL see every pose 500 ms old. A vehicle booted 100 s ago gets stamps near 100 s.
+    p = _Peer(boot_offset_s=100.0)
+    v = _connect(p)
+    try:
+        time.sleep(0.3)
+        v.mocap.send_external_pose(Pose(1.0, 2.0, 0.5, yaw=0.0))
+        time.sleep(0.1)
+        mocap = [m for k, m in p.log if k == "ATT_POS_MOCAP"][-1]
+        assert 100.0 < mocap.time_usec / 1e6 < 110.0
+    finally:
+        v.close()
+        p.close()
