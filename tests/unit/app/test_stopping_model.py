@@ -17,7 +17,7 @@ import pytest
 from flightstack.app.sitl import AIRFRAME_STOPPING
 from flightstack.core.types import Pose
 from flightstack.mission import MissionConfig
-from sim_hil.autopilot import AutopilotKind
+from sim_hil.autopilot import AutopilotKind, Mode
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.world import World
 
@@ -32,6 +32,8 @@ def _overshoot(kind: AutopilotKind, airframe: str, speed: float) -> tuple[float,
     sim = Simulator(world, SimConfig(autopilot=kind, vehicle=airframe), np.random.default_rng(5))
     sim.step(0.3)
     ap = sim.autopilot
+    if kind is AutopilotKind.ARDUCOPTER:  # it boots in STABILIZE, as the real firmware does
+        assert ap.set_mode(Mode.GUIDED).accepted
     if kind is not AutopilotKind.CRAZYFLIE:
         assert ap.arm().accepted
     assert ap.takeoff(1.0, 2.0 if kind is AutopilotKind.CRAZYFLIE else None).accepted
