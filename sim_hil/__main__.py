@@ -31,6 +31,9 @@ clients' own pace is then the clients' job).
 ``python -m sim_hil world --profile P --density D --seed S --out world.json``: write a world;
 ``--format sdf --out forest.sdf`` writes it as a Gazebo world instead (``sim_hil.world_sdf``),
 ``--world world.json`` converts a world file (a run folder's, say) instead of generating one.
+
+``python -m sim_hil physics --autopilot arducopter --world world.json [--port 9002] ...``: be
+the physics of a real ArduCopter SITL over its JSON interface (``sim_hil.json_server``).
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ import numpy as np
 from flightstack.core.errors import ConfigError, FlightstackError
 from flightstack.core.hints import with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
+from sim_hil import json_server
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
 from sim_hil.simulator import SimConfig, Simulator
@@ -153,6 +157,9 @@ def _parser() -> argparse.ArgumentParser:
         help="json: our world file; sdf: a Gazebo world (default: %(default)s)",
     )
     w.add_argument("--world", type=Path, help="convert this world file instead of generating one")
+    ph = sub.add_parser("physics", help="be the physics of a real autopilot (ArduPilot JSON)")
+    _world_args(ph)
+    json_server.add_arguments(ph)
     return p
 
 
@@ -324,6 +331,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "world":
             return _world(args)
+        if args.command == "physics":
+            return json_server.run_physics(args)
         return _serve(args)
     except FlightstackError as e:
         print(f"error: {e}", file=sys.stderr)

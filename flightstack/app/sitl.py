@@ -52,10 +52,12 @@ from flightstack.mission import (
 )
 from flightstack.mission.config import MapConfig, shipped_model
 from flightstack.mission.decision import warm_up
+from flightstack.transport.vehicle import Vehicle
 
 logger = logging.getLogger(__name__)
 
 LINKS = ("mavlink", "crazyflie")
+AUTOPILOTS = ("emulated", "arducopter")
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
 CLEARANCE_M = 0.25
@@ -96,6 +98,9 @@ class SitlOptions:
         pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
         live: ``HOST:PORT`` to serve the mission live to Foxglove on (port 0: a free one).
+        autopilot: ``emulated`` (``sim_hil``'s autopilot) or ``arducopter`` (a real ArduCopter
+            SITL binary flying ``sim_hil``'s physics: ``flightstack.app.ardupilot``).
+        arducopter: The ArduCopter SITL binary (None: ``$ARDUCOPTER_SITL``).
     """
 
     link: str = "mavlink"
@@ -112,11 +117,17 @@ class SitlOptions:
     pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
     live: str | None = None
+    autopilot: str = "emulated"
+    arducopter: Path | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
         if self.live is not None:
             parse_endpoint(self.live)
+        if self.autopilot not in AUTOPILOTS:
+            raise ConfigError(f"--autopilot must be one of {', '.join(AUTOPILOTS)}")
+        if self.autopilot == "arducopter" and (self.link, self.airframe) != ("mavlink", "generic"):
+            raise ConfigError("--autopilot arducopter flies the generic quad over --link mavlink")
         if self.link not in LINKS:
             raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
         if not self.speedup > 0.0:
@@ -329,6 +340,10 @@ def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[
 
 def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = None) -> SitlResult:
     """Fly one SITL mission (see the module docstring)."""
+    if opts.autopilot == "arducopter":
+        from flightstack.app.ardupilot import find_arducopter
+
+        find_arducopter(opts.arducopter)  # a missing binary fails before anything starts
     run_dir = opts.out
     run_dir.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(run_dir / "mission.log", mode="w")
@@ -340,13 +355,18 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         config = mission_config(opts, world)
         warm_up(config.frontier, config.planner)
         settle_gc()
-        args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
-        with Emulator(args, run_dir / "emulator.log") as emulator:
-            emulator.start()
-            if opts.pin_cpu is not None:
-                emulator.run_on(other_cpus(opts.pin_cpu))
-                pin_to_cpu(opts.pin_cpu)
-            executive, recorder = _fly(opts, config, uri, run_dir, progress)
+        if opts.autopilot == "arducopter":
+            from flightstack.app.ardupilot import fly_on_arducopter
+
+            executive, recorder = fly_on_arducopter(opts, config, run_dir, progress, _fly)
+        else:
+            args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+            with Emulator(args, run_dir / "emulator.log") as emulator:
+                emulator.start()
+                if opts.pin_cpu is not None:
+                    emulator.run_on(other_cpus(opts.pin_cpu))
+                    pin_to_cpu(opts.pin_cpu)
+                executive, recorder = _fly(opts, config, uri, run_dir, progress)
         gt = _read_json(run_dir / "ground_truth.json")
         summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
                                 time.monotonic() - wall0)  # fmt: skip
@@ -364,12 +384,16 @@ def _fly(
     uri: str,
     run_dir: Path,
     progress: Callable[[Progress], None] | None,
+    vehicle_opts: dict[str, Any] | None = None,
+    on_connect: Callable[[Vehicle], None] | None = None,
 ) -> tuple[MissionExecutive, FlightRecorder]:
     recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
                               config.cruise_height_m, background=True, live=opts.live)  # fmt: skip
     try:
-        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
+        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s, **(vehicle_opts or {}))
         try:
+            if on_connect is not None:
+                on_connect(vehicle)
             recorder.write_config(config)
             ctx = MissionContext(config, vehicle, observer=recorder)
             executive = MissionExecutive(ctx)
@@ -391,7 +415,7 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
     return {
         "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
         "selector": opts.selector, "model": str(opts.model_path),
-        "speedup": opts.speedup, "vehicle": opts.airframe,
+        "speedup": opts.speedup, "vehicle": opts.airframe, "autopilot": opts.autopilot,
     }  # fmt: skip
 
 
