@@ -4,14 +4,18 @@
 
     python -m sim_hil serve --profile default --density medium --seed 7
         --mavlink udpout:127.0.0.1:14550 --crtp udp://127.0.0.1:19850 [--can virtual:ch0]
-        [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE]
+        [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE] [--accept-from SYS:COMP]
         [--speedup 10] [--faults faults.toml] [--world world.json]
         [--autopilot arducopter|px4|crazyflie] [--ground-truth PATH] [--duration S]
 
 ``--mavlink`` may be repeated. ``--mocap`` streams the emulator's own mocap frames (noise,
 latency and dropouts as configured) to a ``simmocap:udp://HOST:PORT`` listener.
 ``--signing-key`` turns on MAVLink 2 signing on every ``--mavlink`` endpoint: a file holding
-the 32-byte secret raw or as 64 hex digits (or, less privately, the 64 hex digits themselves).
+the 32-byte secret raw or as 64 hex digits (or, less privately, the 64 hex digits themselves);
+the key is never printed or logged. Unsigned, badly signed and replayed packets are then
+dropped and counted (``unsigned``, ``bad_signature``, ``replayed`` in the ``stats`` line).
+``--accept-from SYS:COMP`` handles MAVLink packets from that one sender only (the others are
+counted as ``foreign_sender``).
 
 Standard output is machine-readable, one line each, flushed:
 
@@ -106,6 +110,11 @@ def _parser() -> argparse.ArgumentParser:
         metavar="KEYFILE",
         help="MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits (or the hex)",
     )
+    s.add_argument(
+        "--accept-from",
+        metavar="SYS:COMP",
+        help="MAVLink: handle packets only from this system:component id (e.g. 255:191)",
+    )
     s.add_argument("--speedup", type=float, default=1.0, help="vehicle s per wall s (0 = max)")
     s.add_argument("--faults", type=Path, help="fault-injection TOML file")
     s.add_argument("--autopilot", choices=[k.value for k in AutopilotKind])
@@ -190,6 +199,22 @@ def load_signing_key(spec: str) -> bytes:
     raise ConfigError(f"--signing-key: {shown} is neither a key file nor 64 hex digits")
 
 
+def parse_accept_from(spec: str) -> tuple[int, int]:
+    """``--accept-from SYS:COMP`` as (system id, component id).
+
+    Raises:
+        ConfigError: Not two integers in 0..255 joined by a colon.
+    """
+    sys_s, sep, comp_s = spec.partition(":")
+    try:
+        ids = (int(sys_s), int(comp_s))
+    except ValueError:
+        ids = (-1, -1)
+    if not sep or not all(0 <= i <= 255 for i in ids):
+        raise ConfigError(f"--accept-from must be SYS:COMP with ids in 0..255, got {spec!r}")
+    return ids
+
+
 def add_servers(sim: Simulator, args: argparse.Namespace) -> list[Served]:
     """Create the requested servers (imported lazily), add them to ``sim``, return them."""
     served: list[Served] = []
@@ -197,10 +222,21 @@ def add_servers(sim: Simulator, args: argparse.Namespace) -> list[Served]:
     key = load_signing_key(args.signing_key) if args.signing_key else None
     if key is not None and not args.mavlink:
         raise ConfigError("--signing-key needs a --mavlink endpoint")
+    accept = parse_accept_from(args.accept_from) if getattr(args, "accept_from", None) else None
+    if accept is not None and not args.mavlink:
+        raise ConfigError("--accept-from needs a --mavlink endpoint")
     for url in args.mavlink:
+        from sim_hil.servers.mavlink_config import MavlinkServerConfig
         from sim_hil.servers.mavlink_server import MavlinkServer
 
-        mav = MavlinkServer(ap, url, sim.server_rng(), sim.link_faults("mavlink"), signing_key=key)
+        mav = MavlinkServer(
+            ap,
+            url,
+            sim.server_rng(),
+            sim.link_faults("mavlink"),
+            signing_key=key,
+            config=MavlinkServerConfig(accept_from=accept),
+        )
         sim.add_server(mav)
         served.append(Served("mavlink", mav))
     if args.crtp:

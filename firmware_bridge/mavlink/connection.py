@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from firmware_bridge.mavlink.signing import CheckedMAVLink
 from flightstack.transport.errors import ConnectFailed, UnsupportedLink
 
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
@@ -122,13 +122,24 @@ def open_connection(
             conn = mavutil.mavlink_connection(endpoint.device, **ids)
     except (OSError, ValueError) as e:  # pyserial's SerialException is an OSError
         raise ConnectFailed(f"cannot open mavlink:{endpoint.device}: {e}") from e
-    conn.mav = mavlink2.MAVLink(conn, srcSystem=system_id, srcComponent=component_id)
+    install_codec(conn, system_id, component_id, signing_key, signing_link_id)
+    return conn
+
+
+def install_codec(
+    conn: Any,
+    system_id: int,
+    component_id: int,
+    signing_key: bytes | None = None,
+    signing_link_id: int = 1,
+) -> None:
+    """Give a pymavlink connection our MAVLink 2 codec (robust parsing, optional signing)."""
+    conn.mav = CheckedMAVLink(conn, srcSystem=system_id, srcComponent=component_id)
     conn.mav.robust_parsing = True
     conn.WIRE_PROTOCOL_VERSION = "2.0"
     conn.first_byte = False
     if signing_key is not None:
         conn.setup_signing(signing_key, sign_outgoing=True, link_id=signing_link_id)
-    return conn
 
 
 def peer_closed(conn: Any) -> bool:

@@ -1,5 +1,8 @@
 """The MAVLink bridge's I/O thread: receive, heartbeat, link supervision, commands.
 
+Inbound packets that are dropped are counted by kind in ``rx_stats()`` (signing refusals:
+``unsigned``, ``bad_signature``, ``replayed``; ``bad_data``; ``not_from_vehicle``).
+
 The thread only does I/O: it drains the connection, hands every message from the target
 vehicle to ``MavlinkState``, sends our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) once a second,
 declares the link LOST when the vehicle's HEARTBEAT stops, re-opens dropped TCP/serial links,
@@ -17,6 +20,7 @@ import contextlib
 import logging
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +29,7 @@ from firmware_bridge.mavlink import codec
 from firmware_bridge.mavlink.codec import M
 from firmware_bridge.mavlink.config import MavlinkConfig
 from firmware_bridge.mavlink.connection import Endpoint, open_connection, peer_closed
+from firmware_bridge.mavlink.signing import KIND_BY_REASON
 from firmware_bridge.mavlink.state import MavlinkState, StatusText
 from flightstack.core.errors import LinkTimeout
 from flightstack.transport.errors import ConnectFailed, LinkLost, NotConnected
@@ -87,6 +92,7 @@ class MavlinkLink:
         self._quality: float | None = None
         self._quality_mark = (0.0, 0, 0)
         self.on_reconnect: Callable[[], None] | None = None
+        self.rejected: Counter[str] = Counter()
         self.periodic: list[Callable[[], None]] = []
         self.boot_host_s = time.monotonic()
 
@@ -240,8 +246,20 @@ class MavlinkLink:
                 self._dispatch(msg)
             self._tick()
 
+    def rx_stats(self) -> dict[str, int]:
+        """Inbound packets dropped, by kind.
+
+        ``unsigned``, ``bad_signature``, ``replayed`` (signing), ``bad_data`` (bad CRC,
+        garbage), ``not_from_vehicle`` (another sender).
+        """
+        return dict(self.rejected)
+
     def _dispatch(self, msg: Any) -> None:
-        if msg.get_type() == "BAD_DATA" or not self._state.is_from_vehicle(msg):
+        if msg.get_type() == "BAD_DATA":
+            self.rejected[KIND_BY_REASON.get(str(getattr(msg, "reason", "")), "bad_data")] += 1
+            return
+        if not self._state.is_from_vehicle(msg):
+            self.rejected["not_from_vehicle"] += 1
             return
         self._state.handle(msg)
         kind = msg.get_type()

@@ -293,6 +293,10 @@ class _MavLink:
     def poll_events(self) -> list[LinkEvent]:
         return self._v.events.drain()
 
+    def stats(self) -> dict[str, int]:
+        """Link statistics: dropped inbound packets by kind (see ``MavlinkLink.rx_stats``)."""
+        return self._v.io.rx_stats()
+
 
 class _MavActions:
     def __init__(self, vehicle: MavlinkVehicle) -> None:

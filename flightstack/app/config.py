@@ -121,7 +121,13 @@ def build(cls: type[T], table: dict[str, Any], where: str = "") -> T:
 
 
 def mission_from_table(table: dict[str, Any]) -> MissionConfig:
-    """A ``MissionConfig`` from a ``[mission]`` table: its profile's defaults, then the table."""
+    """A ``MissionConfig`` from a ``[mission]`` table: its profile's defaults, then the table.
+
+    Raises:
+        ConfigError: Not a table, an unknown profile or key, or a bad value.
+    """
+    if not isinstance(table, dict):
+        raise ConfigError(f"[mission] must be a table, got {type(table).__name__}")
     data = dict(table)
     profile = data.pop("profile", "default")
     if not isinstance(profile, str):

@@ -63,6 +63,9 @@ _ORT_ERRORS: tuple[type[BaseException], ...] = (
     ort_state.NoSuchFile,
     ort_state.RuntimeException,
     OSError,
+    # A damaged file can hold names or metadata that are not UTF-8: pybind11 raises this
+    # when it hands them to Python (found by scripts/fuzz.py).
+    UnicodeDecodeError,
 )
 
 
@@ -172,7 +175,10 @@ class OnnxPolicyModel:
     def __init__(self, model_path: str | Path, threads: int = 1) -> None:
         self.path = Path(model_path)
         self._session = _open_session(self.path, threads)
-        props = dict(self._session.get_modelmeta().custom_metadata_map)
+        try:
+            props = dict(self._session.get_modelmeta().custom_metadata_map)
+        except _ORT_ERRORS as e:
+            raise PolicyError(f"{self.path}: unreadable model metadata ({e})") from e
         self.metadata = _read_metadata(self.path, props)
         self._inputs = {i.name: i for i in self._session.get_inputs()}
 

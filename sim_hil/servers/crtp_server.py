@@ -155,6 +155,10 @@ class CrtpServer:
         disabled = "commander.enHighLevel" in store and store.get("commander.enHighLevel") == 0
         return LogContext(self._commander.state.hl_active, disabled)
 
+    def feed(self, data: bytes, addr: tuple[str, int], now_s: float) -> None:
+        """Handle one CRTP datagram from ``addr`` (what ``poll`` does with each it reads)."""
+        self._handle_datagram(data, addr, self._ap.snapshot(), now_s)
+
     def _handle_datagram(
         self, data: bytes, addr: tuple[str, int], snap: VehicleSnapshot, now_s: float
     ) -> None:

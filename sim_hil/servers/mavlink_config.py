@@ -50,6 +50,8 @@ class MavlinkServerConfig:
             ``max_distance + 1`` cm, above the valid range).
         zrange_max_m: Max range of the downward sensor, m.
         params_per_poll: PARAM_VALUE messages sent per poll while answering a list request.
+        accept_from: The one (system id, component id) whose packets are handled (a ground
+            station's or companion's); None handles every sender.
     """
 
     system_id: int = 1
@@ -60,6 +62,7 @@ class MavlinkServerConfig:
     range_max_m: float = 4.0
     zrange_max_m: float = 4.0
     params_per_poll: int = 10
+    accept_from: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         """Validate ids, rates and ranges."""
@@ -72,5 +75,7 @@ class MavlinkServerConfig:
             raise ConfigError("need 0 <= range_min_m < range_max_m <= 600 m")
         if not 0.0 < self.zrange_max_m <= 600.0:
             raise ConfigError("zrange_max_m must be in (0, 600] m")
+        if self.accept_from is not None and not all(0 <= i <= 255 for i in self.accept_from):
+            raise ConfigError("accept_from needs a system and a component id in 0..255")
         if self.params_per_poll < 1:
             raise ConfigError("params_per_poll must be >= 1")

@@ -3,8 +3,11 @@
 Wire protocol: MAVLink 2 (pymavlink's ``ardupilotmega`` dialect, a superset of ``common``) as
 system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), over the transports of
 ``mavlink_transport`` (``udpout:``, ``udpin:``/``udp:``, ``tcpin:``, ``tcp:`` URLs, as
-pymavlink spells them). Optional MAVLink 2 signing with a 32-byte key: unsigned or badly signed
-packets are then dropped and every packet we send is signed.
+pymavlink spells them). Optional MAVLink 2 signing with a 32-byte key: every packet we send is
+signed, and unsigned, badly signed and replayed packets (a signing timestamp not newer than
+the stream's last) are dropped and counted as ``unsigned``, ``bad_signature`` and
+``replayed`` (``mavlink_signing``). With ``config.accept_from`` set, packets from any other
+(system, component) are dropped and counted as ``foreign_sender``.
 
 What it sends: HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA with ArduCopter
 custom modes, or MAV_AUTOPILOT_PX4 with PX4's packed main/sub mode, by ``autopilot.kind``) and
@@ -25,7 +28,6 @@ from __future__ import annotations
 
 import logging
 import struct
-import time
 from collections import Counter
 from typing import Any
 
@@ -40,11 +42,10 @@ from sim_hil.servers.mavlink_commands import MavlinkCommands
 from sim_hil.servers.mavlink_config import MavlinkServerConfig
 from sim_hil.servers.mavlink_inbound import MavlinkInbound
 from sim_hil.servers.mavlink_params import MavlinkParams
+from sim_hil.servers.mavlink_signing import REJECT_KEYS, SigningParser, wall_timestamp
 from sim_hil.servers.mavlink_transport import MavlinkTransport, Peer
 
 STATUSTEXT_CHUNK = 50
-# MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH_S = 1_420_070_400
 # What pymavlink's parser raises on garbage it does not catch itself.
 _PARSE_ERRORS = (mavlink2.MAVError, struct.error, ValueError, IndexError)
 logger = logging.getLogger(__name__)
@@ -61,6 +62,8 @@ class _Writer:
 
 
 def _bad_data_key(reason: str) -> str:
+    if reason in REJECT_KEYS:
+        return REJECT_KEYS[reason]
     text = reason.lower()
     for needle, key in (
         ("prefix", "bad_prefix"),
@@ -148,10 +151,10 @@ class MavlinkServer:
         signing.sign_outgoing = True
         signing.link_id = 0
         # The signing timestamp is wall-clock time by the MAVLink spec, not the vehicle clock.
-        signing.timestamp = int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+        signing.timestamp = wall_timestamp()
 
     def _new_parser(self) -> Any:
-        parser = mavlink2.MAVLink(None, self._cfg.system_id, self._cfg.component_id)
+        parser = SigningParser(None, self._cfg.system_id, self._cfg.component_id)
         parser.robust_parsing = True
         parser.signing = self._mav.signing  # one signing state: keys, stream timestamps
         return parser
@@ -167,8 +170,7 @@ class MavlinkServer:
             for data, peer, is_stream in chunks:
                 if self._link.drop_incoming():
                     continue
-                for msg in self._parse(data, peer, is_stream):
-                    self._dispatch(msg, peer, snap)
+                self.feed(data, peer, is_stream, snap)
         self._outgoing("STATUSTEXT", None)
         self._outgoing("PARAM_VALUE", None)
         due = self._sched.due(now_s)
@@ -178,6 +180,23 @@ class MavlinkServer:
             for name in due:
                 self._outgoing(name, snap)
         self.stats["socket_errors"] = self._transport.errors
+
+    def feed(
+        self, data: bytes, peer: Peer, is_stream: bool, snap: VehicleSnapshot | None = None
+    ) -> None:
+        """Decode and handle what one datagram (or TCP chunk) from ``peer`` carried.
+
+        Args:
+            data: The bytes received.
+            peer: Who sent them (a UDP peer becomes a destination once it speaks MAVLink).
+            is_stream: True for a TCP chunk (a packet may continue in the next chunk).
+            snap: The vehicle snapshot the handlers see; a fresh one when None.
+        """
+        msgs = self._parse(data, peer, is_stream)
+        if msgs:
+            snap = snap or self._ap.snapshot()
+            for msg in msgs:
+                self._dispatch(msg, peer, snap)
 
     def _outgoing(self, name: str, snap: VehicleSnapshot | None) -> None:
         """Send queued texts, a parameter batch or one due stream; never raises.
@@ -239,6 +258,9 @@ class MavlinkServer:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if src == (self._cfg.system_id, self._cfg.component_id):
             count(self.stats, "own_echo")
+            return False
+        if self._cfg.accept_from is not None and src != self._cfg.accept_from:
+            count(self.stats, "foreign_sender")
             return False
         return True
 

@@ -113,7 +113,8 @@ def test_mavlink_survives_garbage_and_keeps_serving(signing: bool) -> None:
         assert st["unknown_id"] >= 1
         assert st["bad_crc"] >= 150
         if signing:
-            assert st["bad_signature"] == 120  # the 100 unsigned and 20 mis-signed packets
+            assert st["unsigned"] == 100  # the 5 x 20 unsigned bad-value packets
+            assert st["bad_signature"] == 20  # the 20 packets signed with another key
         else:
             assert st["bad_setpoint"] == 40
             assert st["bad_pose"] == 20

@@ -339,7 +339,8 @@ def test_signing_rejects_unsigned_and_wrong_key() -> None:
         client.conn.setup_signing(bytes(32), sign_outgoing=True)
         client.conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
         loop.step(20)
-        assert server.stats["bad_signature"] == 2
+        assert server.stats["unsigned"] == 1
+        assert server.stats["bad_signature"] == 1
         assert server.stats["unsupported_command"] == 1
     finally:
         client.close()
