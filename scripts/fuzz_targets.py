@@ -13,10 +13,13 @@ Used by ``scripts/fuzz.py`` and by ``tests/unit/test_fuzz_decoders.py`` (a short
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import json
 import math
 import os
 import struct
+import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -180,8 +183,18 @@ def _offsets(cls: Any) -> dict[str, int]:
     return out
 
 
-def _frame(cls: Any, payload: bytes, src: tuple[int, int], seq: int, target: Any) -> bytes:
-    """One MAVLink 2 packet of ``cls`` with a correct CRC around ``payload``."""
+def _frame(
+    cls: Any,
+    payload: bytes,
+    src: tuple[int, int],
+    seq: int,
+    target: Any,
+    sign: tuple[bytes, int, int] | None = None,
+) -> bytes:
+    """One MAVLink 2 packet of ``cls`` with a correct CRC around ``payload``.
+
+    ``sign`` = (key, timestamp, link id) appends a signature block made with that key.
+    """
     from pymavlink.mavutil import x25crc
 
     body = bytearray(payload[: cls.unpacker.size])
@@ -191,20 +204,34 @@ def _frame(cls: Any, payload: bytes, src: tuple[int, int], seq: int, target: Any
         if at is not None and at < len(body):
             body[at] = value
     msgid = cls.id
-    head = struct.pack("<BBBBBBBHB", 0xFD, len(body), 0, 0, seq, src[0], src[1],
+    flags = 0x01 if sign is not None else 0
+    head = struct.pack("<BBBBBBBHB", 0xFD, len(body), flags, 0, seq, src[0], src[1],
                        msgid & 0xFFFF, msgid >> 16)  # fmt: skip
     crc = x25crc(head[1:] + bytes(body))
     crc.accumulate(bytes([cls.crc_extra]))
-    return head + bytes(body) + struct.pack("<H", crc.crc)
+    packet = head + bytes(body) + struct.pack("<H", crc.crc)
+    if sign is None:
+        return packet
+    key, stamp, link_id = sign
+    block = bytes([link_id]) + (stamp & ((1 << 48) - 1)).to_bytes(6, "little")
+    return packet + block + hashlib.sha256(key + packet + block).digest()[:6]
+
+
+_FRESH = itertools.count(100)  # keeps "fresh" signing timestamps increasing
 
 
 def mavlink_datagram(
-    r: Reader, classes: list[Any], target: tuple[int, int], sources: list[tuple[int, int]]
+    r: Reader,
+    classes: list[Any],
+    target: tuple[int, int],
+    sources: list[tuple[int, int]],
+    key: bytes | None = None,
 ) -> bytes:
     """1-3 MAVLink 2 packets with a correct CRC around a random payload.
 
     The targets are mostly ``target``, the senders mostly ``sources``; some packets are edited
-    after packing, some are plain noise.
+    after packing, some are plain noise. With ``key``, most packets are signed: with the key
+    and a fresh, an old or any timestamp, or with another key.
     """
     out = b""
     for _ in range(1 + r.u8() % 3):
@@ -215,7 +242,12 @@ def mavlink_datagram(
         cls = r.pick(classes)
         src = r.pick(sources) if r.u8() < 200 else (r.u8(), r.u8())
         tgt = r.pick([target, target, (0, 0), None])
-        packet = _frame(cls, r.chunk(255), src, r.u8(), tgt)
+        sign = None
+        if key is not None and r.u8() < 200:
+            now = int((time.time() - 1_420_070_400) * 100_000) + next(_FRESH)
+            stamp = r.pick([now, now, now, now - 10_000_000, r.uint(4)])
+            sign = (key if r.u8() < 220 else bytes(32), stamp, r.pick([0, 0, 1, r.u8()]))
+        packet = _frame(cls, r.chunk(255), src, r.u8(), tgt, sign)
         out += _mutate(packet, r.edits(3)) if mode == 1 else packet
     return out
 
@@ -270,22 +302,32 @@ BRIDGE_HANDLED = [
 ]
 
 
-def _emulator_setup(_tmp: Path) -> Any:
+FUZZ_KEY = bytes(range(32))
+
+
+def _emulator_setup(_tmp: Path, key: bytes | None = None) -> Any:
     from sim_hil.autopilot import Autopilot, AutopilotKind
+    from sim_hil.servers.mavlink_config import MavlinkServerConfig
     from sim_hil.servers.mavlink_server import MavlinkServer
 
     ap = Autopilot(AutopilotKind.ARDUCOPTER)
     ap.tick(0.1)
-    server = MavlinkServer(ap, "udpin:127.0.0.1:0", np.random.default_rng(0))
+    config = MavlinkServerConfig(accept_from=(255, 190) if key else None)
+    server = MavlinkServer(
+        ap, "udpin:127.0.0.1:0", np.random.default_rng(0), signing_key=key, config=config
+    )
     server._errors.report = _reraise  # type: ignore[method-assign]
     server.fuzz_classes = _classes(EMULATOR_HANDLED)
+    server.fuzz_key = key
     return server
 
 
 def _emulator_run(server: Any, data: bytes) -> None:
     r = Reader(data)
     stream = r.u8() & 1 == 1
-    packets = mavlink_datagram(r, server.fuzz_classes, (1, 1), [(255, 190), (255, 191)])
+    packets = mavlink_datagram(
+        r, server.fuzz_classes, (1, 1), [(255, 190), (255, 191)], server.fuzz_key
+    )
     server.feed(packets, ("127.0.0.1", 14550), is_stream=stream)
 
 
@@ -316,7 +358,7 @@ class _Datagrams:
         return Conn()
 
 
-def _bridge_setup(_tmp: Path) -> Any:
+def _bridge_setup(_tmp: Path, key: bytes | None = None) -> Any:
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
     from firmware_bridge.mavlink.connection import install_codec
@@ -325,20 +367,24 @@ def _bridge_setup(_tmp: Path) -> Any:
 
     vehicle = MavlinkVehicle("udpin:127.0.0.1:9")  # never opened: no socket
     conn = _Datagrams()
-    install_codec(conn, 255, 191)
+    install_codec(conn, 255, 191, key)
     hb = _Capture()
-    mavlink2.MAVLink(hb, 1, 1).heartbeat_send(2, 3, 0x81, 4, 4)
+    sender = mavlink2.MAVLink(hb, 1, 1)
+    if key is not None:
+        sender.signing.secret_key, sender.signing.sign_outgoing = key, True
+        sender.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000)
+    sender.heartbeat_send(2, 3, 0x81, 4, 4)
     conn.pending.append(hb.data)
     for msg in _drain(conn):
         vehicle.io._dispatch(msg)  # the vehicle's first HEARTBEAT: it becomes the target
-    return vehicle, conn, _classes(BRIDGE_HANDLED)
+    return vehicle, conn, _classes(BRIDGE_HANDLED), key
 
 
 def _bridge_run(state: Any, data: bytes) -> None:
     from firmware_bridge.mavlink.link import _drain
 
-    vehicle, conn, classes = state
-    conn.pending.append(mavlink_datagram(Reader(data), classes, (255, 191), [(1, 1)]))
+    vehicle, conn, classes, key = state
+    conn.pending.append(mavlink_datagram(Reader(data), classes, (255, 191), [(1, 1)], key))
     for msg in _drain(conn):
         vehicle.io._dispatch(msg)
 
@@ -744,9 +790,24 @@ TARGETS: dict[str, Target] = {
             teardown=lambda s: s.close(),
         ),
         Target(
+            "mavlink-emulator-signed",
+            "the same with a signing key and accept_from (255, 190): SigningParser",
+            lambda tmp: _emulator_setup(tmp, FUZZ_KEY),
+            fuzz_bytes(600),
+            _emulator_run,
+            teardown=lambda s: s.close(),
+        ),
+        Target(
             "mavlink-bridge",
             "firmware_bridge.mavlink: pymavlink UDP receive + MavlinkLink dispatch (MavlinkState)",
             _bridge_setup,
+            fuzz_bytes(600),
+            _bridge_run,
+        ),
+        Target(
+            "mavlink-bridge-signed",
+            "the same with a signing key: CheckedMAVLink",
+            lambda tmp: _bridge_setup(tmp, FUZZ_KEY),
             fuzz_bytes(600),
             _bridge_run,
         ),
