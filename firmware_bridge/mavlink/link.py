@@ -25,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_bridge.mavlink import codec
+from firmware_bridge.mavlink import codec, signing
 from firmware_bridge.mavlink.codec import M
 from firmware_bridge.mavlink.config import MavlinkConfig
 from firmware_bridge.mavlink.connection import Endpoint, open_connection, peer_closed
@@ -288,6 +288,7 @@ class MavlinkLink:
         now = time.monotonic()
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + self._cfg.heartbeat_period_s
+            self._follow_wall_clock()
             try:
                 self.send(_send_heartbeat)
             except LinkLost:
@@ -296,6 +297,17 @@ class MavlinkLink:
         self._check_silence(now)
         for hook in self.periodic:
             hook()
+
+    def _follow_wall_clock(self) -> None:
+        """Keep our signing timestamp at least at wall-clock time.
+
+        pymavlink adds 1 per packet sent; a vehicle would take a re-opened link's packets,
+        stamped far behind its own clock, for replays.
+        """
+        with self._lock:
+            mav = getattr(self._conn, "mav", None)
+            if mav is not None and mav.signing.secret_key is not None:
+                mav.signing.timestamp = max(mav.signing.timestamp, signing.wall_timestamp())
 
     def _check_silence(self, now: float) -> None:
         hb = self._state.heartbeat_host_s

@@ -16,6 +16,7 @@ a minute behind the newest timestamp we know.
 from __future__ import annotations
 
 import hashlib
+import time
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -26,6 +27,11 @@ REPLAYED = "signing: replayed packet (timestamp not newer than its stream's)"
 KIND_BY_REASON = {UNSIGNED: "unsigned", BAD_SIGNATURE: "bad_signature", REPLAYED: "replayed"}
 _NEW_STREAM_SLACK = 60 * 100_000  # a minute of 10 us ticks
 _BLOCK = 13  # link id (1), timestamp (6), signature (6)
+
+
+def wall_timestamp() -> int:
+    """Now in signing units: 10 us since 2015-01-01 00:00:00 UTC."""
+    return int((time.time() - 1_420_070_400) * 100_000)
 
 
 def _stamp(packet: bytes) -> int:

@@ -164,6 +164,10 @@ class MavlinkServer:
         if self._closed:
             return
         self._link.set_time(now_s)
+        if self._mav.signing.secret_key is not None:
+            # pymavlink only adds 1 per packet sent; follow the wall clock, as the spec asks,
+            # or a peer that (re)connects minutes later takes our packets for replays.
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, wall_timestamp())
         chunks = self._transport.receive()
         if chunks:
             snap = self._ap.snapshot()
