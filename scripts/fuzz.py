@@ -76,8 +76,11 @@ def _on_alarm(_sig: int, _frame: Any) -> None:
     raise Hang
 
 
-def fuzz(target: Target, inputs: int, seed: int, workdir: Path) -> Report:
-    """Run ``inputs`` generated inputs through ``target`` in this process."""
+def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: int = 0) -> Report:
+    """Run ``inputs`` generated inputs through ``target`` in this process.
+
+    With ``progress_every``, a ``progress ...`` line goes to stderr every that many inputs.
+    """
     report = Report(target.name)
     state = target.setup(workdir)
     seen: dict[str, int] = {}
@@ -101,6 +104,11 @@ def fuzz(target: Target, inputs: int, seed: int, workdir: Path) -> Report:
     @given(target.strategy)
     def one(value: Any) -> None:
         report.inputs += 1
+        if progress_every and report.inputs % progress_every == 0:
+            wall = time.perf_counter() - t0
+            line = (f"progress {target.name} inputs {report.inputs} crashes {report.crashes} "
+                    f"hangs {report.hangs} wall {wall:.0f} s")  # fmt: skip
+            print(line, file=sys.stderr, flush=True)
         faulthandler.dump_traceback_later(target.time_limit_s * 10 + 5, exit=True)
         signal.setitimer(signal.ITIMER_REAL, target.time_limit_s)
         start = time.perf_counter()
@@ -152,13 +160,15 @@ def _worker(name: str, args: argparse.Namespace) -> Report:
         "-",
     ]
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    cmd += ["--progress-every", str(args.progress_every)]
+    # stderr passes through (progress lines, tracebacks); stdout carries the JSON report.
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
     if proc.returncode in (0, 1) and proc.stdout.strip():
         data = json.loads(proc.stdout.strip().splitlines()[-1])[0]
         return Report(**data)
     wall = round(time.perf_counter() - start, 2)
-    tail = (proc.stderr or "").strip().splitlines()[-3:]
-    hung = "Timeout" in (proc.stderr or "")
+    hung = proc.returncode == 1 and not proc.stdout.strip()  # faulthandler's exit: stuck
+    tail = [f"see the worker's stderr above (exit {proc.returncode})"]
     return Report(
         name, crashes=0 if hung else 1, hangs=1 if hung else 0, wall_s=wall,
         error=f"worker ended with {proc.returncode}: {' | '.join(tail)}",
@@ -194,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--memory-gib", type=float, default=4.0, help="address-space limit per worker")
     p.add_argument("--in-process", action="store_true", help="no worker processes")
     p.add_argument("--list", action="store_true", help="list the decoders and exit")
+    p.add_argument("--progress-every", type=int, default=0, help="progress line every N inputs")
     args = p.parse_args(argv)
     if args.list:
         for t in TARGETS.values():
@@ -210,7 +221,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.in_process:
             _limit_memory(args.memory_gib)
             with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp:
-                reports.append(fuzz(TARGETS[name], args.inputs, args.seed, Path(tmp)))
+                reports.append(
+                    fuzz(TARGETS[name], args.inputs, args.seed, Path(tmp), args.progress_every)
+                )
         else:
             reports.append(_worker(name, args))
         if args.json != "-":

@@ -92,6 +92,13 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     )
     p.add_argument("--out", type=Path, help="run folder (default runs/sitl-<link>-<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=300.0, help="wall-clock limit, s")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="KEYFILE",
+        help="sign the MAVLink link on both sides with this key file (32 raw bytes or 64 hex "
+        "digits); the emulator then obeys only the bridge's ids",
+    )
     p.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -144,6 +151,7 @@ def _run_sitl(args: argparse.Namespace) -> int:
                        selector=args.selector, model=args.model, speedup=args.speedup, out=out,
                        wall_timeout_s=args.timeout, vehicle=args.vehicle,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
+                       signing_key=args.signing_key,
                        )  # fmt: skip
     line = ProgressLine()
     try:
@@ -158,6 +166,10 @@ def _run_sitl(args: argparse.Namespace) -> int:
     )
     if s.get("selector_note"):
         print(f"note: {s['selector_note']}")
+    if "signing" in s:
+        sig = s["signing"]
+        print(f"signed link: refused by the bridge {sig['bridge_refused']}, "
+              f"by the emulator {sig['emulator_refused']}")  # fmt: skip
     print(f"run folder: {result.run_dir}")
     return 0 if result.landed else 1
 

@@ -5,6 +5,7 @@ A flight file (``flightstack fly --config flight.toml``) looks like::
     [link]
     uri = "crazyflie:radio://0/80/2M/E7E7E7E7E7"
     connect_timeout_s = 20.0   # give up connecting after this long
+    # signing_key_file = "mavlink.key"  # MAVLink 2 signing (32 raw bytes or 64 hex digits)
 
     [mocap]
     uri = "motioncapture:optitrack:192.168.0.135:cf1"
@@ -55,6 +56,7 @@ class FlightConfig:
     Attributes:
         link_uri: Vehicle link, e.g. ``crazyflie:radio://0/80/2M/E7E7E7E7E7``.
         connect_timeout_s: The link must be up within this long, s.
+        signing_key_file: MAVLink 2 signing key file for a ``mavlink:`` link (None: unsigned).
         mocap_uri: Mocap source (``motioncapture:...``), "" when the vehicle has its own.
         mocap_rate_hz: Rate at which mocap poses are relayed to the vehicle, Hz.
         mission: The mission configuration.
@@ -63,6 +65,7 @@ class FlightConfig:
 
     link_uri: str = ""
     connect_timeout_s: float = 20.0
+    signing_key_file: Path | None = None
     mocap_uri: str = ""
     mocap_rate_hz: float = 100.0
     mission: MissionConfig = field(default_factory=lambda: MissionConfig.for_profile("arena"))
@@ -74,6 +77,14 @@ class FlightConfig:
             raise ConfigError(f"mocap rate must be > 0, got {self.mocap_rate_hz}")
         if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0.0):
             raise ConfigError(f"link connect timeout must be > 0 s, got {self.connect_timeout_s}")
+        if self.signing_key_file is not None and not self.link_uri.startswith("mavlink:"):
+            raise ConfigError("[link] signing_key_file needs a mavlink: link")
+
+    def bridge_options(self) -> dict[str, object]:
+        """Options for the link's bridge (``wiring.make_vehicle``)."""
+        if self.signing_key_file is None:
+            return {}
+        return {"signing_key_file": self.signing_key_file}
 
 
 def _convert(value: Any, kind: Any, where: str) -> Any:
@@ -195,16 +206,22 @@ def flight_from_dict(data: dict[str, Any]) -> FlightConfig:
     mocap = data.get("mocap", {})
     if not isinstance(link, dict) or not isinstance(mocap, dict):
         raise ConfigError("[link] and [mocap] must be tables")
-    if set(link) - {"uri", "connect_timeout_s"} or set(mocap) - {"uri", "rate_hz"}:
+    if set(link) - {"uri", "connect_timeout_s", "signing_key_file"} or set(mocap) - {
+        "uri",
+        "rate_hz",
+    }:
         raise ConfigError(
-            "[link] takes 'uri' and 'connect_timeout_s'; [mocap] takes 'uri' and 'rate_hz'"
+            "[link] takes 'uri', 'connect_timeout_s' and 'signing_key_file'; "
+            "[mocap] takes 'uri' and 'rate_hz'"
         )
+    key = link.get("signing_key_file")
     mission = mission_from_table(data.get("mission", {"profile": "arena"}))
     return FlightConfig(
         link_uri=str(link.get("uri", "")),
         connect_timeout_s=_convert(
             link.get("connect_timeout_s", 20.0), float, "link.connect_timeout_s"
         ),
+        signing_key_file=None if key is None else _convert(key, Path, "link.signing_key_file"),
         mocap_uri=str(mocap.get("uri", "")),
         mocap_rate_hz=_convert(mocap.get("rate_hz", 100.0), float, "mocap.rate_hz"),
         mission=mission,

@@ -182,7 +182,8 @@ def run_fly_command(args: argparse.Namespace) -> int:
         ConfigError: Malformed link or mocap URI, or a bad config file (the CLI exits 2).
     """
     cfg = _flight_config(args)
-    vehicle = make_vehicle(cfg.link_uri)  # a malformed URI fails here, before anything runs
+    # A malformed URI (or a missing signing key) fails here, before anything runs.
+    vehicle = make_vehicle(cfg.link_uri, **cfg.bridge_options())
     try:
         mocap = open_mocap(cfg.mocap_uri) if cfg.mocap_uri else None
         try:

@@ -56,6 +56,8 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_MODEL = Path("models/frontier_policy.onnx")
 LINKS = ("mavlink", "crazyflie")
+BRIDGE_IDS = (255, 191)
+"""The MAVLink bridge's (system, component) ids (``MavlinkConfig``'s defaults)."""
 AIRFRAME_RADIUS_M = {"crazyflie": 0.05, "generic": 0.30}
 """Collision radius of the emulated airframes (``sim_hil.dynamics.VehicleParams``), m."""
 CLEARANCE_M = 0.25
@@ -90,6 +92,9 @@ class SitlOptions:
             of 0.30 m radius); the emulator's default for the link when None.
         pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
+        signing_key: MAVLink 2 signing key file (32 raw bytes or 64 hex digits) for the
+            emulator and the bridge alike; the emulator then also obeys only the bridge's
+            ids (``BRIDGE_IDS``), and ``summary.json`` gets the packets each side refused.
     """
 
     link: str = "mavlink"
@@ -105,9 +110,14 @@ class SitlOptions:
     vehicle: str | None = None
     pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
+    signing_key: Path | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
+        if self.signing_key is not None and self.link != "mavlink":
+            raise ConfigError("--signing-key needs --link mavlink (CRTP has no signing)")
+        if self.signing_key is not None and not self.signing_key.is_file():
+            raise ConfigError(f"--signing-key: no key file {self.signing_key}")
         if self.link not in LINKS:
             raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
         if not self.speedup > 0.0:
@@ -304,6 +314,9 @@ def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[
             "--ground-truth", str(run_dir / "ground_truth.json"),
             "--vehicle", opts.airframe]  # fmt: skip
     if opts.link == "mavlink":
+        if opts.signing_key is not None:  # a path on the command line, never the key itself
+            ids = f"{BRIDGE_IDS[0]}:{BRIDGE_IDS[1]}"
+            args += ["--signing-key", str(opts.signing_key), "--accept-from", ids]
         return [*args, "--mavlink", f"udpout:127.0.0.1:{port}"], f"mavlink:udpin:127.0.0.1:{port}"
     return [*args, "--crtp", f"udp://127.0.0.1:{port}"], f"crazyflie:udp://127.0.0.1:{port}"
 
@@ -322,15 +335,18 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         warm_up(config.frontier, config.planner)
         settle_gc()
         args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+        link_stats: dict[str, int] = {}
         with Emulator(args, run_dir / "emulator.log") as emulator:
             emulator.start()
             if opts.pin_cpu is not None:
                 emulator.run_on(other_cpus(opts.pin_cpu))
                 pin_to_cpu(opts.pin_cpu)
-            executive, recorder = _fly(opts, config, uri, run_dir, progress)
+            executive, recorder = _fly(opts, config, uri, run_dir, progress, link_stats)
         gt = _read_json(run_dir / "ground_truth.json")
         summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
                                 time.monotonic() - wall0)  # fmt: skip
+        if opts.signing_key is not None:
+            summary["signing"] = signing_summary(link_stats, run_dir / "emulator.log")
         summary["coverage"] = reachable_coverage(executive.ctx.grid, world)
         _finish(run_dir, executive, recorder, world, summary)
         return SitlResult(summary, run_dir)
@@ -345,11 +361,13 @@ def _fly(
     uri: str,
     run_dir: Path,
     progress: Callable[[Progress], None] | None,
+    link_stats: dict[str, int] | None = None,
 ) -> tuple[MissionExecutive, FlightRecorder]:
     recorder = FlightRecorder(run_dir / "flight.mcap", config.map_snapshot_period_s,
                               config.cruise_height_m, background=True)  # fmt: skip
     try:
-        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s)
+        bridge_opts = {"signing_key_file": opts.signing_key} if opts.signing_key else {}
+        vehicle = open_vehicle(uri, timeout_s=opts.connect_timeout_s, **bridge_opts)
         try:
             recorder.write_config(config)
             ctx = MissionContext(config, vehicle, observer=recorder)
@@ -360,6 +378,8 @@ def _fly(
             on_tick = (lambda ex: progress(ex.progress())) if progress is not None else None
             run_mission(executive, vehicle.clock, limits, on_tick, stats=recorder.ticks)
         finally:
+            if link_stats is not None:
+                link_stats.update(getattr(vehicle.link, "stats", dict)())
             vehicle.close()
     except BaseException:
         recorder.close()  # flush the log of a failed run
@@ -396,6 +416,31 @@ def _finish(
     )
     save_map_png(run_dir / "map.png", ctx.grid.states(), ctx.spec, traj, world, title,
                  recorder.memory.goals)  # fmt: skip
+
+
+SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed", "foreign_sender")
+"""The emulator's counters of packets refused on a signed link."""
+
+
+def signing_summary(bridge: dict[str, int], emulator_log: Path) -> dict[str, Any]:
+    """Packets each side refused on a signed link, by kind (``summary.json``'s ``signing``).
+
+    The emulator's counters come from the ``stats mavlink ...`` line it prints on exit.
+    """
+    counters: dict[str, int] = {}
+    try:
+        lines = emulator_log.read_text(errors="replace").splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        if line.startswith("stats mavlink "):
+            with contextlib.suppress(ValueError, IndexError):
+                counters = json.loads(line.split(" ", 3)[3])
+    return {
+        "bridge_refused": {k: int(bridge.get(k, 0)) for k in SIGNING_REFUSALS[:3]},
+        "emulator_refused": {k: int(counters.get(k, 0)) for k in SIGNING_REFUSALS},
+        "emulator_handled": int(counters.get("rx_messages", 0)),
+    }
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
