@@ -10,11 +10,14 @@ Usage::
 Each decoder (``scripts/fuzz_targets.py`` lists them) gets ``--inputs`` generated inputs, fed
 straight to its decode function (no sockets). A crash is any exception other than the
 decoder's documented error types (``FlightstackError`` and its subclasses), or one that the
-decoder's own per-message boundary had to catch; a hang is an input that runs past the
-decoder's per-input limit (``SIGALRM`` interrupts it; a decoder stuck in C code for 10x the
-limit ends the worker, which counts as a hang). With several decoders each runs in its own
-worker process under an address-space limit (``--memory-gib``), so a decoder that segfaults or
-allocates without bound is reported, not fatal to the run.
+decoder's own per-message boundary had to catch; a hang is an input that uses more than the
+decoder's per-input limit of CPU time (``SIGPROF`` interrupts it: CPU time, so that a loaded
+host that deschedules the fuzzer is not taken for a hang), or that blocks for 10x the limit
+plus 5 s of wall time (faulthandler then ends the worker, which counts as a hang).
+``--max-wall-s`` stops a decoder's run early, reporting the inputs it reached.
+With several decoders each runs in its own worker process under an address-space limit
+(``--memory-gib``), so a decoder that segfaults or allocates without bound is reported, not
+fatal to the run.
 
 Prints one line per decoder (inputs, crashes, hangs, wall seconds) and the first input of
 each distinct crash; exits 1 when any decoder crashed or hung.
@@ -25,6 +28,7 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import json
+import math
 import resource
 import signal
 import subprocess
@@ -45,7 +49,11 @@ from hypothesis import seed as hypothesis_seed
 
 
 class Hang(BaseException):
-    """Raised by SIGALRM inside a decoder that overran its per-input limit."""
+    """Raised by SIGPROF inside a decoder that overran its per-input CPU-time limit."""
+
+
+class OutOfTime(BaseException):
+    """Ends a run at ``--max-wall-s``."""
 
 
 @dataclass
@@ -59,6 +67,7 @@ class Report:
     wall_s: float = 0.0
     rejected: int = 0
     slowest_s: float = 0.0
+    stopped_early: bool = False
     samples: list[dict[str, str]] = field(default_factory=list)
     error: str = ""
 
@@ -76,7 +85,14 @@ def _on_alarm(_sig: int, _frame: Any) -> None:
     raise Hang
 
 
-def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: int = 0) -> Report:
+def fuzz(
+    target: Target,
+    inputs: int,
+    seed: int,
+    workdir: Path,
+    progress_every: int = 0,
+    max_wall_s: float = math.inf,
+) -> Report:
     """Run ``inputs`` generated inputs through ``target`` in this process.
 
     With ``progress_every``, a ``progress ...`` line goes to stderr every that many inputs.
@@ -84,14 +100,14 @@ def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: 
     report = Report(target.name)
     state = target.setup(workdir)
     seen: dict[str, int] = {}
-    signal.signal(signal.SIGALRM, _on_alarm)
+    signal.signal(signal.SIGPROF, _on_alarm)
 
     def record(kind: str, sig: str, value: Any, detail: str) -> None:
         seen[sig] = seen.get(sig, 0) + 1
         if seen[sig] == 1 and len(report.samples) < 10:
-            report.samples.append(
-                {"kind": kind, "signature": sig, "input": repr(value)[:400], "detail": detail}
-            )
+            sample = {"kind": kind, "signature": sig, "input": repr(value)[:400], "detail": detail}
+            report.samples.append(sample)
+            print(f"found {target.name} {json.dumps(sample)}", file=sys.stderr, flush=True)
 
     @hypothesis_seed(seed)
     @settings(
@@ -103,6 +119,8 @@ def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: 
     )
     @given(target.strategy)
     def one(value: Any) -> None:
+        if time.perf_counter() - t0 > max_wall_s:
+            raise OutOfTime
         report.inputs += 1
         if progress_every and report.inputs % progress_every == 0:
             wall = time.perf_counter() - t0
@@ -110,7 +128,7 @@ def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: 
                     f"hangs {report.hangs} wall {wall:.0f} s")  # fmt: skip
             print(line, file=sys.stderr, flush=True)
         faulthandler.dump_traceback_later(target.time_limit_s * 10 + 5, exit=True)
-        signal.setitimer(signal.ITIMER_REAL, target.time_limit_s)
+        signal.setitimer(signal.ITIMER_PROF, target.time_limit_s)
         start = time.perf_counter()
         try:
             target.run(state, value)
@@ -123,13 +141,15 @@ def fuzz(target: Target, inputs: int, seed: int, workdir: Path, progress_every: 
             report.crashes += 1
             record("crash", _signature(e), value, f"{type(e).__name__}: {e}"[:300])
         finally:
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.setitimer(signal.ITIMER_PROF, 0.0)
             faulthandler.cancel_dump_traceback_later()
             report.slowest_s = max(report.slowest_s, time.perf_counter() - start)
 
     t0 = time.perf_counter()
     try:
         one()
+    except OutOfTime:
+        report.stopped_early = True
     finally:
         report.wall_s = round(time.perf_counter() - t0, 2)
         report.slowest_s = round(report.slowest_s, 4)
@@ -160,7 +180,7 @@ def _worker(name: str, args: argparse.Namespace) -> Report:
         "-",
     ]
     start = time.perf_counter()
-    cmd += ["--progress-every", str(args.progress_every)]
+    cmd += ["--progress-every", str(args.progress_every), "--max-wall-s", str(args.max_wall_s)]
     # stderr passes through (progress lines, tracebacks); stdout carries the JSON report.
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
     if proc.returncode in (0, 1) and proc.stdout.strip():
@@ -205,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--in-process", action="store_true", help="no worker processes")
     p.add_argument("--list", action="store_true", help="list the decoders and exit")
     p.add_argument("--progress-every", type=int, default=0, help="progress line every N inputs")
+    p.add_argument("--max-wall-s", type=float, default=math.inf, help="stop a decoder after this")
     args = p.parse_args(argv)
     if args.list:
         for t in TARGETS.values():
@@ -221,8 +242,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.in_process:
             _limit_memory(args.memory_gib)
             with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp:
+                target = TARGETS[name]
                 reports.append(
-                    fuzz(TARGETS[name], args.inputs, args.seed, Path(tmp), args.progress_every)
+                    fuzz(
+                        target,
+                        args.inputs,
+                        args.seed,
+                        Path(tmp),
+                        args.progress_every,
+                        args.max_wall_s,
+                    )
                 )
         else:
             reports.append(_worker(name, args))
