@@ -180,7 +180,10 @@ class OnnxPolicyModel:
         except _ORT_ERRORS as e:
             raise PolicyError(f"{self.path}: unreadable model metadata ({e})") from e
         self.metadata = _read_metadata(self.path, props)
-        self._inputs = {i.name: i for i in self._session.get_inputs()}
+        try:
+            self._inputs = {i.name: i for i in self._session.get_inputs()}
+        except _ORT_ERRORS as e:
+            raise PolicyError(f"{self.path}: unreadable graph inputs ({e})") from e
 
     def check_spec(self, obs_spec: ObservationSpec) -> None:
         """Refuse the model unless it was trained for ``obs_spec``.
@@ -191,7 +194,10 @@ class OnnxPolicyModel:
         """
         runtime = contract.spec_fingerprint(obs_spec)
         contract.check_fingerprint(self.metadata.spec_fingerprint, runtime, str(self.path))
-        _check_graph(self.path, self._session, obs_spec)
+        try:
+            _check_graph(self.path, self._session, obs_spec)
+        except _ORT_ERRORS as e:  # a name or symbolic dimension that is not UTF-8
+            raise PolicyError(f"{self.path}: unreadable graph inputs or outputs ({e})") from e
 
     def run(
         self, grid: npt.NDArray[np.uint8], features: FloatArray, mask: npt.NDArray[np.bool_]

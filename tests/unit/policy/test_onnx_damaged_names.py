@@ -42,3 +42,10 @@ def test_non_utf8_output_name_is_a_policy_error(tmp_path: Path) -> None:
     path = _with_byte(tmp_path, b"\x06logits\x12", 3)
     with pytest.raises(PolicyError, match="cannot be loaded"):
         OnnxPolicySelector(path)
+
+
+def test_non_utf8_symbolic_dimension_is_a_policy_error(tmp_path: Path) -> None:
+    # The map input's "batch" dimension name: read when the graph's shapes are checked.
+    path = _with_byte(tmp_path, b"batch", 1)
+    with pytest.raises(PolicyError, match="unreadable graph"):
+        OnnxPolicySelector(path)
