@@ -49,3 +49,10 @@ def test_non_utf8_symbolic_dimension_is_a_policy_error(tmp_path: Path) -> None:
     path = _with_byte(tmp_path, b"batch", 1)
     with pytest.raises(PolicyError, match="unreadable graph"):
         OnnxPolicySelector(path)
+
+
+def test_non_utf8_input_name_is_a_policy_error(tmp_path: Path) -> None:
+    # The "mask" input's name: the session loads, reading its inputs fails.
+    path = _with_byte(tmp_path, b"mask", 1)
+    with pytest.raises(PolicyError, match="unreadable graph inputs"):
+        OnnxPolicySelector(path)
