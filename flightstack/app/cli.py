@@ -146,6 +146,13 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p.add_argument("--live", nargs="?", const=LIVE_DEFAULT, metavar="HOST:PORT",
                    help="serve the mission live to Foxglove (WebSocket; default "
                         f"{LIVE_DEFAULT} when given without a value)")  # fmt: skip
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        metavar="KEYFILE",
+        help="sign the MAVLink link on both sides with this key file (32 raw bytes or 64 hex "
+        "digits); the emulator then obeys only the bridge's ids",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE)
 
 
@@ -216,6 +223,7 @@ def _run_sitl(args: argparse.Namespace) -> int:
                        live=args.live,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
                        autopilot=args.autopilot, arducopter=args.arducopter,
+                       signing_key=args.signing_key,
                        )  # fmt: skip
     line = ProgressLine()
     try:
@@ -230,6 +238,10 @@ def _run_sitl(args: argparse.Namespace) -> int:
     )
     if s.get("selector_note"):
         print(f"note: {s['selector_note']}")
+    if "signing" in s:
+        sig = s["signing"]
+        print(f"signed link: refused by the bridge {sig['bridge_refused']}, "
+              f"by the emulator {sig['emulator_refused']}")  # fmt: skip
     print(f"run folder: {result.run_dir}")
     return 0 if result.landed else 1
 

@@ -189,7 +189,8 @@ def run_fly_command(args: argparse.Namespace) -> int:
         require_model(
             selection.model_path, 'selector = "nearest" there', "[mission.selection] model_path"
         )
-    vehicle = make_vehicle(cfg.link_uri)  # a malformed URI fails here, before anything runs
+    # A malformed URI (or a missing signing key) fails here, before anything runs.
+    vehicle = make_vehicle(cfg.link_uri, **cfg.bridge_options())
     try:
         mocap = open_mocap(cfg.mocap_uri) if cfg.mocap_uri else None
         try:
