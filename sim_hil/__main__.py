@@ -7,6 +7,7 @@
         [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE]
         [--speedup 10] [--faults faults.toml] [--world world.json]
         [--autopilot arducopter|px4|crazyflie] [--ground-truth PATH] [--duration S]
+        [--parent-pid PID]
 
 ``--mavlink`` may be repeated. ``--mocap`` streams the emulator's own mocap frames (noise,
 latency and dropouts as configured) to a ``simmocap:udp://HOST:PORT`` listener.
@@ -24,7 +25,9 @@ Standard output is machine-readable, one line each, flushed:
 * at the end ``stopped at t=...``, then ``stats KIND ENDPOINT {json}`` per endpoint (its
   counters: malformed input, handler errors, frames sent...).
 
-SIGINT and SIGTERM stop the loop cleanly; the ground truth (trajectory, collisions, events) is
+``--parent-pid`` ties the emulator's life to the process that started it: it stops (as on
+SIGTERM) when that process dies, even by ``kill -9`` (``sim_hil.lifeline``). SIGINT and
+SIGTERM stop the loop cleanly; the ground truth (trajectory, collisions, events) is
 then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lockstep with the
 clients' own pace is then the clients' job).
 
@@ -52,6 +55,7 @@ from flightstack.core.errors import ConfigError, FlightstackError
 from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
+from sim_hil.lifeline import watch_parent
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
@@ -114,6 +118,11 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--no-internal-mocap", action="store_true", help="only client mocap/extpos")
     s.add_argument("--ground-truth", type=Path, help="write the ground truth JSON here on exit")
     s.add_argument("--duration", type=float, help="stop after this much vehicle time, s")
+    s.add_argument(
+        "--parent-pid",
+        type=int,
+        help="stop cleanly as soon as this process (our parent) is gone (see sim_hil.lifeline)",
+    )
     w = sub.add_parser("world", help="generate a world file")
     _world_args(w)
     w.add_argument("--out", type=Path, required=True, help="output JSON path")
@@ -235,6 +244,8 @@ def _serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    if args.parent_pid is not None:
+        watch_parent(args.parent_pid, stop)
     served: list[Served] = []
     try:
         served = add_servers(sim, args)

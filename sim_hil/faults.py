@@ -16,6 +16,7 @@ File format (every table and key optional; unknown keys are a ``ConfigError``)::
     dropout_pct = 1.0           # each beam reads out of range with this probability (%)
     spike_pct = 0.5             # each beam reads a random range with this probability (%)
     dead = [[12.0, 13.0]]       # windows with no readings at all
+    dead_beams = ["front"]      # multiranger beams that never read (front/back/left/right/up)
 
     [mocap]
     loss = [[20.0, 22.0]]       # windows with every frame lost
@@ -58,6 +59,8 @@ from flightstack.core.errors import ConfigError
 Window = tuple[float, float]
 Vector3 = tuple[float, float, float]
 _LINK_NAMES: Final[tuple[str, ...]] = ("mavlink", "crtp", "can")
+BEAM_NAMES: Final[tuple[str, ...]] = ("front", "back", "left", "right", "up")
+"""The Multi-ranger's beams, in ``MultiRangerReading`` order (``dead_beams`` names)."""
 
 
 def in_any_window(windows: tuple[Window, ...], t_s: float) -> bool:
@@ -110,17 +113,22 @@ class SensorFaultConfig:
         dropout_pct: Per-beam probability of reading out of range, %.
         spike_pct: Per-beam probability of reading a random range, %.
         dead_windows: Windows with no readings at all.
+        dead_beams: Beams (``BEAM_NAMES``) that never read: a dead sensor of the deck.
     """
 
     dropout_pct: float = 0.0
     spike_pct: float = 0.0
     dead_windows: tuple[Window, ...] = ()
+    dead_beams: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         """Validate."""
         _check_pct("dropout_pct", self.dropout_pct)
         _check_pct("spike_pct", self.spike_pct)
         _check_windows("dead", self.dead_windows)
+        unknown = sorted(set(self.dead_beams) - set(BEAM_NAMES))
+        if unknown:
+            raise ConfigError(f"dead_beams: unknown beam(s) {unknown}; expected {BEAM_NAMES}")
 
 
 @dataclass(frozen=True)
@@ -352,6 +360,14 @@ class _Reader:
             raise ConfigError(f"faults: {self._name(key)} must be [[start_s, end_s], ...]")
         return tuple((self._as_float(key, w[0]), self._as_float(key, w[1])) for w in value)
 
+    def names(self, key: str) -> tuple[str, ...]:
+        value = self._get(key)
+        if value is None:
+            return ()
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"faults: {self._name(key)} must be a list of names, got {value!r}")
+        return tuple(value)
+
     def _as_float(self, key: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise ConfigError(f"faults: {self._name(key)} holds a non-number {v!r}")
@@ -376,7 +392,9 @@ def _link(r: _Reader, base: LinkFaultConfig | None = None) -> LinkFaultConfig:
 
 
 def _sensor(r: _Reader) -> SensorFaultConfig:
-    cfg = SensorFaultConfig(r.num("dropout_pct", 0.0), r.num("spike_pct", 0.0), r.windows("dead"))
+    cfg = SensorFaultConfig(
+        r.num("dropout_pct", 0.0), r.num("spike_pct", 0.0), r.windows("dead"), r.names("dead_beams")
+    )
     r.finish()
     return cfg
 

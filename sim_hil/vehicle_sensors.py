@@ -26,7 +26,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.frames import wrap_angle
 from flightstack.core.types import Pose, RangeScan
 from sim_hil.dynamics import RigidBodyState
-from sim_hil.faults import SensorFaultConfig, Window, in_any_window
+from sim_hil.faults import BEAM_NAMES, SensorFaultConfig, Window, in_any_window
 from sim_hil.sensors import Lidar, MultiRanger, MultiRangerReading, zrange
 from sim_hil.world import World
 
@@ -341,12 +341,17 @@ class RangeSampler:
 
     def _faulty(self, r: MultiRangerReading) -> MultiRangerReading:
         f = self.faults
-        if f.dropout_pct <= 0.0 and f.spike_pct <= 0.0:
+        if f.dropout_pct <= 0.0 and f.spike_pct <= 0.0 and not f.dead_beams:
             return r
         values = [r.front_m, r.back_m, r.left_m, r.right_m, r.up_m]
+        for i, name in enumerate(BEAM_NAMES):
+            if name in f.dead_beams:
+                values[i] = None  # a dead sensor: no reading, as a dropout
         u = self.rng.random((len(values), 2))
         max_m = self.multiranger.config.max_range_m if self.multiranger is not None else 4.0
         for i in range(len(values)):
+            if BEAM_NAMES[i] in f.dead_beams:
+                continue
             if u[i, 0] * 100.0 < f.dropout_pct:
                 values[i] = None
                 self.dropped_beams += 1

@@ -7,8 +7,12 @@ Subcommands:
 * ``replay LOG``: re-run a log's decisions with another selector or model;
 * ``plot LOG``: the map and trajectory of a log as a PNG;
 * ``bench-mission``: per-decision latency of a SITL mission on one core;
+* ``faults``: the fault matrix, SITL missions judged under each fault
+  (``flightstack.app.faults_matrix``);
 * ``linktest``, ``bench``, ``demo``: delegated to ``flightstack.app.linktest``,
   ``flightstack.bench`` and ``flightstack.demo``.
+
+SIGTERM is handled like Ctrl-C: a flying mission lands, and ``sitl`` stops its emulator.
 
 Exit status: 0 when the mission ended landed (``sitl``, ``fly``) or the command succeeded;
 1 when a mission did not end landed; 2 for configuration and usage errors.
@@ -20,10 +24,13 @@ import argparse
 import importlib
 import json
 import logging
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from types import FrameType
 
 from flightstack.core.errors import FlightstackError
 from flightstack.core.profiles import DENSITIES, PROFILES
@@ -34,6 +41,7 @@ _DELEGATES = {
     "linktest": "flightstack.app.linktest",
     "bench": "flightstack.bench",
     "demo": "flightstack.demo",
+    "faults": "flightstack.app.faults_matrix",
 }
 
 
@@ -74,12 +82,16 @@ class ProgressLine:
 def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("sitl", help="fly a mission against the emulator (no hardware)")
     p.add_argument("--link", choices=("mavlink", "crazyflie"), default="mavlink")
-    p.add_argument("--profile", choices=PROFILES, default="default")
+    p.add_argument(
+        "--profile", choices=PROFILES, help="default: the --world file's, else 'default'"
+    )
     p.add_argument("--density", choices=DENSITIES, default="medium")
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy")
     p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
     p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--faults", type=Path, help="fault-injection TOML for the emulator")
+    p.add_argument("--world", type=Path, help="world JSON to fly in (python -m sim_hil world)")
     p.add_argument(
         "--vehicle",
         choices=("crazyflie", "generic"),
@@ -140,11 +152,12 @@ def _run_sitl(args: argparse.Namespace) -> int:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("runs") / f"sitl-{args.link}-{args.seed}-{stamp}"
-    opts = SitlOptions(link=args.link, profile=args.profile, density=args.density, seed=args.seed,
-                       selector=args.selector, model=args.model, speedup=args.speedup, out=out,
-                       wall_timeout_s=args.timeout, vehicle=args.vehicle,
+    opts = SitlOptions(link=args.link, profile=_sitl_profile(args), density=args.density,
+                       seed=args.seed, selector=args.selector, model=args.model,
+                       speedup=args.speedup, out=out, wall_timeout_s=args.timeout,
+                       vehicle=args.vehicle,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
-                       )  # fmt: skip
+                       faults=args.faults, world=args.world)  # fmt: skip
     line = ProgressLine()
     try:
         result = run_sitl(opts, line)
@@ -160,6 +173,17 @@ def _run_sitl(args: argparse.Namespace) -> int:
         print(f"note: {s['selector_note']}")
     print(f"run folder: {result.run_dir}")
     return 0 if result.landed else 1
+
+
+def _sitl_profile(args: argparse.Namespace) -> str:
+    """``--profile``, else the ``--world`` file's profile, else ``default``."""
+    if args.profile is not None:
+        return str(args.profile)
+    if args.world is not None:
+        from flightstack.app.coverage import TrueWorld
+
+        return TrueWorld.load(args.world).profile or "default"
+    return "default"
 
 
 def _delegate(name: str, argv: Sequence[str]) -> int:
@@ -181,6 +205,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = logging.getLogger()
     root.addHandler(console)
     root.setLevel(logging.INFO)  # run folders keep INFO logs; the console shows less
+    on_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if on_main else None
     try:
         return _dispatch(args)
     except FlightstackError as e:
@@ -189,6 +215,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if on_main:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, _frame: FrameType | None) -> None:
+    """SIGTERM is a Ctrl-C: the mission lands and the emulator is stopped, not orphaned."""
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _dispatch(args: argparse.Namespace) -> int:

@@ -1,14 +1,17 @@
 """``flightstack sitl``: a whole mission against the emulator, over the real protocol on loopback.
 
 1. ``python -m sim_hil world`` writes the seed's world to the run folder (the same world the
-   training env draws for that seed);
-2. ``python -m sim_hil serve --world ...`` runs as a separate process in its own session (so
-   a Ctrl-C reaches only us, and we land before stopping it), on free loopback ports:
+   training env draws for that seed), or ``--world FILE`` is copied there; a ``--faults
+   FILE`` is copied there as ``faults.toml`` and named in ``summary.json``;
+2. ``python -m sim_hil serve --world ... [--faults ...]`` runs as a separate process in its
+   own session (so a Ctrl-C reaches only us, and we land before stopping it), on free
+   loopback ports:
    MAVLink ``udpout`` to our ``udpin`` port, or CRTP-over-UDP that cflib connects to;
 3. ``open_vehicle`` connects the bridge, the executive flies the mission on the vehicle's
    clock (the emulator's time, ``--speedup`` times real time);
 4. the emulator is stopped (SIGINT, then SIGKILL after a timeout) even on error, and writes
-   its ground truth; the run folder gets ``flight.mcap``, ``summary.json`` (coverage,
+   its ground truth; should we die without stopping it (``kill -9``), it stops itself
+   (``--parent-pid``); the run folder gets ``flight.mcap``, ``summary.json`` (coverage,
    path_length_m, flight_time_s, termination_reason, collisions, landed, ...), ``map.png``,
    ``world.json``, ``ground_truth.json``, ``emulator.log`` and ``mission.log``.
 
@@ -37,6 +40,7 @@ from typing import Any
 from flightstack.app.coverage import TrueWorld, reachable_coverage
 from flightstack.app.plots import save_map_png
 from flightstack.app.recorder import FlightRecorder
+from flightstack.app.sitl_inputs import FAULTS_NAME, WORLD_NAME, stage_faults, stage_world
 from flightstack.app.summary import build_summary
 from flightstack.app.wiring import open_vehicle
 from flightstack.core.errors import ConfigError, FlightstackError
@@ -90,6 +94,10 @@ class SitlOptions:
             of 0.30 m radius); the emulator's default for the link when None.
         pin_cpu: Pin the flight stack (not the emulator) to this CPU once the emulator runs.
         mission: Mission configuration overrides applied last (``MissionConfig`` fields).
+        faults: Fault-injection TOML file for the emulator (``python -m sim_hil serve
+            --faults``; times on the vehicle clock); copied into the run folder.
+        world: World JSON file to fly in instead of the seed's (``sim_hil world`` format);
+            copied into the run folder as ``world.json``. Its profile must be ``profile``.
     """
 
     link: str = "mavlink"
@@ -105,6 +113,8 @@ class SitlOptions:
     vehicle: str | None = None
     pin_cpu: int | None = None
     mission: dict[str, Any] = dataclasses.field(default_factory=dict)
+    faults: Path | None = None
+    world: Path | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -163,7 +173,9 @@ class Emulator:
         Raises:
             FlightstackError: It exited or did not get ready in time.
         """
-        cmd = [sys.executable, "-m", "sim_hil", "serve", *self.args]
+        # --parent-pid: it stops by itself if we die without stopping it (kill -9).
+        cmd = [sys.executable, "-m", "sim_hil", "serve", *self.args, "--parent-pid",
+               str(os.getpid())]  # fmt: skip
         logger.info("emulator: %s", " ".join(cmd))
         self._proc = subprocess.Popen(
             cmd, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True
@@ -317,11 +329,18 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
     logging.getLogger().addHandler(handler)
     wall0 = time.monotonic()
     try:
-        world = write_world(opts, run_dir / "world.json")
+        world = (
+            stage_world(opts.world, opts.profile, run_dir)
+            if opts.world is not None
+            else write_world(opts, run_dir / WORLD_NAME)
+        )
+        faults = stage_faults(opts.faults, run_dir)
         config = mission_config(opts, world)
         warm_up(config.frontier, config.planner)
         settle_gc()
-        args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+        args, uri = _emulator_args(opts, run_dir / WORLD_NAME, run_dir)
+        if faults is not None:
+            args += ["--faults", str(faults)]
         with Emulator(args, run_dir / "emulator.log") as emulator:
             emulator.start()
             if opts.pin_cpu is not None:
@@ -373,6 +392,9 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
         "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
         "selector": opts.selector, "model": str(opts.model) if opts.model else None,
         "speedup": opts.speedup, "vehicle": opts.airframe,
+        "faults": FAULTS_NAME if opts.faults else None,
+        "faults_source": str(opts.faults) if opts.faults else None,
+        "world_source": str(opts.world) if opts.world else None,
     }  # fmt: skip
 
 
