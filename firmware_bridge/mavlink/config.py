@@ -44,6 +44,8 @@ class MavlinkConfig:
         signing_link_id: Our signing link id (0..255).
         reconnect_period_s: Retry period for re-opening a dropped TCP or serial link, s.
         baud: Serial baud rate (a ``:BAUD`` suffix in the URI overrides it).
+        gcs_failsafe: On ArduPilot, set the GCS heartbeat failsafe to land on connect
+            (``firmware_bridge.mavlink.failsafe``): the vehicle lands by itself if we die.
     """
 
     system_id: int = 255
@@ -67,6 +69,7 @@ class MavlinkConfig:
     signing_link_id: int = 1
     reconnect_period_s: float = 1.0
     baud: int = 57600
+    gcs_failsafe: bool = True
 
     def __post_init__(self) -> None:
         """Validate ids, periods and the mocap message."""

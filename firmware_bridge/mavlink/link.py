@@ -25,6 +25,7 @@ from firmware_bridge.mavlink import codec
 from firmware_bridge.mavlink.codec import M
 from firmware_bridge.mavlink.config import MavlinkConfig
 from firmware_bridge.mavlink.connection import Endpoint, open_connection, peer_closed
+from firmware_bridge.mavlink.failsafe import heartbeat_period_host_s
 from firmware_bridge.mavlink.state import MavlinkState, StatusText
 from flightstack.core.errors import LinkTimeout
 from flightstack.transport.errors import ConnectFailed, LinkLost, NotConnected
@@ -269,7 +270,8 @@ class MavlinkLink:
     def _tick(self) -> None:
         now = time.monotonic()
         if now >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now + self._cfg.heartbeat_period_s
+            period = heartbeat_period_host_s(self._cfg.heartbeat_period_s, self._clock.rate)
+            self._next_heartbeat_s = now + period
             try:
                 self.send(_send_heartbeat)
             except LinkLost:

@@ -27,6 +27,7 @@ from firmware_bridge.mavlink import codec
 from firmware_bridge.mavlink.codec import HOLD_MODE, OFFBOARD_MODE, Flavour, M
 from firmware_bridge.mavlink.config import MavlinkConfig, load_signing_key
 from firmware_bridge.mavlink.connection import parse_target
+from firmware_bridge.mavlink.failsafe import FS_GCS_TIMEOUT_S, gcs_failsafe_senders
 from firmware_bridge.mavlink.link import Ack, MavlinkLink, command_sender
 from firmware_bridge.mavlink.offboard import MavlinkMocap, MavlinkOffboard
 from firmware_bridge.mavlink.state import MavlinkState
@@ -132,6 +133,20 @@ class MavlinkVehicle:
         logger.info("%s: %s", self._uri, self.info.description)
         remaining = timeout_s - (time.monotonic() - start)
         self._request_rates(max(0.2, min(3.0, remaining)))
+        if self.state.flavour is Flavour.ARDUPILOT and self.config.gcs_failsafe:
+            self._enable_gcs_failsafe()
+
+    def _enable_gcs_failsafe(self) -> None:
+        """Have the vehicle land by itself if we go silent (``failsafe`` module docstring)."""
+        sysid, compid = self.io.target()
+        try:
+            for encode in gcs_failsafe_senders(sysid, compid):
+                self.io.send(encode)
+        except LinkLost as e:
+            logger.warning("%s: GCS failsafe not set: %s", self._uri, e)
+            return
+        logger.info("%s: GCS failsafe set: land after %.0f s of silence", self._uri,
+                    FS_GCS_TIMEOUT_S)  # fmt: skip
 
     def _request_rates(self, budget_s: float) -> None:
         """SET_MESSAGE_INTERVAL for every configured message, waiting for each ACK."""

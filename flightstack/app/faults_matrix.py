@@ -55,6 +55,7 @@ class FaultRow:
         faults_file: Stem of the fault file in ``FAULTS_DIR`` (``NAME-LINK.toml`` first).
         world: ``pockets`` for the world with unreachable pockets, None for the seed's.
         damaged_model: Fly with a damaged copy of the policy model.
+        per_link: (link, behaviour, why) where the vehicle's firmware decides otherwise.
     """
 
     name: str
@@ -64,6 +65,11 @@ class FaultRow:
     faults_file: str | None = None
     world: str | None = None
     damaged_model: bool = False
+    per_link: tuple[tuple[str, str, str], ...] = ()
+
+    def expected(self, link: str) -> str:
+        """The behaviour expected on ``link`` (``per_link`` entries: link, behaviour, why)."""
+        return next((e for name, e, _ in self.per_link if name == link), self.expect)
 
     def faults_path(self, link: str) -> Path | None:
         """The row's fault file for ``link`` (a per-link variant wins)."""
@@ -77,7 +83,9 @@ ROWS: tuple[FaultRow, ...] = (
     FaultRow("none", "no fault (the control row)", CARRY_ON, "nothing to react to"),
     FaultRow("mocap_loss_2s", "mocap lost for 2 s", HOLD,
              "tracking stale: stop and wait; the fix returns before the hold timeout",
-             "mocap_loss_2s"),
+             "mocap_loss_2s",
+             per_link=(("mavlink", LAND, "ArduCopter's EKF failsafe lands after 1 s without "
+                        "a position, before the stack's 1.5 s staleness"),)),
     FaultRow("mocap_loss_10s", "mocap lost for 10 s", LAND,
              "tracking stale past the 8 s hold timeout: land where it is", "mocap_loss_10s"),
     FaultRow("packet_loss_20pct", "20 % packet loss, both ways", CARRY_ON,
@@ -145,7 +153,7 @@ class RowResult:
     def ok(self) -> bool:
         """The expected behaviour, landed, no collision, a whole log."""
         return (
-            self.measured == self.row.expect
+            self.measured == self.row.expected(self.link)
             and self.landed
             and self.collisions == 0
             and self.log == "whole"
@@ -155,8 +163,8 @@ class RowResult:
         """JSON-ready."""
         return {
             "row": self.row.name, "fault": self.row.fault, "link": self.link, "seed": self.seed,
-            "expected": self.row.expect, "measured": self.measured, "landed": self.landed,
-            "collisions": self.collisions, "termination": self.termination, "log": self.log,
+            "expected": self.row.expected(self.link), "measured": self.measured,
+            "landed": self.landed, "collisions": self.collisions, "termination": self.termination, "log": self.log,
             "ok": self.ok, "wall_s": round(self.wall_s, 1), "run_dir": str(self.run_dir),
             "note": self.note,
         }  # fmt: skip
@@ -252,7 +260,8 @@ def format_row(r: RowResult) -> str:
     hits = "?" if r.collisions is None else str(r.collisions)
     verdict = "ok" if r.ok else "FAIL"
     note = f"  [{r.note}]" if r.note else ""
-    return (f"{r.row.name:<20} {r.link:<9} {r.seed:>4}  {r.row.expect:<8} {r.measured:<8} "
+    return (f"{r.row.name:<20} {r.link:<9} {r.seed:>4}  {r.row.expected(r.link):<8} "
+            f"{r.measured:<8} "
             f"{'yes' if r.landed else 'NO':<6} {hits:>4}  {verdict:<4}  {r.log:<10} "
             f"{r.wall_s:5.0f}  {r.termination}{note}")  # fmt: skip
 

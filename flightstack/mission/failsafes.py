@@ -10,8 +10,7 @@ Prio   Condition                              Outcome             Cause
 4      tracking stale (no accepted fix)       HOLD_REQUIRED       ``tracking``
 5      outside the geofence                   RETURN_REQUIRED     ``geofence``
 6      battery at the reserve the way home    RETURN_REQUIRED     ``battery_reserve``
-       needs (the vehicle's "low" flag only
-       while no state of charge is known)
+       needs, or the vehicle's "low" flag
 =====  =====================================  ==================  ==========================
 
 The first condition that holds wins, and the executive lets a failsafe outcome override the
@@ -23,7 +22,12 @@ safety distance stops and replans") is not a failsafe: the flying behaviours han
 Battery reserve: once the vehicle has flown long enough to measure its consumption (state
 of charge per second), the reserve is the charge needed to fly home along the last planned
 way home (``MissionContext.home_path_m``, never less than the straight line) and land,
-times ``battery_margin``, plus ``battery_reserve_frac``.
+times ``battery_margin``, plus ``battery_reserve_frac``. The vehicle's own "low" flag (its
+loaded voltage below the threshold its operator set, filtered by the firmware) returns too,
+whatever the state of charge says: a state of charge is counted from the current drawn and
+assumes the pack's rated capacity, so an aged or sagging pack reads "plenty" while its
+voltage says otherwise (the fault matrix's ``battery_reserve`` row: a voltage sag mid-flight
+with the counted charge still above 80 % went on exploring).
 """
 
 from __future__ import annotations
@@ -173,11 +177,10 @@ class FailsafeMonitor:
         b = ctx.tel.battery
         if b is None:
             return None
+        if b.level is BatteryLevel.LOW:
+            # The voltage under load, as the vehicle judges it, outranks a counted charge.
+            return Verdict(Outcome.RETURN_REQUIRED, "battery_reserve", "battery low")
         if b.remaining_frac is None or self.battery.rate_per_s() is None:
-            # Without a state of charge (or before its rate is known) the vehicle's own
-            # "low" flag is all there is; with one, the reserve the way home needs decides.
-            if b.level is BatteryLevel.LOW:
-                return Verdict(Outcome.RETURN_REQUIRED, "battery_reserve", "battery low")
             return None
         needed = self.reserve_needed(ctx)
         if needed is not None and b.remaining_frac <= needed:

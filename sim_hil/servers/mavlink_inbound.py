@@ -25,6 +25,8 @@ from sim_hil.servers.mavlink_config import STREAM_GROUPS
 from sim_hil.servers.mavlink_params import MavlinkParams
 
 M = mavlink2
+_GCS_SYSID = 255
+"""ArduPilot's default MAV_GCS_SYSID: whose heartbeats the GCS failsafe watches."""
 FTP_OPEN_RO, FTP_NAK = 4, 129
 FTP_ERR_FAIL, FTP_ERR_FILE_NOT_FOUND = 1, 10
 
@@ -219,7 +221,9 @@ class MavlinkInbound:
         self._send_all(tm.gps_global_origin(self._mav, snap, self._ctx))
 
     def _heartbeat(self, msg: Any, snap: VehicleSnapshot) -> None:
-        if int(msg.type) == M.MAV_TYPE_GCS:
+        # ArduPilot's GCS failsafe watches the heartbeats of MAV_GCS_SYSID (255), whatever
+        # the sender's type (a companion computer flying the vehicle counts).
+        if int(msg.type) == M.MAV_TYPE_GCS or msg.get_srcSystem() == _GCS_SYSID:
             self._ap.gcs_heartbeat()
 
     def _param_list(self, msg: Any, snap: VehicleSnapshot) -> None:

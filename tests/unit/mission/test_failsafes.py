@@ -108,10 +108,27 @@ def test_reserve_is_the_charge_the_way_home_needs() -> None:
     assert verdict.outcome is Outcome.RETURN_REQUIRED
 
 
-def test_vehicle_low_flag_returns_only_without_a_state_of_charge() -> None:
+def test_vehicle_low_flag_returns_without_a_state_of_charge() -> None:
     ctx = _ctx()
     ctx.tel.battery = BatteryState(3.4, None, BatteryLevel.LOW)
     assert _monitor(ctx).check(ctx).cause == "battery_reserve"
+
+
+def test_vehicle_low_flag_returns_even_when_the_counted_charge_is_high() -> None:
+    # A voltage sag (aged pack) the coulomb count cannot see: 85 % counted, the vehicle LOW.
+    ctx = _ctx()
+    m = _monitor(ctx)
+    for k in range(4):  # long enough for a consumption rate
+        ctx.now_s = 100.0 + 10.0 * k
+        ctx.filter.update_pose(Pose(0.0, 0.0, 1.0, timestamp_s=ctx.now_s))
+        ctx.tel.battery = BatteryState(15.8, 0.9 - 0.01 * k, BatteryLevel.OK)
+        assert m.check(ctx) is None
+    assert m.battery.rate_per_s() is not None
+    ctx.tel.battery = BatteryState(14.1, 0.85, BatteryLevel.LOW)
+    verdict = m.check(ctx)
+    assert verdict is not None
+    assert verdict.outcome is Outcome.RETURN_REQUIRED
+    assert verdict.cause == "battery_reserve"
 
 
 def test_battery_tracker_needs_time_before_a_rate() -> None:
