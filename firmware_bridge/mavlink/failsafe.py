@@ -32,6 +32,9 @@ FS_GCS_TIMEOUT_S = 10.0
 """``FS_GCS_TIMEOUT``: above the mission's 8 s hold timeout, s (vehicle time)."""
 VEHICLE_HEARTBEAT_PERIOD_S = 1.0
 """Longest gap between our HEARTBEATs in vehicle time, s."""
+MAX_HOST_PERIOD_S = 0.25
+"""Longest gap in host time, s: the clock's rate is not known for the first second or so,
+and a 10x vehicle would see 1 s of host time as a 10 s silence."""
 
 
 def heartbeat_period_host_s(period_host_s: float, clock_rate: float) -> float:
@@ -42,7 +45,7 @@ def heartbeat_period_host_s(period_host_s: float, clock_rate: float) -> float:
         clock_rate: Vehicle seconds per host second (NaN or <= 0: unknown, taken as 1).
     """
     rate = clock_rate if math.isfinite(clock_rate) and clock_rate > 0.0 else 1.0
-    return min(period_host_s, VEHICLE_HEARTBEAT_PERIOD_S / rate)
+    return min(period_host_s, MAX_HOST_PERIOD_S, VEHICLE_HEARTBEAT_PERIOD_S / rate)
 
 
 def gcs_failsafe_senders(sysid: int, compid: int) -> list[Callable[[Any], None]]:

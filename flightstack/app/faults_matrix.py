@@ -164,7 +164,8 @@ class RowResult:
         return {
             "row": self.row.name, "fault": self.row.fault, "link": self.link, "seed": self.seed,
             "expected": self.row.expected(self.link), "measured": self.measured,
-            "landed": self.landed, "collisions": self.collisions, "termination": self.termination, "log": self.log,
+            "landed": self.landed, "collisions": self.collisions,
+            "termination": self.termination, "log": self.log,
             "ok": self.ok, "wall_s": round(self.wall_s, 1), "run_dir": str(self.run_dir),
             "note": self.note,
         }  # fmt: skip
