@@ -49,6 +49,10 @@ STATUS_VARS: tuple[tuple[str, str], ...] = (
     ("pm.vbat", "FP16"),
     ("pm.batteryLevel", "uint8_t"),
     ("pm.state", "int8_t"),
+    # The Kalman filter's position variance: it grows while no position measurement comes
+    # in (mocap lost) and the estimate is dead reckoning, which the pose alone cannot show.
+    ("kalman.varPX", "float"),
+    ("kalman.varPY", "float"),
 )
 # (log variable, body-frame beam angle in rad), Multi-ranger deck (range.c).
 RANGE_BEAMS: tuple[tuple[str, float], ...] = (
@@ -124,6 +128,18 @@ class TickUnwrapper:
             self._base += self._WRAP
         self._last_raw = raw_ms
         return (self._base + raw_ms) / 1000.0
+
+
+def position_tracked(v: dict[str, float], max_var_m2: float) -> bool | None:
+    """Whether the estimate's horizontal position variance is within ``max_var_m2``.
+
+    Returns:
+        None when ``v`` carries no variance (another block, or a firmware without them).
+    """
+    if "kalman.varPX" not in v or "kalman.varPY" not in v:
+        return None
+    var = max(float(v["kalman.varPX"]), float(v["kalman.varPY"]))
+    return math.isfinite(var) and var <= max_var_m2
 
 
 def pose_from_log(v: Mapping[str, float], t_s: float) -> Pose:

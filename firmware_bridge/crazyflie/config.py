@@ -37,6 +37,8 @@ class CrazyflieConfig:
             (vehicle time), so a hung flight stack still meets the firmware's watchdog, s.
         keepalive_poll_s: Host-time period of the keepalive thread, s.
         cache_dir: cflib TOC cache directory (None: no cache).
+        max_position_var_m2: Above this ``kalman.varPX``/``varPY`` the vehicle's position is
+            dead reckoning (no mocap, no extpos) and is not published as a pose, m^2.
     """
 
     pose_period_ms: int = 20
@@ -58,6 +60,7 @@ class CrazyflieConfig:
     keepalive_max_s: float = 1.5
     keepalive_poll_s: float = 0.01
     cache_dir: str | None = None
+    max_position_var_m2: float = 0.05
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -78,6 +81,7 @@ class CrazyflieConfig:
             "keepalive_after_s",
             "keepalive_max_s",
             "keepalive_poll_s",
+            "max_position_var_m2",
         )
         for name in positive:
             value = getattr(self, name)

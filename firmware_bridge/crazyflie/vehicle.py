@@ -96,6 +96,8 @@ class CrazyflieVehicle:
         self._ticks = codec.TickUnwrapper()
         self._last_log_host: float | None = None
         self.supervisor_bits: int | None = None
+        self.position_tracked = True
+        """False while the Kalman variance says the estimate is dead reckoning."""
         self.arm_reply = threading.Event()
         self.arm_result = (False, False)
         self.decks: dict[str, int | None] = {}
@@ -227,8 +229,13 @@ class CrazyflieVehicle:
 
     def _publish(self, data: dict[str, float], t: float) -> None:
         cfg = self.config
+        tracked = codec.position_tracked(data, cfg.max_position_var_m2)
+        if tracked is not None and tracked != self.position_tracked:
+            logger.warning("crazyflie: position estimate %s", "back" if tracked else "lost")
+            self.position_tracked = tracked
         if "stateEstimate.x" in data:
-            self.store.set_pose(codec.pose_from_log(data, t))
+            if self.position_tracked:  # a dead-reckoned estimate is no position fix
+                self.store.set_pose(codec.pose_from_log(data, t))
             self.store.set_velocity(codec.twist_from_log(data, t))
         if "range.front" in data:
             scan = codec.scan_from_log(data, t, cfg.range_max_m)

@@ -152,6 +152,17 @@ def _firmware_pitch_deg(s: VehicleSnapshot, c: LogContext) -> float:
     return -math.degrees(s.pose.pitch)
 
 
+POSITION_VAR_TRACKED_M2 = 1e-4
+"""``kalman.varPX/varPY`` while the estimator takes external positions, m^2."""
+POSITION_VAR_LOST_M2 = 1.0
+"""... once it has had none for its timeout (the real filter's variance grows steadily with
+dead reckoning; the emulated estimator knows only valid or not, so the variance steps)."""
+
+
+def _position_variance(s: VehicleSnapshot) -> float:
+    return POSITION_VAR_TRACKED_M2 if s.position_valid else POSITION_VAR_LOST_M2
+
+
 F = LOG_FLOAT
 LOG_VARIABLES: tuple[LogVar, ...] = (
     LogVar("stateEstimate", "x", F, lambda s, c: s.pose.x),
@@ -179,6 +190,8 @@ LOG_VARIABLES: tuple[LogVar, ...] = (
     LogVar("pm", "batteryLevel", LOG_UINT8, lambda s, c: s.battery_remaining_pct),
     LogVar("pm", "state", LOG_INT8, _pm_state),
     LogVar("supervisor", "info", LOG_UINT16, lambda s, c: float(supervisor_info(s, c))),
+    LogVar("kalman", "varPX", F, lambda s, c: _position_variance(s)),
+    LogVar("kalman", "varPY", F, lambda s, c: _position_variance(s)),
 )
 
 
