@@ -51,8 +51,8 @@ STATUS_VARS: tuple[tuple[str, str], ...] = (
     ("pm.state", "int8_t"),
     # The Kalman filter's position variance: it grows while no position measurement comes
     # in (mocap lost) and the estimate is dead reckoning, which the pose alone cannot show.
-    ("kalman.varPX", "float"),
-    ("kalman.varPY", "float"),
+    ("kalman.varPX", "FP16"),
+    ("kalman.varPY", "FP16"),
 )
 # (log variable, body-frame beam angle in rad), Multi-ranger deck (range.c).
 RANGE_BEAMS: tuple[tuple[str, float], ...] = (
@@ -83,10 +83,18 @@ BIT_CAN_ARM, BIT_ARMED, BIT_CAN_FLY, BIT_FLYING = 0, 1, 3, 4
 BIT_TUMBLED, BIT_LOCKED, BIT_CRASHED, BIT_HL_ACTIVE = 5, 6, 7, 8
 
 
+MAX_LOG_VARS = 9
+"""Variables per block: the create-block request (2 bytes + 3 per variable) fits one
+30-byte CRTP payload only up to 9 (a tenth made the emulator answer EINVAL)."""
+
+
 def pack_blocks(
-    variables: Sequence[tuple[str, str]], max_bytes: int = MAX_LOG_BYTES
+    variables: Sequence[tuple[str, str]],
+    max_bytes: int = MAX_LOG_BYTES,
+    max_vars: int = MAX_LOG_VARS,
 ) -> list[list[tuple[str, str]]]:
-    """Split ``(name, fetch type)`` variables, in order, into blocks of at most ``max_bytes``.
+    """Split ``(name, fetch type)`` variables, in order, into blocks of at most ``max_bytes``
+    and ``max_vars`` variables.
 
     Raises:
         ValueError: A fetch type is unknown or larger than a block.
@@ -98,7 +106,7 @@ def pack_blocks(
         if size is None or size > max_bytes:
             raise ValueError(f"log variable {name}: bad fetch type {fetch!r}")
         for i, block in enumerate(blocks):
-            if used[i] + size <= max_bytes:
+            if used[i] + size <= max_bytes and len(block) < max_vars:
                 block.append((name, fetch))
                 used[i] += size
                 break

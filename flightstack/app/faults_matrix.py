@@ -85,7 +85,10 @@ ROWS: tuple[FaultRow, ...] = (
              "tracking stale: stop and wait; the fix returns before the hold timeout",
              "mocap_loss_2s",
              per_link=(("mavlink", LAND, "ArduCopter's EKF failsafe lands after 1 s without "
-                        "a position, before the stack's 1.5 s staleness"),)),
+                        "a position, before the stack's 1.5 s staleness"),
+                       ("crazyflie", CARRY_ON, "the estimate coasts 1 s on the IMU, then 1 s "
+                        "without a pose is inside the 1.5 s staleness of a 10x SITL (0.5 s "
+                        "at 1x would hold)"))),
     FaultRow("mocap_loss_10s", "mocap lost for 10 s", LAND,
              "tracking stale past the 8 s hold timeout: land where it is", "mocap_loss_10s"),
     FaultRow("packet_loss_20pct", "20 % packet loss, both ways", CARRY_ON,

@@ -12,13 +12,14 @@ from firmware_bridge.crazyflie import codec
 from flightstack.transport import BatteryLevel, FlightPhase
 
 
-def test_the_telemetry_fits_two_log_packets() -> None:
+def test_the_telemetry_fits_three_log_packets() -> None:
     pose = codec.pack_blocks(codec.POSE_VARS)
     assert len(pose) == 1
     assert codec.block_bytes(pose[0]) == 24
     rest = codec.pack_blocks([*codec.RANGE_VARS, *codec.STATUS_VARS])
-    assert len(rest) == 1
-    assert codec.block_bytes(rest[0]) == 16
+    assert len(rest) == 2  # 11 variables: a create request takes 9 at most
+    assert [len(b) for b in rest] == [9, 2]
+    assert sum(codec.block_bytes(b) for b in rest) == 20
 
 
 @given(st.lists(st.sampled_from(sorted(codec.LOG_SIZES)), min_size=1, max_size=40))
@@ -26,6 +27,7 @@ def test_packing_never_exceeds_26_bytes_and_keeps_every_variable(fetches: list[s
     variables = [(f"g.v{i}", f) for i, f in enumerate(fetches)]
     blocks = codec.pack_blocks(variables)
     assert all(codec.block_bytes(b) <= codec.MAX_LOG_BYTES for b in blocks)
+    assert all(len(b) <= codec.MAX_LOG_VARS for b in blocks)
     flat = sorted(v for b in blocks for v in b)
     assert flat == sorted(variables)
 
