@@ -93,8 +93,9 @@ def pack_blocks(
     max_bytes: int = MAX_LOG_BYTES,
     max_vars: int = MAX_LOG_VARS,
 ) -> list[list[tuple[str, str]]]:
-    """Split ``(name, fetch type)`` variables, in order, into blocks of at most ``max_bytes``
-    and ``max_vars`` variables.
+    """Split ``(name, fetch type)`` variables, in order, into blocks (first fit).
+
+    A block holds at most ``max_bytes`` of values and ``max_vars`` variables.
 
     Raises:
         ValueError: A fetch type is unknown or larger than a block.
