@@ -1,0 +1,157 @@
+"""After ``kill -9`` of ``flightstack fly`` in mid-air, the vehicle's own failsafe brings it down.
+
+The emulator runs on its own (as a vehicle would), ``flightstack fly --yes`` flies the arena
+against it, and is killed by SIGKILL once it is exploring: nothing of the flight stack runs
+after that. The emulator's ground truth then says where the vehicle ended:
+
+* MAVLink (ArduCopter): the bridge set the GCS failsafe to LAND on connect; with our
+  heartbeats gone the vehicle lands by itself ``FS_GCS_TIMEOUT`` (10 s) later;
+* CRTP (Crazyflie): the stock firmware has no landing of its own: its commander watchdog
+  levels the vehicle after 0.5 s without setpoints and stops the motors after 2 s, a free fall
+  from the cruise height (a crash). Marked as an expected failure, strictly, until the
+  vehicle side has a way down (an onboard app, or flying on the high-level commander).
+
+Every child is stopped by PID in a ``finally``; every wait has a timeout.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from flightstack.app.sitl import free_udp_port
+
+pytestmark = [pytest.mark.sil, pytest.mark.timeout(150)]
+REPO = Path(__file__).resolve().parents[2]
+CF_CONFIG = REPO / "docs" / "examples" / "flight_arena_sitl.toml"
+SPEEDUP = "5"
+MAVLINK_CONFIG = """
+[link]
+connect_timeout_s = 10.0
+[mission]
+profile = "arena"
+unknown_clearance_m = 0.45
+standoff_max_m = 1.5
+[mission.map]
+side_m = 5.0
+[mission.planner]
+robot_radius_m = 0.55
+[mission.failsafe]
+safety_distance_m = 0.42
+stop_reaction_s = 0.5
+brake_decel_m_s2 = 1.5
+[mission.pose_filter]
+stale_after_s = 0.75
+reinit_after_s = 0.45
+[mission.selection]
+selector = "nearest"
+"""
+
+
+def _stop(proc: subprocess.Popen[bytes], signum: int = signal.SIGINT) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signum)
+        try:
+            proc.wait(timeout=15.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10.0)
+
+
+def _emulator(link: str, tmp: Path) -> tuple[subprocess.Popen[bytes], list[str], Path]:
+    """Start ``sim_hil serve``; its process, the fly link/mocap args and the truth path."""
+    port, mocap = free_udp_port(), free_udp_port()
+    gt = tmp / "ground_truth.json"
+    cmd = [sys.executable, "-m", "sim_hil", "serve", "--profile", "arena", "--density", "low",
+           "--seed", "3", "--speedup", SPEEDUP, "--ground-truth", str(gt)]  # fmt: skip
+    if link == "mavlink":
+        cmd += ["--mavlink", f"udpout:127.0.0.1:{port}"]
+        config = tmp / "mavlink.toml"
+        config.write_text(MAVLINK_CONFIG)
+        fly = ["--config", str(config), "--link", f"mavlink:udpin:127.0.0.1:{port}"]
+    else:
+        cmd += ["--crtp", f"udp://127.0.0.1:{port}", "--mocap", f"udp://127.0.0.1:{mocap}",
+                "--no-internal-mocap"]  # fmt: skip
+        fly = ["--config", str(CF_CONFIG), "--link", f"crazyflie:udp://127.0.0.1:{port}",
+               "--mocap", f"simmocap:udp://127.0.0.1:{mocap}"]  # fmt: skip
+    log = tmp / "emulator.log"
+    with log.open("wb") as out:
+        proc = subprocess.Popen(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 30.0
+    while "ready" not in log.read_text().split():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            _stop(proc)
+            raise AssertionError(f"emulator not ready: {log.read_text()}")
+        time.sleep(0.1)
+    return proc, fly, gt
+
+
+def _wait_exploring(fly: subprocess.Popen[bytes], err: Path, timeout_s: float = 60.0) -> None:
+    """Until a progress line shows the mission past take-off (lines come every 5 s)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if fly.poll() is not None:
+            raise AssertionError(f"fly exited ({fly.returncode}): {err.read_text()[-2000:]}")
+        text = err.read_text(errors="replace")
+        if any(s in text for s in (" SPIN_SCAN ", " SELECT ", " PLAN ", " FLY ")):
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"not exploring in time: {err.read_text()[-2000:]}")
+
+
+def _kill_in_flight(link: str, tmp: Path) -> dict[str, Any]:
+    emulator, fly_args, gt = _emulator(link, tmp)
+    err = tmp / "fly.err"
+    try:
+        with err.open("wb") as out:
+            fly = subprocess.Popen(
+                [sys.executable, "-m", "flightstack", "fly", "--yes", "--out", str(tmp / "run"),
+                 *fly_args],
+                cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)),
+                stdout=subprocess.DEVNULL, stderr=out,
+            )  # fmt: skip
+        try:
+            _wait_exploring(fly, err)
+            fly.kill()  # SIGKILL: no landing of ours, no cleanup
+            fly.wait(timeout=10.0)
+        finally:
+            _stop(fly, signal.SIGKILL)
+        time.sleep(20.0 / float(SPEEDUP) + 6.0)  # 20 s of vehicle time, and a margin
+    finally:
+        _stop(emulator)
+    return dict(json.loads(gt.read_text()))
+
+
+def _down_safely(gt: dict[str, Any]) -> None:
+    traj = gt["trajectory"]
+    assert max(traj["z"]) > 0.5  # it was flying
+    assert traj["z"][-1] < 0.1
+    assert not traj["armed"][-1]
+    assert gt["collisions"] == []
+    assert gt["crashed"] is False
+
+
+def test_mavlink_vehicle_lands_by_itself_after_the_flight_stack_is_killed(
+    tmp_path: Path,
+) -> None:
+    gt = _kill_in_flight("mavlink", tmp_path)
+    _down_safely(gt)
+    assert any(e["text"] == "GCS Failsafe" for e in gt["events"])
+
+
+@pytest.mark.xfail(
+    strict=True, reason="stock Crazyflie firmware stops the motors 2 s after the last setpoint"
+)
+def test_crazyflie_vehicle_comes_down_safely_after_the_flight_stack_is_killed(
+    tmp_path: Path,
+) -> None:
+    gt = _kill_in_flight("crazyflie", tmp_path)
+    _down_safely(gt)
