@@ -195,9 +195,18 @@ def _delegate(name: str, argv: Sequence[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flightstack`` console script; returns the exit status."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if args_list and args_list[0] in _DELEGATES:
-        return _delegate(args_list[0], args_list[1:])
-    args = build_parser().parse_args(args_list)
+    on_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if on_main else None
+    try:
+        if args_list and args_list[0] in _DELEGATES:
+            return _delegate(args_list[0], args_list[1:])
+        return _main(build_parser().parse_args(args_list))
+    finally:
+        if on_main:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(args: argparse.Namespace) -> int:
     verbose = getattr(args, "verbose", False)
     console = logging.StreamHandler(sys.stderr)
     console.setLevel(logging.INFO if verbose else logging.WARNING)
@@ -205,8 +214,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     root = logging.getLogger()
     root.addHandler(console)
     root.setLevel(logging.INFO)  # run folders keep INFO logs; the console shows less
-    on_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if on_main else None
     try:
         return _dispatch(args)
     except FlightstackError as e:
@@ -215,9 +222,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    finally:
-        if on_main:
-            signal.signal(signal.SIGTERM, previous)
 
 
 def _terminate(signum: int, _frame: FrameType | None) -> None:

@@ -14,11 +14,13 @@ before any flight) and why; a run flies one SITL mission per row, link and seed 
 A row passes when the behaviour is the expected one, the vehicle landed, nothing was hit
 and the log is whole. The exit status is 0 only when every row passes.
 
-The missions fly the 5 x 5 m arena (low density) at 10x real time with a 90 s flight budget,
-so a row takes well under a minute of wall time on 2 cores: faults are timed on the vehicle
-clock (30 s in, mid-exploration), every threshold they cross is on the vehicle clock too, so
-the speed-up does not change which failsafe fires; the arena's few poles keep the cruise
-close to the forest's (the pockets row adds its own).
+The missions fly the 5 x 5 m arena (low density) at 10x real time with a 120 s flight
+budget, so a row takes well under a minute of wall time on 2 cores: faults are timed on the
+vehicle clock (50 s after the emulator boots: mid-exploration even when a loaded host takes
+30 s to take off), every threshold they cross is on the vehicle clock too, so the speed-up
+does not change which failsafe fires (the one exception, the pose staleness allowed at 10x,
+is stated in the row it decides); the arena's few poles keep the cruise close to the
+forest's (the pockets row adds its own).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ FAULTS_DIR = Path(__file__).resolve().parent / "faults"
 """The shipped fault files."""
 CARRY_ON, HOLD, RETURN, LAND = "carry on", "hold", "return", "land"
 BEHAVIOURS = (CARRY_ON, HOLD, RETURN, LAND)
-PROFILE, DENSITY, SPEEDUP, BUDGET_S = "arena", "low", 10.0, 90.0
+PROFILE, DENSITY, SPEEDUP, BUDGET_S = "arena", "low", 10.0, 120.0
 
 
 @dataclass(frozen=True)
@@ -256,6 +258,8 @@ def run_matrix(
                 results.append(r)
                 if report is not None:
                     report(r)
+                if r.termination.startswith("operator interrupt"):
+                    return results  # Ctrl-C / SIGTERM: that mission landed; stop here
     return results
 
 
