@@ -109,8 +109,9 @@ ROWS: tuple[FaultRow, ...] = (
              "rangefinder_noise"),
     FaultRow("rangefinder_dead", "one rangefinder dead (front)", CARRY_ON,
              "the other beams and the spins still see every pole", "rangefinder_dead"),
-    FaultRow("battery_reserve", "battery drained to the reserve mid-mission", RETURN,
-             "the charge left is what the way home needs: fly home and land", "battery_reserve"),
+    FaultRow("battery_reserve", "battery sags to the low level mid-mission", RETURN,
+             "the vehicle's low flag (its loaded voltage) says the reserve is reached, "
+             "whatever the counted charge says: fly home and land", "battery_reserve"),
     FaultRow("battery_critical", "battery sags to critical", LAND,
              "no charge to get home on: land at once", "battery_critical"),
     FaultRow("gusts", "1 m/s gusts over 0.3 m/s turbulence", CARRY_ON,
@@ -288,13 +289,26 @@ def _say(text: str, stream: Any = None) -> None:
 def _parser() -> Any:
     import argparse
 
-    p = argparse.ArgumentParser(prog="flightstack faults", description=__doc__.split("\n")[0])
+    rows = "\n".join(f"  {r.name:<20} {r.fault} -> {_expectations(r)}" for r in ROWS)
+    p = argparse.ArgumentParser(
+        prog="flightstack faults",
+        description="Fly a SITL mission under each fault of the matrix and judge what the "
+        "stack did against the behaviour expected beforehand; exit 0 only when every row "
+        "is as expected, landed, without collision and with a whole log.",
+        epilog=f"rows (fault files in {FAULTS_DIR}):\n{rows}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--link", choices=("mavlink", "crazyflie", "both"), default="both")
     p.add_argument("--seeds", type=int, default=3, help="world seeds 0..N-1 per link")
     p.add_argument("--out", type=Path, help="runs folder (default runs/faults-<time>)")
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     return p
+
+
+def _expectations(row: FaultRow) -> str:
+    links = "; ".join(f"{link}: {e}" for link, e, _ in row.per_link)
+    return f"{row.expect} ({links})" if links else row.expect
 
 
 def _select_rows(names: str | None) -> tuple[FaultRow, ...]:
