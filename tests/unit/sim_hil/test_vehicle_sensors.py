@@ -10,7 +10,7 @@ import pytest
 from flightstack.core.errors import ConfigError
 from flightstack.core.types import Pose
 from sim_hil.dynamics import RigidBodyState
-from sim_hil.faults import SensorFaultConfig
+from sim_hil.faults import FaultConfig, SensorFaultConfig
 from sim_hil.sensors import Lidar, LidarConfig, MultiRanger, MultiRangerConfig
 from sim_hil.vehicle_sensors import (
     MocapConfig,
@@ -169,6 +169,21 @@ def test_multiranger_dropouts_spikes_and_dead_windows() -> None:
     assert len(spikes) / len(front) == pytest.approx(0.8 * 0.1, abs=0.04)
     assert sampler.dropped_beams > 0
     assert sampler.spikes > 0
+
+
+def test_a_dead_beam_never_reads_and_the_others_are_untouched() -> None:
+    faults = SensorFaultConfig(spike_pct=50.0, dead_beams=("front",))
+    updates = [u.ranges for u in _sample(_sampler(faults), 5.0) if u.ranges is not None]
+    assert updates
+    assert all(r.front_m is None for r in updates)  # not even a spike revives it
+    assert any(r.back_m is not None for r in updates)  # spikes still reach the others
+
+
+def test_dead_beams_must_name_beams() -> None:
+    with pytest.raises(ConfigError, match="dead_beams"):
+        SensorFaultConfig(dead_beams=("sideways",))
+    cfg = FaultConfig.from_toml('[multiranger]\ndead_beams = ["front", "up"]\n')
+    assert cfg.multiranger.dead_beams == ("front", "up")
 
 
 def test_lidar_scans_at_its_rate() -> None:
