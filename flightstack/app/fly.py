@@ -232,10 +232,32 @@ def _relay_and_fly(
             relay = start_mocap_relay(mocap, vehicle, cfg.mocap_rate_hz)
             vehicle.clock.sleep_s(_SETTLE_S)
         _wait_ready(vehicle, READY_WAIT_S)
+        _wait_fresh_tracking(vehicle, mocap, READY_WAIT_S)
         return _fly(vehicle, mocap, cfg, run)
     finally:
         if relay is not None:
             relay.close()  # before the link closes: no sends on a closed link
+
+
+def _tracking_age_s(vehicle: Vehicle, mocap: MocapSource | None) -> float:
+    """Age of the newest position (mocap: host time; the vehicle's: vehicle time), s."""
+    if mocap is not None:
+        pose = mocap.latest()
+        return math.inf if pose is None else time.monotonic() - pose.timestamp_s
+    pose = vehicle.telemetry.pose()
+    return math.inf if pose is None else vehicle.clock.now_s() - pose.timestamp_s
+
+
+def _wait_fresh_tracking(vehicle: Vehicle, mocap: MocapSource | None, timeout_s: float) -> None:
+    """Give the position ``timeout_s`` (host) to be fresh before the report judges it.
+
+    The planner's warm-up (JIT compilation) holds the interpreter for about a second: the
+    link thread's backlog of poses is then still being read, and a report made at once saw
+    the vehicle's estimate 4 s (vehicle time, at 5x) old and said NO-GO.
+    """
+    deadline = time.monotonic() + timeout_s
+    while _tracking_age_s(vehicle, mocap) >= _TRACKING_FRESH_S and time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 def _wait_ready(vehicle: Vehicle, timeout_s: float) -> None:

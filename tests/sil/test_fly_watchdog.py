@@ -94,32 +94,31 @@ def _emulator(link: str, tmp: Path) -> tuple[subprocess.Popen[bytes], list[str],
     return proc, fly, gt
 
 
-def _wait_exploring(fly: subprocess.Popen[bytes], err: Path, timeout_s: float = 60.0) -> None:
-    """Until a progress line shows the mission past take-off (lines come every 5 s)."""
+def _wait_airborne(fly: subprocess.Popen[bytes], out: Path, timeout_s: float = 60.0) -> None:
+    """Until the preflight said GO, then 6 s more (30 vehicle s: well into exploring)."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if fly.poll() is not None:
-            raise AssertionError(f"fly exited ({fly.returncode}): {err.read_text()[-2000:]}")
-        text = err.read_text(errors="replace")
-        if any(s in text for s in (" SPIN_SCAN ", " SELECT ", " PLAN ", " FLY ")):
-            return
+    while "result    GO" not in out.read_text(errors="replace"):
+        if fly.poll() is not None or time.monotonic() > deadline:
+            raise AssertionError(f"fly did not start ({fly.poll()}): {out.read_text()[-2000:]}")
         time.sleep(0.1)
-    raise AssertionError(f"not exploring in time: {err.read_text()[-2000:]}")
+    time.sleep(6.0)
+    if fly.poll() is not None:
+        raise AssertionError(f"fly ended before the kill ({fly.returncode})")
 
 
 def _kill_in_flight(link: str, tmp: Path) -> dict[str, Any]:
     emulator, fly_args, gt = _emulator(link, tmp)
-    err = tmp / "fly.err"
+    out_path = tmp / "fly.out"
     try:
-        with err.open("wb") as out:
+        with out_path.open("wb") as out:
             fly = subprocess.Popen(
                 [sys.executable, "-m", "flightstack", "fly", "--yes", "--out", str(tmp / "run"),
                  *fly_args],
-                cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO)),
-                stdout=subprocess.DEVNULL, stderr=out,
+                cwd=REPO, env=dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1"),
+                stdout=out, stderr=subprocess.STDOUT,
             )  # fmt: skip
         try:
-            _wait_exploring(fly, err)
+            _wait_airborne(fly, out_path)
             fly.kill()  # SIGKILL: no landing of ours, no cleanup
             fly.wait(timeout=10.0)
         finally:
