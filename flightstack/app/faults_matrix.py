@@ -235,12 +235,34 @@ def run_row(row: FaultRow, link: str, seed: int, run_dir: Path) -> RowResult:
         return RowResult(row, link, seed, "error", False, None, f"error: {e}", "not read",
                          time.monotonic() - t0, run_dir)  # fmt: skip
     s = result.summary
-    note = "" if s.get("selector_used") == "policy" else f"selector {s.get('selector_used')}"
+    notes = [] if s.get("selector_used") == "policy" else [f"selector {s.get('selector_used')}"]
+    late = late_takeoff_s(run_dir / "ground_truth.json")
+    if late is not None:
+        notes.append(f"host overloaded: first arming at t={late:.0f} s, after the faults begin")
+    note = "; ".join(notes)
     return RowResult(
         row, link, seed, measured_behaviour(s), bool(s.get("landed")), s.get("collisions"),
         str(s.get("termination_reason")), log_status(run_dir / "flight.mcap", s["decisions"]),
         time.monotonic() - t0, run_dir, note,
     )  # fmt: skip
+
+
+FAULTS_BEGIN_S = 50.0
+"""Vehicle time at which the shipped fault files begin, s (after the emulator boots)."""
+
+
+def late_takeoff_s(ground_truth: Path) -> float | None:
+    """The first arming's vehicle time when it came after ``FAULTS_BEGIN_S``, else None.
+
+    A loaded host can take that long to connect and arm (10x real time): the row then did
+    not test what it names, which the table says instead of judging silently.
+    """
+    try:
+        events = json.loads(ground_truth.read_text(encoding="utf-8")).get("events", [])
+    except (OSError, ValueError, AttributeError):
+        return None
+    armed = [float(e["t"]) for e in events if "Arming" in str(e.get("text", "")) and "t" in e]
+    return armed[0] if armed and armed[0] >= FAULTS_BEGIN_S else None
 
 
 def run_matrix(

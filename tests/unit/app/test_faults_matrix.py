@@ -65,3 +65,14 @@ def test_pocket_rings_are_sealed_and_clear_of_the_start() -> None:
     centres = _ring_centres(world, 2)
     assert len(centres) == 2
     assert all(((cx - 2.0) ** 2 + (cy - 2.0) ** 2) ** 0.5 > 1.9 for cx, cy in centres)
+
+
+def test_a_take_off_after_the_faults_began_is_flagged(tmp_path: Path) -> None:
+    from flightstack.app.faults_matrix import late_takeoff_s
+
+    gt = tmp_path / "ground_truth.json"
+    gt.write_text('{"events": [{"t": 53.2, "text": "Arming motors"}]}')
+    assert late_takeoff_s(gt) == 53.2
+    gt.write_text('{"events": [{"t": 4.5, "text": "Arming motors"}, {"t": 60, "text": "x"}]}')
+    assert late_takeoff_s(gt) is None
+    assert late_takeoff_s(tmp_path / "missing.json") is None
