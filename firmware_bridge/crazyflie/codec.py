@@ -49,8 +49,11 @@ STATUS_VARS: tuple[tuple[str, str], ...] = (
     ("pm.vbat", "FP16"),
     ("pm.batteryLevel", "uint8_t"),
     ("pm.state", "int8_t"),
-    # The Kalman filter's position variance: it grows while no position measurement comes
-    # in (mocap lost) and the estimate is dead reckoning, which the pose alone cannot show.
+)
+# The Kalman filter's position variance: it grows while no position measurement comes in
+# (mocap lost) and the estimate is dead reckoning, which the pose alone cannot show. Logged
+# at the pose's period, so a pose is withheld (or published again) within one period.
+TRACKING_VARS: tuple[tuple[str, str], ...] = (
     ("kalman.varPX", "FP16"),
     ("kalman.varPY", "FP16"),
 )

@@ -189,13 +189,13 @@ class CrazyflieVehicle:
 
     def _start_logs(self) -> None:
         toc = self.cf.log.toc
-        wanted = list(codec.POSE_VARS)
+        wanted = [*codec.POSE_VARS, *codec.TRACKING_VARS]
         if self.decks.get("bcMultiranger", 1) != 0:
             wanted += list(codec.RANGE_VARS)
         wanted += list(codec.STATUS_VARS)
         present = [(n, f) for n, f in wanted if toc.get_element_by_complete_name(n) is not None]
         self._logged = {n for n, _ in present}
-        pose_names = {n for n, _ in codec.POSE_VARS}
+        pose_names = {n for n, _ in (*codec.POSE_VARS, *codec.TRACKING_VARS)}
         fast = [v for v in present if v[0] in pose_names]
         slow = [v for v in present if v[0] not in pose_names]
         for period, group in (

@@ -13,13 +13,12 @@ from flightstack.transport import BatteryLevel, FlightPhase
 
 
 def test_the_telemetry_fits_three_log_packets() -> None:
-    pose = codec.pack_blocks(codec.POSE_VARS)
-    assert len(pose) == 1
-    assert codec.block_bytes(pose[0]) == 24
+    fast = codec.pack_blocks([*codec.POSE_VARS, *codec.TRACKING_VARS])
+    assert [len(b) for b in fast] == [9, 2]  # a create request takes 9 variables at most
+    assert [codec.block_bytes(b) for b in fast] == [24, 4]
     rest = codec.pack_blocks([*codec.RANGE_VARS, *codec.STATUS_VARS])
-    assert len(rest) == 2  # 11 variables: a create request takes 9 at most
-    assert [len(b) for b in rest] == [9, 2]
-    assert sum(codec.block_bytes(b) for b in rest) == 20
+    assert len(rest) == 1
+    assert codec.block_bytes(rest[0]) == 16
 
 
 @given(st.lists(st.sampled_from(sorted(codec.LOG_SIZES)), min_size=1, max_size=40))

@@ -29,4 +29,4 @@ def test_the_emulators_variances_sit_either_side_of_the_default_limit() -> None:
 
     limit = CrazyflieConfig().max_position_var_m2
     assert POSITION_VAR_TRACKED_M2 < limit < POSITION_VAR_LOST_M2
-    assert ("kalman.varPX", "FP16") in codec.STATUS_VARS
+    assert ("kalman.varPX", "FP16") in codec.TRACKING_VARS
