@@ -212,7 +212,7 @@ class MavlinkLink:
                 if now >= next_send:
                     conf = min(confirmation, 255)
                     self.send(command_sender(sysid, compid, command, conf, params))
-                    confirmation, next_send = confirmation + 1, now + self._retry_period_s()
+                    confirmation, next_send = confirmation + 1, now + self._cfg.command_retry_s
                 if keepalive is not None and now >= next_keep:
                     keepalive()
                     next_keep = now + 0.05
@@ -220,15 +220,6 @@ class MavlinkLink:
         finally:
             self._acks.pop(command, None)
         return Ack(waiter.result, tuple(self._state.texts_since(start - 0.05)))
-
-    def _retry_period_s(self) -> float:
-        """``command_retry_s`` in vehicle time (host time on a slower clock), s (host).
-
-        The mission's timeouts are on the vehicle clock: at 10x real time a 1 s host retry
-        left an arm under 20 % packet loss a single try in its 10 s (vehicle) budget.
-        """
-        rate = self._clock.rate
-        return self._cfg.command_retry_s / (rate if rate > 1.0 else 1.0)
 
     def _run(self) -> None:
         while not self._stop.is_set():

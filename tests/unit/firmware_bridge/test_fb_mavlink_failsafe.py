@@ -43,17 +43,3 @@ def test_heartbeats_come_once_a_vehicle_second_or_faster(
     period: float, rate: float, expected: float
 ) -> None:
     assert heartbeat_period_host_s(period, rate) == pytest.approx(expected)
-
-
-class _Clock:
-    def __init__(self, rate: float) -> None:
-        self.rate = rate
-
-
-@pytest.mark.parametrize(("rate", "expected"), [(10.0, 0.1), (1.0, 1.0), (0.5, 1.0)])
-def test_command_retries_are_paced_in_vehicle_time(rate: float, expected: float) -> None:
-    from firmware_bridge.mavlink.config import MavlinkConfig
-    from firmware_bridge.mavlink.link import MavlinkLink
-
-    link = MavlinkLink(None, MavlinkConfig(command_retry_s=1.0), None, None, _Clock(rate), None)  # type: ignore[arg-type]
-    assert link._retry_period_s() == pytest.approx(expected)
