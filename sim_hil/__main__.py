@@ -7,6 +7,7 @@
         [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE] [--accept-from SYS:COMP]
         [--speedup 10] [--faults faults.toml] [--world world.json]
         [--autopilot arducopter|px4|crazyflie] [--ground-truth PATH] [--duration S]
+        [--parent-pid PID]
 
 ``--mavlink`` may be repeated. ``--mocap`` streams the emulator's own mocap frames (noise,
 latency and dropouts as configured) to a ``simmocap:udp://HOST:PORT`` listener.
@@ -28,7 +29,9 @@ Standard output is machine-readable, one line each, flushed:
 * at the end ``stopped at t=...``, then ``stats KIND ENDPOINT {json}`` per endpoint (its
   counters: malformed input, handler errors, frames sent...).
 
-SIGINT and SIGTERM stop the loop cleanly; the ground truth (trajectory, collisions, events) is
+``--parent-pid`` ties the emulator's life to the process that started it: it stops (as on
+SIGTERM) when that process dies, even by ``kill -9`` (``sim_hil.lifeline``). SIGINT and
+SIGTERM stop the loop cleanly; the ground truth (trajectory, collisions, events) is
 then written to ``--ground-truth``. ``--speedup 0`` runs as fast as possible (lockstep with the
 clients' own pace is then the clients' job).
 
@@ -63,6 +66,7 @@ from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil import json_server
 from sim_hil.autopilot import AutopilotKind
 from sim_hil.faults import FaultConfig
+from sim_hil.lifeline import watch_parent
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
@@ -155,6 +159,12 @@ def _parser() -> argparse.ArgumentParser:
         "--duration",
         type=float,
         help="stop after this much vehicle time, s (default: run until SIGINT/SIGTERM)",
+    )
+    s.add_argument(
+        "--parent-pid",
+        type=int,
+        help="stop cleanly as soon as this process (our parent) is gone (see sim_hil.lifeline; "
+        "default: none)",
     )
     w = sub.add_parser("world", help="generate a world file (JSON, or SDF for Gazebo)")
     _world_args(w)
@@ -323,6 +333,8 @@ def _serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    if args.parent_pid is not None:
+        watch_parent(args.parent_pid, stop)
     served: list[Served] = []
     try:
         served = add_servers(sim, args)

@@ -50,6 +50,13 @@ STATUS_VARS: tuple[tuple[str, str], ...] = (
     ("pm.batteryLevel", "uint8_t"),
     ("pm.state", "int8_t"),
 )
+# The Kalman filter's position variance: it grows while no position measurement comes in
+# (mocap lost) and the estimate is dead reckoning, which the pose alone cannot show. Logged
+# at the pose's period, so a pose is withheld (or published again) within one period.
+TRACKING_VARS: tuple[tuple[str, str], ...] = (
+    ("kalman.varPX", "FP16"),
+    ("kalman.varPY", "FP16"),
+)
 # (log variable, body-frame beam angle in rad), Multi-ranger deck (range.c).
 RANGE_BEAMS: tuple[tuple[str, float], ...] = (
     ("range.front", 0.0),
@@ -79,10 +86,19 @@ BIT_CAN_ARM, BIT_ARMED, BIT_CAN_FLY, BIT_FLYING = 0, 1, 3, 4
 BIT_TUMBLED, BIT_LOCKED, BIT_CRASHED, BIT_HL_ACTIVE = 5, 6, 7, 8
 
 
+MAX_LOG_VARS = 9
+"""Variables per block: the create-block request (2 bytes + 3 per variable) fits one
+30-byte CRTP payload only up to 9 (a tenth made the emulator answer EINVAL)."""
+
+
 def pack_blocks(
-    variables: Sequence[tuple[str, str]], max_bytes: int = MAX_LOG_BYTES
+    variables: Sequence[tuple[str, str]],
+    max_bytes: int = MAX_LOG_BYTES,
+    max_vars: int = MAX_LOG_VARS,
 ) -> list[list[tuple[str, str]]]:
-    """Split ``(name, fetch type)`` variables, in order, into blocks of at most ``max_bytes``.
+    """Split ``(name, fetch type)`` variables, in order, into blocks (first fit).
+
+    A block holds at most ``max_bytes`` of values and ``max_vars`` variables.
 
     Raises:
         ValueError: A fetch type is unknown or larger than a block.
@@ -94,7 +110,7 @@ def pack_blocks(
         if size is None or size > max_bytes:
             raise ValueError(f"log variable {name}: bad fetch type {fetch!r}")
         for i, block in enumerate(blocks):
-            if used[i] + size <= max_bytes:
+            if used[i] + size <= max_bytes and len(block) < max_vars:
                 block.append((name, fetch))
                 used[i] += size
                 break
@@ -124,6 +140,18 @@ class TickUnwrapper:
             self._base += self._WRAP
         self._last_raw = raw_ms
         return (self._base + raw_ms) / 1000.0
+
+
+def position_tracked(v: dict[str, float], max_var_m2: float) -> bool | None:
+    """Whether the estimate's horizontal position variance is within ``max_var_m2``.
+
+    Returns:
+        None when ``v`` carries no variance (another block, or a firmware without them).
+    """
+    if "kalman.varPX" not in v or "kalman.varPY" not in v:
+        return None
+    var = max(float(v["kalman.varPX"]), float(v["kalman.varPY"]))
+    return math.isfinite(var) and var <= max_var_m2
 
 
 def pose_from_log(v: Mapping[str, float], t_s: float) -> Pose:

@@ -96,6 +96,8 @@ class CrazyflieVehicle:
         self._ticks = codec.TickUnwrapper()
         self._last_log_host: float | None = None
         self.supervisor_bits: int | None = None
+        self.position_tracked = True
+        """False while the Kalman variance says the estimate is dead reckoning."""
         self.arm_reply = threading.Event()
         self.arm_result = (False, False)
         self.decks: dict[str, int | None] = {}
@@ -187,13 +189,13 @@ class CrazyflieVehicle:
 
     def _start_logs(self) -> None:
         toc = self.cf.log.toc
-        wanted = list(codec.POSE_VARS)
+        wanted = [*codec.POSE_VARS, *codec.TRACKING_VARS]
         if self.decks.get("bcMultiranger", 1) != 0:
             wanted += list(codec.RANGE_VARS)
         wanted += list(codec.STATUS_VARS)
         present = [(n, f) for n, f in wanted if toc.get_element_by_complete_name(n) is not None]
         self._logged = {n for n, _ in present}
-        pose_names = {n for n, _ in codec.POSE_VARS}
+        pose_names = {n for n, _ in (*codec.POSE_VARS, *codec.TRACKING_VARS)}
         fast = [v for v in present if v[0] in pose_names]
         slow = [v for v in present if v[0] not in pose_names]
         for period, group in (
@@ -227,8 +229,13 @@ class CrazyflieVehicle:
 
     def _publish(self, data: dict[str, float], t: float) -> None:
         cfg = self.config
+        tracked = codec.position_tracked(data, cfg.max_position_var_m2)
+        if tracked is not None and tracked != self.position_tracked:
+            logger.warning("crazyflie: position estimate %s", "back" if tracked else "lost")
+            self.position_tracked = tracked
         if "stateEstimate.x" in data:
-            self.store.set_pose(codec.pose_from_log(data, t))
+            if self.position_tracked:  # a dead-reckoned estimate is no position fix
+                self.store.set_pose(codec.pose_from_log(data, t))
             self.store.set_velocity(codec.twist_from_log(data, t))
         if "range.front" in data:
             scan = codec.scan_from_log(data, t, cfg.range_max_m)

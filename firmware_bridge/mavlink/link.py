@@ -29,6 +29,7 @@ from firmware_bridge.mavlink import codec, signing
 from firmware_bridge.mavlink.codec import M
 from firmware_bridge.mavlink.config import MavlinkConfig
 from firmware_bridge.mavlink.connection import Endpoint, open_connection, peer_closed
+from firmware_bridge.mavlink.failsafe import heartbeat_period_host_s
 from firmware_bridge.mavlink.signing import KIND_BY_REASON
 from firmware_bridge.mavlink.state import MavlinkState, StatusText
 from flightstack.core.errors import LinkTimeout
@@ -287,7 +288,8 @@ class MavlinkLink:
     def _tick(self) -> None:
         now = time.monotonic()
         if now >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now + self._cfg.heartbeat_period_s
+            period = heartbeat_period_host_s(self._cfg.heartbeat_period_s, self._clock.rate)
+            self._next_heartbeat_s = now + period
             self._follow_wall_clock()
             try:
                 self.send(_send_heartbeat)

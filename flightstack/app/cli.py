@@ -8,10 +8,14 @@ Subcommands:
 * ``plot LOG``: the map and trajectory of a log as a PNG;
 * ``recover LOG``: rewrite a log cut short by a crash as a whole MCAP file;
 * ``bench-mission``: per-decision latency of a SITL mission on one core;
+* ``faults``: the fault matrix, SITL missions judged under each fault
+  (``flightstack.app.faults_matrix``);
 * ``linktest``: delegated to ``flightstack.app.linktest``;
 * ``demo`` and ``bench`` moved to ``python -m training.demo`` and ``python -m
   training.bench_core`` (they need the emulator, which ``flightstack`` does not import);
   ``flightstack demo`` and ``flightstack bench`` say so.
+
+SIGTERM is handled like Ctrl-C: a flying mission lands, and ``sitl`` stops its emulator.
 
 Exit status: 0 when the mission ended landed (``sitl``, ``fly``) or the command succeeded;
 1 when a mission did not end landed; 2 for configuration and usage errors.
@@ -23,10 +27,13 @@ import argparse
 import importlib
 import json
 import logging
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from types import FrameType
 from typing import NoReturn
 
 from flightstack.app.about import VersionAction
@@ -39,6 +46,7 @@ from flightstack.policy.registry import SELECTOR_NAMES
 
 _DELEGATES = {
     "linktest": "flightstack.app.linktest",
+    "faults": "flightstack.app.faults_matrix",
 }
 _MOVED = {"demo": "python -m training.demo", "bench": "python -m training.bench_core"}
 
@@ -112,12 +120,20 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
     p = sub.add_parser("sitl", help="fly a mission against the emulator (no hardware)")
     p.add_argument("--link", type=link_kind, choices=("mavlink", "crazyflie"), default="mavlink",
                    help=_LINK_KIND)  # fmt: skip
-    p.add_argument("--profile", choices=PROFILES, default="default", help=_PROFILE)
+    p.add_argument("--profile", choices=PROFILES,
+                   help="world, sensor and mission set-up: paper, default or arena (5x5 m) "
+                        "(default: the --world file's profile, else 'default')")  # fmt: skip
     p.add_argument("--density", choices=DENSITIES, default="medium", help=_DENSITY)
     p.add_argument("--seed", type=int, default=7, help=_SEED)
     p.add_argument("--selector", choices=SELECTOR_NAMES, default="policy", help=_SELECTOR)
     p.add_argument("--model", type=Path, default=None, help=_PROFILE_MODEL)
     p.add_argument("--speedup", type=float, default=10.0, help=_SPEEDUP)
+    p.add_argument("--faults", type=Path,
+                   help="fault-injection TOML for the emulator (flightstack/app/faults/ has "
+                        "the matrix's; default: none)")  # fmt: skip
+    p.add_argument("--world", type=Path,
+                   help="world JSON to fly in (python -m sim_hil world; "
+                        "default: the seed's)")  # fmt: skip
     p.add_argument(
         "--vehicle",
         choices=("crazyflie", "generic"),
@@ -217,14 +233,14 @@ def _run_sitl(args: argparse.Namespace) -> int:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("runs") / f"sitl-{args.link}-{args.seed}-{stamp}"
-    opts = SitlOptions(link=args.link, profile=args.profile, density=args.density, seed=args.seed,
-                       selector=args.selector, model=args.model, speedup=args.speedup, out=out,
-                       wall_timeout_s=args.timeout, vehicle=args.vehicle,
-                       live=args.live,
+    opts = SitlOptions(link=args.link, profile=_sitl_profile(args), density=args.density,
+                       seed=args.seed, selector=args.selector, model=args.model,
+                       speedup=args.speedup, out=out, wall_timeout_s=args.timeout,
+                       vehicle=args.vehicle, live=args.live,
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
                        autopilot=args.autopilot, arducopter=args.arducopter,
                        signing_key=args.signing_key,
-                       )  # fmt: skip
+                       faults=args.faults, world=args.world)  # fmt: skip
     line = ProgressLine()
     try:
         result = run_sitl(opts, line)
@@ -246,6 +262,17 @@ def _run_sitl(args: argparse.Namespace) -> int:
     return 0 if result.landed else 1
 
 
+def _sitl_profile(args: argparse.Namespace) -> str:
+    """``--profile``, else the ``--world`` file's profile, else ``default``."""
+    if args.profile is not None:
+        return str(args.profile)
+    if args.world is not None:
+        from flightstack.app.coverage import TrueWorld
+
+        return TrueWorld.load(args.world).profile or "default"
+    return "default"
+
+
 def _delegate(name: str, argv: Sequence[str]) -> int:
     module = importlib.import_module(_DELEGATES[name])
     status = module.main(list(argv))
@@ -262,11 +289,20 @@ def _moved(name: str, argv: Sequence[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flightstack`` console script; returns the exit status."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if args_list and args_list[0] in _DELEGATES:
-        return _delegate(args_list[0], args_list[1:])
-    if args_list and args_list[0] in _MOVED:
-        return _moved(args_list[0], args_list[1:])
-    args = build_parser().parse_args(args_list)
+    on_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if on_main else None
+    try:
+        if args_list and args_list[0] in _DELEGATES:
+            return _delegate(args_list[0], args_list[1:])
+        if args_list and args_list[0] in _MOVED:
+            return _moved(args_list[0], args_list[1:])
+        return _main(build_parser().parse_args(args_list))
+    finally:
+        if on_main:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(args: argparse.Namespace) -> int:
     verbose = getattr(args, "verbose", False)
     console = logging.StreamHandler(sys.stderr)
     console.setLevel(logging.INFO if verbose else logging.WARNING)
@@ -290,11 +326,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _check_model(args: argparse.Namespace) -> None:
     """Stop before anything starts when the model to fly or replay does not exist."""
     if args.command == "sitl" and args.selector == "policy":
-        require_model(args.model or shipped_model(args.profile))
+        require_model(args.model or shipped_model(_sitl_profile(args)))
     elif args.command == "bench-mission" and args.selector == "policy":
         require_model(args.model)
     elif args.command == "replay" and args.model is not None:
         require_model(args.model, instead="--selector NAME")
+
+
+def _terminate(signum: int, _frame: FrameType | None) -> None:
+    """SIGTERM is a Ctrl-C: the mission lands and the emulator is stopped, not orphaned."""
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _dispatch(args: argparse.Namespace) -> int:

@@ -1,14 +1,17 @@
 """``flightstack sitl``: a whole mission against the emulator, over the real protocol on loopback.
 
 1. ``python -m sim_hil world`` writes the seed's world to the run folder (the same world the
-   training env draws for that seed);
-2. ``python -m sim_hil serve --world ...`` runs as a separate process in its own session (so
-   a Ctrl-C reaches only us, and we land before stopping it), on free loopback ports:
+   training env draws for that seed), or ``--world FILE`` is copied there; a ``--faults
+   FILE`` is copied there as ``faults.toml`` and named in ``summary.json``;
+2. ``python -m sim_hil serve --world ... [--faults ...]`` runs as a separate process in its
+   own session (so a Ctrl-C reaches only us, and we land before stopping it), on free
+   loopback ports:
    MAVLink ``udpout`` to our ``udpin`` port, or CRTP-over-UDP that cflib connects to;
 3. ``open_vehicle`` connects the bridge, the executive flies the mission on the vehicle's
    clock (the emulator's time, ``--speedup`` times real time);
 4. the emulator is stopped (SIGINT, then SIGKILL after a timeout) even on error, and writes
-   its ground truth; the run folder gets ``flight.mcap``, ``summary.json`` (coverage,
+   its ground truth; should we die without stopping it (``kill -9``), it stops itself
+   (``--parent-pid``); the run folder gets ``flight.mcap``, ``summary.json`` (coverage,
    path_length_m, flight_time_s, termination_reason, collisions, landed, ...), ``map.png``,
    ``world.json``, ``ground_truth.json``, ``emulator.log`` and ``mission.log``.
 
@@ -38,6 +41,7 @@ from flightstack.app.coverage import TrueWorld, reachable_coverage
 from flightstack.app.foxglove_io import parse_endpoint
 from flightstack.app.plots import save_map_png
 from flightstack.app.recorder import FlightRecorder
+from flightstack.app.sitl_inputs import FAULTS_NAME, WORLD_NAME, stage_faults, stage_world
 from flightstack.app.summary import build_summary
 from flightstack.app.wiring import open_vehicle
 from flightstack.core.errors import ConfigError, FlightstackError
@@ -106,6 +110,10 @@ class SitlOptions:
         signing_key: MAVLink 2 signing key file (32 raw bytes or 64 hex digits) for the
             emulator and the bridge alike; the emulator then also obeys only the bridge's
             ids (``BRIDGE_IDS``), and ``summary.json`` gets the packets each side refused.
+        faults: Fault-injection TOML file for the emulator (``python -m sim_hil serve
+            --faults``; times on the vehicle clock); copied into the run folder.
+        world: World JSON file to fly in instead of the seed's (``sim_hil world`` format);
+            copied into the run folder as ``world.json``. Its profile must be ``profile``.
     """
 
     link: str = "mavlink"
@@ -124,8 +132,9 @@ class SitlOptions:
     live: str | None = None
     autopilot: str = "emulated"
     arducopter: Path | None = None
-
     signing_key: Path | None = None
+    faults: Path | None = None
+    world: Path | None = None
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -199,7 +208,9 @@ class Emulator:
         Raises:
             FlightstackError: It exited or did not get ready in time.
         """
-        cmd = [sys.executable, "-m", "sim_hil", "serve", *self.args]
+        # --parent-pid: it stops by itself if we die without stopping it (kill -9).
+        cmd = [sys.executable, "-m", "sim_hil", "serve", *self.args, "--parent-pid",
+               str(os.getpid())]  # fmt: skip
         logger.info("emulator: %s", " ".join(cmd))
         self._proc = subprocess.Popen(
             cmd, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True
@@ -365,7 +376,12 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
     logging.getLogger().addHandler(handler)
     wall0 = time.monotonic()
     try:
-        world = write_world(opts, run_dir / "world.json")
+        world = (
+            stage_world(opts.world, opts.profile, run_dir)
+            if opts.world is not None
+            else write_world(opts, run_dir / WORLD_NAME)
+        )
+        faults = stage_faults(opts.faults, run_dir)
         config = mission_config(opts, world)
         warm_up(config.frontier, config.planner)
         settle_gc()
@@ -375,7 +391,9 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
 
             executive, recorder = fly_on_arducopter(opts, config, run_dir, progress, _fly)
         else:
-            args, uri = _emulator_args(opts, run_dir / "world.json", run_dir)
+            args, uri = _emulator_args(opts, run_dir / WORLD_NAME, run_dir)
+            if faults is not None:
+                args += ["--faults", str(faults)]
             with Emulator(args, run_dir / "emulator.log") as emulator:
                 emulator.start()
                 if opts.pin_cpu is not None:
@@ -439,6 +457,9 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
         "link": opts.link, "profile": opts.profile, "density": opts.density, "seed": opts.seed,
         "selector": opts.selector, "model": str(opts.model_path),
         "speedup": opts.speedup, "vehicle": opts.airframe, "autopilot": opts.autopilot,
+        "faults": FAULTS_NAME if opts.faults else None,
+        "faults_source": str(opts.faults) if opts.faults else None,
+        "world_source": str(opts.world) if opts.world else None,
     }  # fmt: skip
 
 
