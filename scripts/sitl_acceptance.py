@@ -241,8 +241,33 @@ def env_reference(
     }
 
 
+def env_world_file(seed: int, profile: str, density: str, folder: Path) -> Path | None:
+    """The world and start the training env draws for ``seed``, as a world file to fly.
+
+    The env redraws a world whose start offers no reachable frontier (up to
+    ``EnvConfig.max_reset_attempts`` times): ``sim_hil world --seed`` writes the first draw
+    only, so without this file such a seed would fly another world than its env reference
+    (arena, high, seed 4: an enclosed start, "complete" at 10.8 % known after one spin,
+    against the env's 18.2 m on the redrawn world). None without the training extra.
+    """
+    try:
+        from training.env import FrontierSelectionEnv
+    except ImportError:
+        return None
+    env = FrontierSelectionEnv(profile=profile, density=density)
+    env.reset(seed=seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"env-world-{profile}-{density}-{seed}.json"
+    env.world.save(path)
+    return path
+
+
 def run_one(link: str, seed: int, args: argparse.Namespace, selector: str) -> dict[str, Any]:
-    """One SITL mission in a child process; its summary plus the wall time."""
+    """One SITL mission in a child process; its summary plus the wall time.
+
+    It flies the env's world for the seed (``env_world_file``) where the training extra is
+    installed, else the seed's first draw.
+    """
     out = args.out / (f"{link}-{seed}" if len(args.selectors) == 1 else f"{selector}-{link}-{seed}")
     cmd = [sys.executable, "-m", "flightstack", "sitl", "--link", link, "--seed", str(seed),
            "--profile", args.profile, "--density", args.density, "--selector", selector,
@@ -252,6 +277,9 @@ def run_one(link: str, seed: int, args: argparse.Namespace, selector: str) -> di
         cmd += ["--vehicle", args.vehicle]
     if args.flight_yaw:
         cmd += ["--flight-yaw", args.flight_yaw]
+    world = env_world_file(seed, args.profile, args.density, args.out / "worlds")
+    if world is not None:
+        cmd += ["--world", str(world.resolve())]
     t0 = time.monotonic()
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout + 120)
