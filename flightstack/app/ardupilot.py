@@ -104,6 +104,15 @@ def copy_param_files(run_dir: Path) -> list[Path]:
     return out
 
 
+def defaults_arg(params: list[Path]) -> str:
+    """ArduCopter's ``--defaults`` value: the files' absolute paths, comma-separated.
+
+    ArduCopter runs in the run folder, so a path relative to ours (``flightstack sitl --out
+    runs/x``) would not be found there ("PANIC: Failed to load defaults").
+    """
+    return ",".join(str(p.resolve()) for p in params)
+
+
 def free_tcp_base(attempts: int = 50) -> int:
     """A TCP port P with P, P + 2 and P + 3 free on 127.0.0.1 (ArduPilot's SERIAL0..2)."""
     for _ in range(attempts):
@@ -226,7 +235,7 @@ class ArduPilotStack:
         cmd = [*line_buffered, str(self.binary), "-w", "--model", "JSON:127.0.0.1", "--speedup",
                f"{self.opts.speedup:g}", "--base-port", str(self.tcp_port), "--sim-port-out",
                str(json_port), "--home", ",".join(f"{v:g}" for v in (*HOME, 0.0)),
-               "--defaults", ",".join(str(p) for p in params)]  # fmt: skip
+               "--defaults", defaults_arg(params)]  # fmt: skip
         ardu = GroupProcess("arducopter", cmd, self.run_dir / "arducopter.log", self.run_dir)
         self._procs.append((ardu, signal.SIGTERM))
         ardu.wait_for(re.compile(r"bind port \d+ for SERIAL0"), ready_timeout_s)

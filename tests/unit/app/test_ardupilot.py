@@ -164,3 +164,18 @@ def test_wait_for_reports_an_early_exit(tmp_path: Path) -> None:
     with pytest.raises(FlightstackError, match=r"quitter exited \(3\): boom"):
         proc.wait_for(re.compile("never"), timeout_s=10.0)
     proc.stop()
+
+
+def test_the_defaults_are_absolute_so_a_relative_run_folder_works(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # ArduCopter runs in the run folder: `flightstack sitl --out runs/x` gave it paths
+    # relative to our folder and it panicked ("Failed to load defaults").
+    monkeypatch.chdir(tmp_path)
+    run = Path("runs") / "x"
+    run.mkdir(parents=True)
+    params = ardupilot.copy_param_files(run)
+    value = ardupilot.defaults_arg(params)
+    paths = [Path(p) for p in value.split(",")]
+    assert all(p.is_absolute() and p.is_file() for p in paths)
+    assert [p.name for p in paths] == [p.name for p in params]
