@@ -44,15 +44,25 @@ _MAX_PACKET = 1024
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``physics`` subcommand's options (world options are added by the caller)."""
     p.add_argument("--autopilot", choices=AUTOPILOTS, default="arducopter",
-                   help="the autopilot whose JSON interface to serve")  # fmt: skip
+                   help="the autopilot whose JSON interface to serve "
+                        "(default: %(default)s)")  # fmt: skip
     p.add_argument("--world", help="load this world file instead of generating one")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (loopback)")
-    p.add_argument("--port", type=int, default=9002, help="UDP port for servo packets (0: free)")
+    p.add_argument(
+        "--host", default="127.0.0.1", help="address to bind, loopback (default: %(default)s)"
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=9002,
+        help="UDP port for servo packets, 0: a free one (default: %(default)s)",
+    )
     p.add_argument("--mocap", help="send the mocap frames to udp://HOST:PORT (simmocap: listens)")
     p.add_argument("--faults", help="fault-injection TOML file (wind, sensors, mocap, battery)")
-    p.add_argument("--vehicle", choices=["generic", "crazyflie"], default="generic")
+    p.add_argument("--vehicle", choices=["generic", "crazyflie"], default="generic",
+                   help="emulated airframe (default: %(default)s)")  # fmt: skip
     p.add_argument("--thrust-expo", type=float, default=0.65,
-                   help="the autopilot's MOT_THST_EXPO (motor thrust curve)")  # fmt: skip
+                   help="the autopilot's MOT_THST_EXPO, motor thrust curve "
+                        "(default: %(default)s)")  # fmt: skip
     p.add_argument("--ground-truth", help="write the ground truth JSON here on exit")
     p.add_argument("--duration", type=float, help="stop after this much physics time, s")
 

@@ -64,12 +64,30 @@ def bench(nodes: int, args: argparse.Namespace) -> tuple[list[float], dict[str, 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the bench; 0 when every run agreed on the summary."""
     p = argparse.ArgumentParser(prog="python -m training.bench_cluster", description=__doc__)
-    p.add_argument("--nodes", type=int, default=2, help="nodes of the larger cluster (default 2)")
-    p.add_argument("--cpus-per-node", type=int, default=1, help="--num-cpus per node (default 1)")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per density (default 10)")
-    p.add_argument("--repeats", type=int, default=2, help="timed runs per cluster (default 2)")
-    p.add_argument("--temp-dir", type=Path, default=Path("/tmp/raybench"), help="Ray temp dir")
-    p.add_argument("--out", type=Path, default=Path("runs/bench_cluster"), help="outputs")
+    p.add_argument(
+        "--nodes", type=int, default=2, help="nodes of the larger cluster (default: %(default)s)"
+    )
+    p.add_argument(
+        "--cpus-per-node", type=int, default=1, help="--num-cpus per node (default: %(default)s)"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=10, help="episodes per density (default: %(default)s)"
+    )
+    p.add_argument(
+        "--repeats", type=int, default=2, help="timed runs per cluster (default: %(default)s)"
+    )
+    p.add_argument(
+        "--temp-dir",
+        type=Path,
+        default=Path("/tmp/raybench"),
+        help="Ray temp dir (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/bench_cluster"),
+        help="output folder (default: %(default)s)",
+    )
     args = p.parse_args(argv)
     one, summary_one = bench(1, args)
     many, summary_many = bench(args.nodes, args)

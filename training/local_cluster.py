@@ -259,7 +259,12 @@ class LocalCluster:
         deadline = time.monotonic() + grace_s
         while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in pids):
             time.sleep(0.2)
-        _kill(self.pids(), signal.SIGKILL)
+        # SIGKILL whatever is left, until nothing is: a process still dying, or one a node
+        # spawned while it shut down, is still listed for a moment (CI saw two of them).
+        deadline = time.monotonic() + grace_s
+        while (left := self.pids()) and time.monotonic() < deadline:
+            _kill(left, signal.SIGKILL)
+            time.sleep(0.2)
 
 
 @contextlib.contextmanager
@@ -278,8 +283,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.local_cluster", description=__doc__)
     p.add_argument("action", choices=("start", "stop"), help="start or stop the cluster")
     p.add_argument("--temp-dir", type=Path, required=True, help="Ray temp dir (< 40 chars)")
-    p.add_argument("--nodes", type=int, default=2, help="nodes including the head (default 2)")
-    p.add_argument("--cpus-per-node", type=int, default=1, help="--num-cpus of each node")
+    p.add_argument(
+        "--nodes", type=int, default=2, help="nodes including the head (default: %(default)s)"
+    )
+    p.add_argument(
+        "--cpus-per-node",
+        type=int,
+        default=1,
+        help="--num-cpus of each node (default: %(default)s)",
+    )
     args = p.parse_args(argv)
     cluster = LocalCluster(args.temp_dir, args.nodes - 1, args.cpus_per_node)
     try:

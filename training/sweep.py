@@ -233,14 +233,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m training.sweep", description=__doc__.split("\n")[0])
     p.add_argument("--config", type=Path, required=True, help="the sweep's TOML file")
     p.add_argument(
-        "--out", type=Path, default=Path("runs/sweeps"), help="sweeps folder (default runs/sweeps)"
+        "--out", type=Path, default=Path("runs/sweeps"), help="sweeps folder (default: %(default)s)"
     )
     p.add_argument(
         "--ray",
         default="local",
         metavar="ADDRESS",
         help="'local' (a private one-node Ray for this sweep; the default), 'auto' (the "
-        "cluster this machine joined) or the head's HOST:PORT",
+        "cluster this machine joined) or the head's HOST:PORT (default: %(default)s)",
     )
     p.add_argument(
         "--resume", action="store_true", help="go on with the interrupted sweep of this name"

@@ -318,11 +318,13 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m flightstack.app.ardupilot",
         description="sim_hil physics + ArduCopter SITL, until Ctrl-C",
     )
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--density", default="medium")
-    p.add_argument("--speedup", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=7, help="world seed (default: %(default)s)")
+    p.add_argument("--density", default="medium", help="pole density (default: %(default)s)")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="vehicle s per wall-clock s (default: %(default)s)")  # fmt: skip
     p.add_argument("--arducopter", type=Path, help=f"the binary (default: ${ENV_VAR})")
-    p.add_argument("--out", type=Path, default=Path("runs/arducopter-stack"))
+    p.add_argument("--out", type=Path, default=Path("runs/arducopter-stack"),
+                   help="run folder (default: %(default)s)")  # fmt: skip
     args = p.parse_args(argv)
     try:
         opts = SitlOptions(seed=args.seed, density=args.density, speedup=args.speedup,

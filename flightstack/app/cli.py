@@ -149,7 +149,7 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         choices=("emulated", "arducopter"),
         default="emulated",
         help="emulated (sim_hil's autopilot) or arducopter (a real ArduCopter SITL binary "
-        "flying sim_hil's physics; needs --link mavlink)",
+        "flying sim_hil's physics; needs --link mavlink) (default: %(default)s)",
     )
     p.add_argument(
         "--arducopter",

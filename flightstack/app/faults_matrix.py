@@ -321,8 +321,11 @@ def _parser() -> Any:
         epilog=f"rows (fault files in {FAULTS_DIR}):\n{rows}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--link", choices=("mavlink", "crazyflie", "both"), default="both")
-    p.add_argument("--seeds", type=int, default=3, help="world seeds 0..N-1 per link")
+    p.add_argument("--link", choices=("mavlink", "crazyflie", "both"), default="both",
+                   help="links to fly the rows on (default: %(default)s)")  # fmt: skip
+    p.add_argument(
+        "--seeds", type=int, default=3, help="world seeds 0..N-1 per link (default: %(default)s)"
+    )
     p.add_argument("--out", type=Path, help="runs folder (default runs/faults-<time>)")
     p.add_argument("--rows", help="comma-separated row names (default: all)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")

@@ -526,8 +526,16 @@ def test_pymavlink_guided_arm_takeoff_goto_land_disarm() -> None:
 def _fly_mission(client: WallClient, st: SimThread) -> None:
     conn = client.conn
     client.wait("HEARTBEAT")
-    conn.set_mode("GUIDED")  # mavutil's ArduPilot path: MAV_CMD_DO_SET_MODE
-    assert client.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_SET_MODE).result == 0
+    # ArduCopter boots in STABILIZE and refuses GUIDED ("requires position") until its
+    # estimate is ready, as the real firmware does: a ground station asks again.
+    deadline = time.monotonic() + 20.0
+    while True:
+        conn.set_mode("GUIDED")  # mavutil's ArduPilot path: MAV_CMD_DO_SET_MODE
+        ack = client.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_SET_MODE)
+        if ack.result == 0 or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert ack.result == 0
     client.wait(
         "SYS_STATUS", lambda m: m.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
     )
