@@ -164,9 +164,11 @@ def run_mission(
             host_period = limits.period_s / rate if rate > 0.0 else 0.0
             wait_next_tick(clock, now + limits.period_s, host_tick + host_period)
         except KeyboardInterrupt:
-            logger.warning("interrupted: landing (Ctrl-C again escalates)")
-            executive.abort("operator interrupt (Ctrl-C)")
+            _interrupted(executive)
         except Exception as e:
+            if is_interrupt(e):
+                _interrupted(executive)
+                continue
             failed_ticks += 1
             logger.exception("tick failed (%d in a row)", failed_ticks)
             executive.abort(f"internal error: {type(e).__name__}: {e}")
@@ -174,6 +176,29 @@ def run_mission(
                 _land_directly(executive)
                 raise
     return executive.state
+
+
+def is_interrupt(error: BaseException) -> bool:
+    """True for a Ctrl-C (or SIGTERM) that reached us wrapped in another exception.
+
+    A ``KeyboardInterrupt`` raised by the signal handler while a numba-compiled function runs
+    comes out of its dispatcher as ``SystemError: CPUDispatcher(...) returned a result with
+    an exception set``, the interrupt chained to it (CI: a SIGINT during ``beam_end_points``
+    ended a mission as "internal error" instead of "operator interrupt").
+    """
+    seen: set[int] = set()
+    e: BaseException | None = error
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+def _interrupted(executive: MissionExecutive) -> None:
+    logger.warning("interrupted: landing (Ctrl-C again escalates)")
+    executive.abort("operator interrupt (Ctrl-C)")
 
 
 def wait_next_tick(clock: VehicleClock, until_s: float, host_deadline_s: float) -> None:
