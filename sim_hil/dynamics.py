@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
+import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
 from flightstack.core.frames import euler_from_quat, quat_from_euler
@@ -425,18 +426,7 @@ class Multirotor:
         start_steps = self._steps
         code = advance_kernel(self._s, self._ctl, self._p, c, self._poles, n, self._out)
         self._steps += n
-        if code == EVENT_NONE:
-            return None
-        o = self._out
-        return CollisionEvent(
-            time_s=(start_steps + o[3]) * self.dt_s,
-            kind="pole" if code == EVENT_POLE else "ground",
-            x=float(o[4]),
-            y=float(o[5]),
-            z=float(o[6]),
-            speed_m_s=float(o[2]),
-            pole_index=int(o[1]) if code == EVENT_POLE else -1,
-        )
+        return collision_event(code, self._out, start_steps, self.dt_s)
 
     def state(self) -> RigidBodyState:
         """The present ground-truth state."""
@@ -460,6 +450,30 @@ class Multirotor:
             on_ground=self.on_ground,
             crashed=self.crashed,
         )
+
+
+def collision_event(
+    code: int, out: npt.NDArray[np.float64], start_steps: int, dt_s: float
+) -> CollisionEvent | None:
+    """The event a kernel advance reported (its return ``code`` and ``out`` record), if any.
+
+    Args:
+        code: ``EVENT_NONE``, ``EVENT_POLE`` or ``EVENT_GROUND``.
+        out: The kernel's output record (pole index, speed, step, position).
+        start_steps: Physics steps taken before the advance.
+        dt_s: Physics step, s.
+    """
+    if code == EVENT_NONE:
+        return None
+    return CollisionEvent(
+        time_s=(start_steps + out[3]) * dt_s,
+        kind="pole" if code == EVENT_POLE else "ground",
+        x=float(out[4]),
+        y=float(out[5]),
+        z=float(out[6]),
+        speed_m_s=float(out[2]),
+        pole_index=int(out[1]) if code == EVENT_POLE else -1,
+    )
 
 
 def _param_array(

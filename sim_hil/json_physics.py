@@ -32,10 +32,16 @@ from typing import Any, Final
 import numpy as np
 
 from flightstack.core.errors import ConfigError
-from sim_hil._kernel import CMD_SIZE, EVENT_NONE, EVENT_POLE, OUT_SIZE
+from sim_hil._kernel import CMD_SIZE, OUT_SIZE
 from sim_hil._motor_kernel import SENSE_SIZE, advance_motors
 from sim_hil.battery import Battery
-from sim_hil.dynamics import CollisionEvent, Multirotor, RigidBodyState, VehicleParams
+from sim_hil.dynamics import (
+    CollisionEvent,
+    Multirotor,
+    RigidBodyState,
+    VehicleParams,
+    collision_event,
+)
 from sim_hil.faults import FaultConfig, WindField
 from sim_hil.json_protocol import MotorMap, ServoPacket, encode_sensors
 from sim_hil.sensors import MultiRanger, MultiRangerConfig
@@ -143,18 +149,7 @@ class MotorDrivenMultirotor(Multirotor):
         code = advance_motors(self._s, self._p_ap, c, m, self._poles, n, self._out_ap,
                               self._v0, self.sense)  # fmt: skip
         self._steps += n
-        if code == EVENT_NONE:
-            return None
-        o = self._out_ap
-        return CollisionEvent(
-            time_s=(start + o[3]) * self.dt_s,
-            kind="pole" if code == EVENT_POLE else "ground",
-            x=float(o[4]),
-            y=float(o[5]),
-            z=float(o[6]),
-            speed_m_s=float(o[2]),
-            pole_index=int(o[1]) if code == EVENT_POLE else -1,
-        )
+        return collision_event(code, self._out_ap, start, self.dt_s)
 
 
 class JsonPhysics:
