@@ -10,11 +10,14 @@ mechanisms, either enough on its own:
   parent is gone (the emulator was re-parented), within ``poll_s``.
 
 Both are set up after the start, so a parent that died in between is caught by the first
-check (``parent_alive``).
+check (``parent_alive``). Once the parent is gone the clean stop gets ``grace_s``; a stop that
+has not ended the process by then (a server's close stuck on a dead peer, a loaded machine)
+is cut short by ``os._exit`` after the log streams are flushed, so an orphan never flies on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import logging
@@ -22,6 +25,8 @@ import os
 import signal
 import sys
 import threading
+import time
+from collections.abc import Callable
 
 logger = logging.getLogger(__name__)
 
@@ -48,26 +53,54 @@ def request_death_signal(signum: int = signal.SIGTERM) -> bool:
     return ok
 
 
-def watch_parent(pid: int, stop: threading.Event, poll_s: float = 0.5) -> threading.Thread:
-    """Set ``stop`` once ``pid`` is no longer the parent (checked now, then every ``poll_s``).
+EXIT_STATUS_ORPHANED = 3
+
+
+def _hard_exit(status: int) -> None:
+    """End the process now, the standard streams flushed first (no cleanup handlers run)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # closed or broken: nothing to save
+            stream.flush()
+    os._exit(status)
+
+
+def watch_parent(
+    pid: int,
+    stop: threading.Event,
+    poll_s: float = 0.5,
+    grace_s: float = 3.0,
+    exit_now: Callable[[int], None] = _hard_exit,
+    death_signal: bool = True,
+) -> threading.Thread:
+    """Set ``stop`` once ``pid`` is no longer the parent; end the process ``grace_s`` later.
+
+    The parent is checked now, then every ``poll_s``, whether or not ``stop`` was already
+    set (a SIGTERM from the death signal sets it too, and its clean stop still needs the
+    deadline). A process that ends within the grace takes this daemon thread with it.
 
     Args:
         pid: The parent's process id (the one that passed ``--parent-pid``).
         stop: The emulator's stop event.
         poll_s: Poll period, s (host time).
+        grace_s: Host time the clean stop gets once the parent is gone, s.
+        exit_now: Called with ``EXIT_STATUS_ORPHANED`` when the grace is over (tests pass
+            their own; the default flushes stdout and stderr and calls ``os._exit``).
+        death_signal: Also ask the kernel for SIGTERM at the parent's death (Linux).
 
     Returns:
-        The started daemon thread (it ends when ``stop`` is set).
+        The started daemon thread.
     """
-    request_death_signal()
+    if death_signal:
+        request_death_signal()
 
     def _watch() -> None:
-        while not stop.is_set():
-            if not parent_alive(pid):
-                logger.warning("parent process %d is gone: stopping", pid)
-                stop.set()
-                return
-            stop.wait(poll_s)
+        while parent_alive(pid):
+            time.sleep(poll_s)
+        logger.warning("parent process %d is gone: stopping (hard exit in %.1f s)", pid, grace_s)
+        stop.set()
+        time.sleep(grace_s)
+        logger.error("clean stop took longer than %.1f s after the parent died: exiting", grace_s)
+        exit_now(EXIT_STATUS_ORPHANED)
 
     thread = threading.Thread(target=_watch, name="parent-watch", daemon=True)
     thread.start()

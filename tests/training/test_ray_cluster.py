@@ -33,12 +33,12 @@ max_failures = 2
 [fixed]
 env_kind = "toy"
 toy_size = 36
-total_steps = 256
+total_steps = 1024
 n_steps = 64
 batch_size = 64
 n_epochs = 1
 checkpoint_every = 64
-eval_every = 256
+eval_every = 1024
 eval_episodes = 1
 
 [grid]
@@ -67,10 +67,17 @@ def _wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> Non
         time.sleep(0.2)
 
 
-def _reported(exp_dir: Path) -> int:
-    """Trials of which Tune's driver has taken in at least one report."""
-    logs = exp_dir.glob("run_trial_*/result.json")
-    return sum(1 for log in logs if log.read_text().strip())
+TOTAL_STEPS = 1024
+
+
+def _reported_steps(exp_dir: Path) -> list[int]:
+    """The last step count Tune's driver took in from each trial that has reported."""
+    steps = []
+    for log in exp_dir.glob("run_trial_*/result.json"):
+        lines = log.read_text().strip().splitlines()
+        if lines:
+            steps.append(int(json.loads(lines[-1])["steps"]))
+    return steps
 
 
 def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
@@ -116,7 +123,13 @@ def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
             # Both trials train (one per node) and Tune has recorded a checkpoint of each
             # (the driver writes a trial's result.json as it takes in its reports).
             runs = out / "tiny" / "runs"
-            _wait_for(lambda: _reported(out / "tiny") == 2, 300, "a checkpoint of both trials")
+            _wait_for(
+                lambda: len(_reported_steps(out / "tiny")) == 2, 300, "a checkpoint of both trials"
+            )
+            # Trials long enough (16 reports) that neither is done when its node goes: one
+            # that had already finished could not show a resume (CI's first try, 256 steps).
+            at_kill = _reported_steps(out / "tiny")
+            assert max(at_kill) < TOTAL_STEPS, f"a trial finished before the kill: {at_kill}"
             killed = cluster.kill_node(1)
             assert killed
             print(f"worker node killed: {time.monotonic() - start:.1f} s ({len(killed)} processes)")
@@ -133,9 +146,9 @@ def test_two_nodes_evaluate_and_a_sweep_survives_a_lost_node(
     steps = [
         json.loads((d / "last_meta.json").read_text())["num_timesteps"] for d in runs.iterdir()
     ]
-    assert sorted(steps) == [256, 256]
+    assert sorted(steps) == [TOTAL_STEPS, TOTAL_STEPS]
     resumed = [s for d in runs.iterdir() for s in restarts(d)]
     # The lost trial went on from a checkpoint it had reported, not from scratch.
     assert len(resumed) == 1
-    assert 64 <= resumed[0] < 256
+    assert 64 <= resumed[0] < TOTAL_STEPS
     assert all(",done," in row for row in rows[1:]), rows
