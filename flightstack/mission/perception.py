@@ -74,15 +74,19 @@ class Perception:
         if ctx.estimate is not None:
             ctx.observer.on_pose(ctx.now_s, ctx.estimate, raw)
             self._integrate_distance(ctx, airborne)
-        scan = tel.ranges()
-        ctx.tel.scan = scan
-        ctx.tel.min_range_m = _min_range(scan)
-        if scan is not None and scan.timestamp_s != self._last_scan_t:
-            self._measure_interval(ctx, scan.timestamp_s)
+        # Every scan since the last tick, not only the latest: a late tick must not lose
+        # the slices of the map between (see flightstack.transport.store).
+        for reading in tel.new_ranges():
+            if reading.timestamp_s == self._last_scan_t:
+                continue
+            self._measure_interval(ctx, reading.timestamp_s)
             if airborne:
-                self._fuse_scan(ctx, scan)
+                self._fuse_scan(ctx, reading)
             else:
                 self._prev_reading = None
+        latest = tel.ranges()
+        ctx.tel.scan = latest
+        ctx.tel.min_range_m = _min_range(latest)
 
     def _measure_interval(self, ctx: MissionContext, stamp_s: float) -> None:
         last, self._last_scan_t = self._last_scan_t, stamp_s

@@ -375,6 +375,7 @@ class _FakeOffboard:
 class _FakeTelemetry:
     def __init__(self, fake: FakeVehicle) -> None:
         self._fake = fake
+        self._last_scan_t: float | None = None
 
     def _current(self) -> tuple[Pose, Twist, RangeScan | None, VehicleState, BatteryState]:
         fake = self._fake
@@ -389,6 +390,14 @@ class _FakeTelemetry:
 
     def ranges(self) -> RangeScan | None:
         return self._current()[2]
+
+    def new_ranges(self) -> list[RangeScan]:
+        # The fake steps its world on each read: the current scan is the only new one.
+        scan = self._current()[2]
+        if scan is None or scan.timestamp_s == self._last_scan_t:
+            return []
+        self._last_scan_t = scan.timestamp_s
+        return [scan]
 
     def state(self) -> VehicleState | None:
         return self._current()[3]

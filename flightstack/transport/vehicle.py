@@ -321,6 +321,13 @@ class Telemetry(Protocol):
         """Latest rangefinder beams, body frame; ``None`` without rangefinders."""
         ...
 
+    def new_ranges(self) -> list[RangeScan]:
+        """Every scan received since the last call, oldest first (bounded).
+
+        For mapping, which must not skip the scans that arrived between two reads.
+        """
+        ...
+
     def battery(self) -> BatteryState | None:
         """Battery state."""
         ...

@@ -215,7 +215,10 @@ class SelectBehavior(BaseBehavior):
         if reason:
             ctx.termination_reason = reason
             ctx.exploration_distance_m = ctx.distance_m
-            ctx.message(logging.INFO, f"exploration ends: {reason}")
+            known = ctx.grid.known_fraction()
+            ctx.message(logging.INFO, f"exploration ends: {reason} ({s.detected} frontiers "
+                        f"found, {len(s.blacklisted)} held back, {known:.1%} known, at "
+                        f"({s.pose.x:.2f}, {s.pose.y:.2f}) m)")  # fmt: skip
             return Outcome.EXPLORED
         choice = ctx.selector.choose(s, ctx.committed_xy)
         if choice.note and choice.note != self._last_note:

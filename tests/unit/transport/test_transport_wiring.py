@@ -78,3 +78,20 @@ def test_unknown_mocap_and_range_schemes() -> None:
         wiring.open_mocap("vicon:1.2.3.4")
     with pytest.raises(UnsupportedLink, match="expected one of"):
         wiring.open_range_source("can:pcan:0")
+
+
+def test_the_store_queues_every_scan_for_a_reader_that_fell_behind() -> None:
+    from flightstack.core.types import RangeScan
+    from flightstack.transport.store import TelemetryStore
+
+    store = TelemetryStore(ranges_queue_len=3)
+    scans = [RangeScan.from_readings([0.0], [1.0], 4.0, timestamp_s=float(t)) for t in range(5)]
+    for scan in scans[:2]:
+        store.set_ranges(scan)
+    assert [s.timestamp_s for s in store.new_ranges()] == [0.0, 1.0]
+    assert store.new_ranges() == []  # taken once
+    for scan in scans:
+        store.set_ranges(scan)
+    # bounded: the oldest beyond the queue's length are dropped; the latest is still there
+    assert [s.timestamp_s for s in store.new_ranges()] == [2.0, 3.0, 4.0]
+    assert store.ranges() is scans[-1]
