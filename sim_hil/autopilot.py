@@ -22,20 +22,29 @@ Behaviour per ``AutopilotKind`` (mimicking the real firmware, see ``shared/proto
   motors after 2 s; ``notify_setpoint_stop`` hands control back to the high-level commander;
   the brushed CF 2.1 auto-arms on the first flight command when the checks pass.
 
-Frames: ENU world, metres, radians, seconds. Internals live in ``autopilot_core.py``.
+Frames: ENU world, metres, radians, seconds. This module holds the command API; the control
+step, the inputs (external pose, crash) and the target tracking live in ``autopilot_loop.py``;
+the state, snapshot and STATUSTEXT ring in ``autopilot_core.py``; the types in
+``autopilot_types.py``; the flight phases and per-firmware rules in ``autopilot_phases.py``
+and ``autopilot_rules.py``.
 """
 
 from __future__ import annotations
 
 import math
 
-from sim_hil import autopilot_phases as _phases
-from sim_hil.autopilot_core import (
-    SEV_CRITICAL,
+from sim_hil.autopilot_loop import AutopilotLoop
+from sim_hil.autopilot_rules import ARMABLE as _ARMABLE
+from sim_hil.autopilot_rules import CF_SHUTDOWN_S as _CF_SHUTDOWN_S
+from sim_hil.autopilot_rules import HL_BLOCKED as _HL_BLOCKED
+from sim_hil.autopilot_rules import MODES as _MODES
+from sim_hil.autopilot_rules import NEEDS_POSITION as _NEEDS_POSITION
+from sim_hil.autopilot_rules import PREFIX as _PREFIX
+from sim_hil.autopilot_rules import Priority as _Priority
+from sim_hil.autopilot_types import (
     SEV_ERROR,
     SEV_INFO,
     AutopilotConfig,
-    AutopilotCore,
     AutopilotKind,
     LandedState,
     Mode,
@@ -43,24 +52,10 @@ from sim_hil.autopilot_core import (
     TargetKind,
     VehicleSnapshot,
 )
-from sim_hil.autopilot_rules import ARMABLE as _ARMABLE
-from sim_hil.autopilot_rules import CF_SHUTDOWN_S as _CF_SHUTDOWN_S
-from sim_hil.autopilot_rules import HL_BLOCKED as _HL_BLOCKED
-from sim_hil.autopilot_rules import MODES as _MODES
-from sim_hil.autopilot_rules import NEEDS_POSITION as _NEEDS_POSITION
-from sim_hil.autopilot_rules import PREFIX as _PREFIX
-from sim_hil.autopilot_rules import SUPERVISORS as _SUPERVISORS
-from sim_hil.autopilot_rules import Priority as _Priority
 from sim_hil.battery import Battery
-from sim_hil.dynamics import (
-    MOTORS_OFF,
-    AttitudeCommand,
-    CollisionEvent,
-    RigidBodyState,
-    VehicleParams,
-)
 from sim_hil.flight_control import MinJerkSegment
 from sim_hil.params import CommandResult, ParamStore
+from sim_hil.vehicle_params import VehicleParams
 
 __all__ = [
     "Autopilot",
@@ -74,7 +69,7 @@ __all__ = [
 ]
 
 
-class Autopilot(AutopilotCore):
+class Autopilot(AutopilotLoop):
     """The emulated flight controller (see the module docstring for behaviour per kind).
 
     Args:
@@ -94,19 +89,6 @@ class Autopilot(AutopilotCore):
         home_enu: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         super().__init__(kind, vehicle, battery, config, home_enu)
-        self._extnav_announced = False
-        self._stream_last_s: float | None = None
-        self._stream_target: Target | None = None
-        self._velocity_last_s = 0.0
-        self._priority = _Priority.NONE
-        self._watchdog_ref_s = 0.0
-        self._hl_landing = False
-        self._takeoff_height: float | None = None
-        self._failsafe_since_s: float | None = None
-        self._rtl_returning = False
-        self._armed_at_s = 0.0
-        self._landed_at_s: float | None = None
-        self._gcs_heartbeat_s: float | None = None
         self._refusal_said_s = -1.0e9
         self._refusal_said = ""
         if kind is AutopilotKind.CRAZYFLIE:
@@ -315,108 +297,6 @@ class Autopilot(AutopilotCore):
         self._priority = _Priority.NONE
         self._watchdog_ref_s = self._now_s - (_CF_SHUTDOWN_S - max(remain_valid_ms, 0) / 1000.0)
 
-    # ---------------------------------------------------------------- position and home
-    def external_pose(
-        self,
-        x: float,
-        y: float,
-        z: float,
-        yaw_rad: float | None = None,
-        timestamp_s: float | None = None,
-    ) -> None:
-        """Mocap / extpos sample (ENU, m); ``timestamp_s`` is its vehicle-clock validity time."""
-        if not all(math.isfinite(v) for v in (x, y, z)):
-            return
-        now = self._now_s
-        t = now if timestamp_s is None or not now - 1.0 <= timestamp_s <= now else timestamp_s
-        yaw = yaw_rad if yaw_rad is not None and math.isfinite(yaw_rad) else None
-        if self.kind is AutopilotKind.ARDUCOPTER and not self._extnav_announced:
-            # ArduCopter's EKF3 announces the source it aligned on (seen on 4.7 SITL).
-            self._extnav_announced = True
-            self._say(SEV_INFO, "EKF3 IMU0 is using external nav data")
-        self.estimator.correct(x, y, z, t, yaw)
-        self._est = self.estimator.estimate(now)
-        self._version += 1
-
-    def set_home(self, x: float, y: float, z: float) -> None:
-        """Set the home position (ENU, m)."""
-        if all(math.isfinite(v) for v in (x, y, z)):
-            self._home = (x, y, z)
-            self._version += 1
-
-    def gcs_heartbeat(self) -> None:
-        """A ground-station heartbeat arrived (enables ArduPilot's FS_GCS failsafe)."""
-        self._gcs_heartbeat_s = self._now_s
-
-    def notify_crash(self, event: CollisionEvent) -> None:
-        """The physics reported a crash: the flight is over."""
-        if self._crashed:
-            return
-        self._crashed = True
-        self._armed = False
-        self._target = Target(TargetKind.OFF)
-        what = f"pole {event.pole_index}" if event.kind == "pole" else "the ground"
-        self._say(SEV_CRITICAL, f"Crash detected: hit {what} at {event.speed_m_s:.1f} m/s")
-        self._say(SEV_CRITICAL, "Crash: Disarming")
-
-    # --------------------------------------------------------------- the control loop
-    def control(
-        self, state: RigidBodyState, v_odom: tuple[float, float, float], dt_s: float
-    ) -> AttitudeCommand:
-        """One control-rate step: estimate, supervise, and command the attitude loops.
-
-        Args:
-            state: Ground truth (attitude, rates, ground contact; the estimator's IMU side).
-            v_odom: Onboard velocity estimate (drifting odometry), ENU, m/s.
-            dt_s: Time since the previous call, s.
-
-        Returns:
-            The attitude command the physics holds until the next call.
-        """
-        self._state = state
-        self.estimator.predict(self._now_s, v_odom, state.yaw)
-        self._est = self.estimator.estimate(self._now_s)
-        self._version += 1
-        _phases.battery_checks(self, dt_s)
-        touchdown = self._update_landed(state, dt_s)
-        if self._motors_must_stop():
-            return MOTORS_OFF
-        if touchdown:
-            _phases.on_touchdown(self)
-        _SUPERVISORS[self.kind](self)
-        _phases.auto_disarm(self)
-        if self._motors_must_stop():
-            return MOTORS_OFF
-        _phases.update_takeoff(self)
-        if self._landed is LandedState.ON_GROUND and self._hold_on_ground():
-            return self._run_target_idle()
-        return self._run_target(self._est, dt_s)
-
-    def _motors_must_stop(self) -> bool:
-        return self._crashed or not self._armed
-
-    def _run_target_idle(self) -> AttitudeCommand:
-        if self._target.kind is TargetKind.OFF:
-            return MOTORS_OFF
-        saved = self._target
-        self._target = Target(TargetKind.IDLE)
-        cmd = self._run_target(self._est, 0.0)
-        self._target = saved
-        self.controller.reset(self._est)
-        return cmd
-
-    def _hold_on_ground(self) -> bool:
-        """True when the vehicle should stay at idle on the ground rather than fly."""
-        t = self._target
-        if t.kind in (TargetKind.OFF, TargetKind.IDLE, TargetKind.DESCEND):
-            return True
-        if self.kind is AutopilotKind.ARDUCOPTER:
-            return True  # ArduCopter needs NAV_TAKEOFF to leave the ground in GUIDED
-        wants_up = t.kind is TargetKind.TRAJECTORY or t.vz > 0.05 or t.z > self._est.z + 0.05
-        if t.kind is TargetKind.VELOCITY:
-            wants_up = t.vz > 0.05 or (t.hold_z is not None and t.hold_z > self._est.z + 0.05)
-        return not wants_up
-
     # ------------------------------------------------------------------------ helpers
     def _refuse(self, reason: str) -> CommandResult:
         # Say each distinct refusal at most every 2 s: clients retry at stream rates. (The
@@ -426,39 +306,6 @@ class Autopilot(AutopilotCore):
             self._refusal_said = reason
             self._say(SEV_ERROR, reason)
         return CommandResult.refused(reason)
-
-    def _disarm(self, text: str) -> None:
-        self._armed = False
-        self._target = Target(TargetKind.OFF)
-        self._priority = _Priority.NONE
-        self._hl_landing = False
-        self._takeoff_height = None
-        self._failsafe_since_s = None
-        self._rtl_returning = False
-        if self._landed is not LandedState.ON_GROUND and self._ground_s > 0.0:
-            self._landed = LandedState.ON_GROUND
-        self._say(SEV_INFO, text)
-
-    def _stream_ok(self) -> bool:
-        last = self._stream_last_s
-        if self.kind is not AutopilotKind.PX4:
-            return last is not None
-        return last is not None and self._now_s - last <= self.params.get_float("COM_OF_LOSS_T")
-
-    def _ground_target(self) -> Target:
-        """Armed on the ground: idle motors (a Crazyflie's motors stay off until commanded)."""
-        if self.kind is AutopilotKind.CRAZYFLIE:
-            return Target(TargetKind.OFF)
-        return Target(TargetKind.IDLE, yaw=self._est.yaw)
-
-    def _fly_segment(self, goal: tuple[float, float, float], yaw: float, dur: float) -> None:
-        e = self._est
-        seg = MinJerkSegment((e.x, e.y, e.z), goal, self._target_yaw(), yaw, self._now_s, dur)
-        self._target = Target(TargetKind.TRAJECTORY, *goal, yaw=yaw, segment=seg)
-        if self.kind is AutopilotKind.CRAZYFLIE:
-            self._priority = _Priority.HIGH_LEVEL
-            self._hl_landing = False
-            self._stream_target = None
 
     def _takeoff_allowed(self) -> CommandResult:
         if self.kind is AutopilotKind.CRAZYFLIE:
@@ -496,15 +343,6 @@ class Autopilot(AutopilotCore):
                 self._target = target
         elif self._mode is Mode.OFFBOARD and self._armed:
             self._target = target
-
-    def _enter_mode(self, mode: Mode) -> None:
-        _phases.enter_mode(self, mode)
-
-    def _start_descent(self, x: float, y: float) -> None:
-        _phases.start_descent(self, x, y)
-
-    def _start_rtl(self) -> None:
-        _phases.start_rtl(self)
 
     def _on_reset_estimation(self, _name: str, value: float | int) -> None:
         if value:

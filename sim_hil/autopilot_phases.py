@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from sim_hil.autopilot_core import (
+from sim_hil.autopilot_rules import Priority
+from sim_hil.autopilot_types import (
     SEV_CRITICAL,
     SEV_INFO,
     SEV_WARNING,
@@ -23,12 +24,11 @@ from sim_hil.autopilot_core import (
     Target,
     TargetKind,
 )
-from sim_hil.autopilot_rules import Priority
 from sim_hil.battery import LEVEL_CRITICAL
 from sim_hil.flight_control import MinJerkSegment
 
 if TYPE_CHECKING:
-    from sim_hil.autopilot import Autopilot
+    from sim_hil.autopilot_loop import AutopilotLoop
 
 
 ARDUCOPTER_DISARM_TEXT = "Disarming motors"
@@ -36,7 +36,7 @@ ARDUCOPTER_DISARM_TEXT = "Disarming motors"
 ArduCopter 4.7 SITL said exactly this after a LAND touchdown."""
 
 
-def battery_checks(ap: Autopilot, dt_s: float) -> None:
+def battery_checks(ap: AutopilotLoop, dt_s: float) -> None:
     """Update the battery level; announce a change and run the firmware's failsafe action."""
     old, new = ap._update_battery_level(dt_s)
     if new == old:
@@ -60,7 +60,7 @@ def battery_checks(ap: Autopilot, dt_s: float) -> None:
         enter_mode(ap, Mode.RTL)
 
 
-def on_touchdown(ap: Autopilot) -> None:
+def on_touchdown(ap: AutopilotLoop) -> None:
     """The land detector saw a touchdown: stop, idle or disarm as the firmware does."""
     ap._landed_at_s = ap._now_s
     ap._say(SEV_INFO, "Landed")
@@ -78,7 +78,7 @@ def on_touchdown(ap: Autopilot) -> None:
             ap._target = Target(TargetKind.IDLE)
 
 
-def auto_disarm(ap: Autopilot) -> None:
+def auto_disarm(ap: AutopilotLoop) -> None:
     """Disarm a vehicle left armed on the ground (ArduCopter and PX4 timers)."""
     if ap._landed is not LandedState.ON_GROUND or ap.kind is AutopilotKind.CRAZYFLIE:
         return
@@ -99,7 +99,7 @@ def auto_disarm(ap: Autopilot) -> None:
             ap._disarm("Disarmed: no takeoff")
 
 
-def update_takeoff(ap: Autopilot) -> None:
+def update_takeoff(ap: AutopilotLoop) -> None:
     """Finish a take-off once the height is reached (or another target took over)."""
     h = ap._takeoff_height
     if h is None or ap._landed is not LandedState.TAKING_OFF:
@@ -116,7 +116,7 @@ def update_takeoff(ap: Autopilot) -> None:
         ap._say(SEV_INFO, "Takeoff complete")
 
 
-def enter_mode(ap: Autopilot, mode: Mode) -> None:
+def enter_mode(ap: AutopilotLoop, mode: Mode) -> None:
     """Switch to ``mode`` and set the target it implies."""
     ap._mode = mode
     ap._failsafe_since_s = None
@@ -145,7 +145,7 @@ def enter_mode(ap: Autopilot, mode: Mode) -> None:
         ap._target = ap._hold_here()
 
 
-def start_descent(ap: Autopilot, x: float, y: float) -> None:
+def start_descent(ap: AutopilotLoop, x: float, y: float) -> None:
     """Land at (x, y) (ENU, m) at the firmware's landing speed."""
     if ap.kind is AutopilotKind.ARDUCOPTER:
         speed = ap.params.get_float("LAND_SPEED") / 100.0
@@ -157,7 +157,7 @@ def start_descent(ap: Autopilot, x: float, y: float) -> None:
     ap._landed = LandedState.LANDING
 
 
-def start_rtl(ap: Autopilot) -> None:
+def start_rtl(ap: AutopilotLoop) -> None:
     """Return home at the larger of the present and the RTL altitude, then land."""
     e, home = ap._est, ap._home
     if not e.position_valid or math.hypot(e.x - home[0], e.y - home[1]) < 0.2:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import enum
 from typing import TYPE_CHECKING, Final
 
-from sim_hil.autopilot_core import (
+from sim_hil.autopilot_types import (
     SEV_CRITICAL,
     SEV_WARNING,
     AutopilotKind,
@@ -31,7 +31,7 @@ from sim_hil.autopilot_core import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from sim_hil.autopilot import Autopilot
+    from sim_hil.autopilot_loop import AutopilotLoop
 
 CF_LEVEL_S: Final[float] = 0.5  # COMMANDER_WDT_TIMEOUT_STABILIZE
 CF_SHUTDOWN_S: Final[float] = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN
@@ -71,11 +71,11 @@ class Priority(enum.Enum):
     STREAM = 2
 
 
-def _flying(ap: Autopilot) -> bool:
+def _flying(ap: AutopilotLoop) -> bool:
     return ap._armed and ap._landed is not LandedState.ON_GROUND
 
 
-def supervise_crazyflie(ap: Autopilot) -> None:
+def supervise_crazyflie(ap: AutopilotLoop) -> None:
     """Commander watchdog and high-level-commander completion."""
     now = ap._now_s
     if ap._priority is Priority.HIGH_LEVEL:
@@ -104,7 +104,7 @@ def supervise_crazyflie(ap: Autopilot) -> None:
             ap._say(SEV_WARNING, "Watchdog: no setpoint for 500 ms, levelling out")
 
 
-def supervise_arducopter(ap: Autopilot) -> None:
+def supervise_arducopter(ap: AutopilotLoop) -> None:
     """GUIDED velocity timeout, GCS failsafe, position-loss failsafe, RTL progress."""
     now = ap._now_s
     _position_failsafe(ap, "EKF failsafe: position lost, landing")
@@ -123,7 +123,7 @@ def supervise_arducopter(ap: Autopilot) -> None:
     _rtl_progress(ap)
 
 
-def supervise_px4(ap: Autopilot) -> None:
+def supervise_px4(ap: AutopilotLoop) -> None:
     """Offboard-loss failsafe (HOLD, then the configured action), position loss, RTL."""
     now = ap._now_s
     _position_failsafe(ap, "Failsafe: no local position, landing")
@@ -143,13 +143,13 @@ def supervise_px4(ap: Autopilot) -> None:
     _rtl_progress(ap)
 
 
-def _position_failsafe(ap: Autopilot, text: str) -> None:
+def _position_failsafe(ap: AutopilotLoop, text: str) -> None:
     if ap._mode in NEEDS_POSITION and _flying(ap) and not ap._est.position_valid:
         ap._say(SEV_CRITICAL, text)
         ap._enter_mode(Mode.LAND)
 
 
-def _rtl_progress(ap: Autopilot) -> None:
+def _rtl_progress(ap: AutopilotLoop) -> None:
     if ap._mode is not Mode.RTL or not ap._rtl_returning:
         return
     seg = ap._target.segment
@@ -158,7 +158,7 @@ def _rtl_progress(ap: Autopilot) -> None:
         ap._start_descent(ap._home[0], ap._home[1])
 
 
-SUPERVISORS: Final[dict[AutopilotKind, Callable[[Autopilot], None]]] = {
+SUPERVISORS: Final[dict[AutopilotKind, Callable[[AutopilotLoop], None]]] = {
     AutopilotKind.CRAZYFLIE: supervise_crazyflie,
     AutopilotKind.ARDUCOPTER: supervise_arducopter,
     AutopilotKind.PX4: supervise_px4,

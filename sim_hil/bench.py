@@ -27,8 +27,9 @@ import numpy as np
 
 from flightstack.core.types import Pose
 from sim_hil.autopilot import AutopilotKind
-from sim_hil.dynamics import AttitudeCommand, Multirotor, VehicleParams
+from sim_hil.dynamics import AttitudeCommand, Multirotor
 from sim_hil.simulator import SimConfig, Simulator
+from sim_hil.vehicle_params import VehicleParams
 from sim_hil.vehicle_sensors import RangeSamplerConfig
 from sim_hil.world import World, world_for_seed
 

@@ -16,8 +16,9 @@ import math
 from dataclasses import dataclass
 
 from flightstack.core.errors import ConfigError
-from sim_hil.dynamics import GRAVITY_M_S2, AttitudeCommand, VehicleParams
+from sim_hil.dynamics import AttitudeCommand
 from sim_hil.estimator import Estimate
+from sim_hil.vehicle_params import GRAVITY_M_S2, VehicleParams
 
 
 @dataclass(frozen=True)

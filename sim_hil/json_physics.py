@@ -39,13 +39,13 @@ from sim_hil.dynamics import (
     CollisionEvent,
     Multirotor,
     RigidBodyState,
-    VehicleParams,
     collision_event,
 )
 from sim_hil.faults import FaultConfig, WindField
 from sim_hil.json_protocol import MotorMap, ServoPacket, encode_sensors
 from sim_hil.sensors import MultiRanger, MultiRangerConfig
 from sim_hil.simulator import GROUND_TRUTH_FORMAT, GROUND_TRUTH_VERSION
+from sim_hil.vehicle_params import VehicleParams
 from sim_hil.vehicle_sensors import (
     MocapConfig,
     MocapSample,

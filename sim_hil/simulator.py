@@ -43,10 +43,10 @@ from sim_hil.dynamics import (
     CollisionEvent,
     Multirotor,
     RigidBodyState,
-    VehicleParams,
 )
 from sim_hil.faults import FaultConfig, LinkFaults, WindField
 from sim_hil.sensors import Lidar, LidarConfig, MultiRanger, MultiRangerConfig
+from sim_hil.vehicle_params import VehicleParams
 from sim_hil.vehicle_sensors import (
     MocapConfig,
     MocapSample,
