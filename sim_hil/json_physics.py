@@ -41,7 +41,8 @@ from sim_hil.dynamics import (
     RigidBodyState,
     collision_event,
 )
-from sim_hil.faults import FaultConfig, WindField
+from sim_hil.fault_models import WindField
+from sim_hil.faults import FaultConfig
 from sim_hil.json_protocol import MotorMap, ServoPacket, encode_sensors
 from sim_hil.sensors import MultiRanger, MultiRangerConfig
 from sim_hil.simulator import GROUND_TRUTH_FORMAT, GROUND_TRUTH_VERSION

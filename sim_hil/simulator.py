@@ -44,7 +44,8 @@ from sim_hil.dynamics import (
     Multirotor,
     RigidBodyState,
 )
-from sim_hil.faults import FaultConfig, LinkFaults, WindField
+from sim_hil.fault_models import LinkFaults, WindField
+from sim_hil.faults import FaultConfig
 from sim_hil.sensors import Lidar, LidarConfig, MultiRanger, MultiRangerConfig
 from sim_hil.vehicle_params import VehicleParams
 from sim_hil.vehicle_sensors import (

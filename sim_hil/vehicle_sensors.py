@@ -26,7 +26,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.core.frames import wrap_angle
 from flightstack.core.types import Pose, RangeScan
 from sim_hil.dynamics import RigidBodyState
-from sim_hil.faults import BEAM_NAMES, SensorFaultConfig, Window, in_any_window
+from sim_hil.fault_specs import BEAM_NAMES, SensorFaultConfig, Window, in_any_window
 from sim_hil.sensors import Lidar, MultiRanger, MultiRangerReading, zrange
 from sim_hil.world import World
 
