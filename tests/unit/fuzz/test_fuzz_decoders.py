@@ -88,7 +88,7 @@ def test_a_boundary_that_swallows_an_error_is_a_crash(tmp_path: Path) -> None:
         try:
             raise IndexError("handler bug")
         except IndexError as e:
-            targets._reraise("handler_error", "toy", e)
+            targets.reraise("handler_error", "toy", e)
 
     report = fuzz.fuzz(_toy(run), 5, 0, tmp_path)
     assert report.crashes == 5
