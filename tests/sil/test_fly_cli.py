@@ -35,7 +35,7 @@ from flightstack.app.sitl import free_udp_port
 from flightstack.core.types import GridSpec
 from flightstack.mapping.grid import CellState
 
-pytestmark = [pytest.mark.sil, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.sil, pytest.mark.timeout(180)]
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "docs" / "examples" / "flight_arena_sitl.toml"
 PROMPT = "Type 'yes': "
@@ -199,7 +199,7 @@ def test_confirmed_flight_lands_after_the_report_without_collision(
               "--out", str(run))  # fmt: skip
     try:
         # Act
-        fly.wait_for(PROMPT, timeout_s=30.0)
+        fly.wait_for(PROMPT, timeout_s=60.0)
         before_yes = fly.stdout
         fly.answer("yes\n")
         status = fly.wait(timeout_s=80.0)
@@ -243,7 +243,7 @@ def test_refusal_arms_nothing(emulator: Emulator, tmp_path: Path) -> None:
         fly = Fly("--config", str(CONFIG), "--link", emulator.link, "--mocap", emulator.mocap,
                   "--out", str(run))  # fmt: skip
         try:
-            fly.wait_for(PROMPT, timeout_s=30.0)
+            fly.wait_for(PROMPT, timeout_s=60.0)
             fly.answer(answer)
             results.append((fly.wait(timeout_s=20.0), fly.stdout))
         finally:

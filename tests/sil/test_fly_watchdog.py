@@ -103,7 +103,8 @@ def _wait_airborne(fly: subprocess.Popen[bytes], out: Path, timeout_s: float = 6
         time.sleep(0.1)
     time.sleep(6.0)
     if fly.poll() is not None:
-        raise AssertionError(f"fly ended before the kill ({fly.returncode})")
+        tail = out.read_text(errors="replace")[-2000:]
+        raise AssertionError(f"fly ended before the kill ({fly.returncode}): {tail}")
 
 
 def _kill_in_flight(link: str, tmp: Path) -> dict[str, Any]:
