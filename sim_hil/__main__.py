@@ -7,7 +7,7 @@
         [--mocap udp://127.0.0.1:15000] [--signing-key KEYFILE] [--accept-from SYS:COMP]
         [--speedup 10] [--faults faults.toml] [--world world.json]
         [--autopilot arducopter|px4|crazyflie] [--ground-truth PATH] [--duration S]
-        [--parent-pid PID]
+        [--parent-pid PID] [--telemetry-scale N]
 
 ``--mavlink`` may be repeated. ``--mocap`` streams the emulator's own mocap frames (noise,
 latency and dropouts as configured) to a ``simmocap:udp://HOST:PORT`` listener.
@@ -28,6 +28,10 @@ Standard output is machine-readable, one line each, flushed:
   starts;
 * at the end ``stopped at t=...``, then ``stats KIND ENDPOINT {json}`` per endpoint (its
   counters: malformed input, handler errors, frames sent...).
+
+``--telemetry-scale N`` sends every MAVLink stream and CRTP log block at N times its rate
+(default or requested): real extra messages on the wire, for a load test
+(``scripts/load_test.py``).
 
 ``--parent-pid`` ties the emulator's life to the process that started it: it stops (as on
 SIGTERM) when that process dies, even by ``kill -9`` (``sim_hil.lifeline``). SIGINT and
@@ -142,6 +146,14 @@ def _parser() -> argparse.ArgumentParser:
         help="vehicle s per wall-clock s, 0 = as fast as possible (default: %(default)s)",
     )
     s.add_argument("--faults", type=Path, help="fault-injection TOML file")
+    s.add_argument(
+        "--telemetry-scale",
+        type=float,
+        default=1.0,
+        metavar="N",
+        help="send every telemetry stream (MAVLink streams, CRTP log blocks) at N times its "
+        "rate, 1..50: a load test's flood (default: %(default)s)",
+    )
     s.add_argument(
         "--autopilot",
         choices=[k.value for k in AutopilotKind],
@@ -297,7 +309,7 @@ def add_servers(sim: Simulator, args: argparse.Namespace) -> list[Served]:
             sim.server_rng(),
             sim.link_faults("mavlink"),
             signing_key=key,
-            config=MavlinkServerConfig(accept_from=accept),
+            config=MavlinkServerConfig(accept_from=accept, telemetry_scale=args.telemetry_scale),
         )
         sim.add_server(mav)
         served.append(Served("mavlink", mav))
@@ -305,7 +317,8 @@ def add_servers(sim: Simulator, args: argparse.Namespace) -> list[Served]:
         from sim_hil.servers.crtp_server import CrtpServer
 
         host, port = _crtp_endpoint(args.crtp)
-        crtp = CrtpServer(ap, host, port, sim.server_rng(), sim.link_faults("crtp"))
+        crtp = CrtpServer(ap, host, port, sim.server_rng(), sim.link_faults("crtp"),
+                          telemetry_scale=args.telemetry_scale)  # fmt: skip
         sim.add_server(crtp)
         served.append(Served("crtp", crtp))
     if args.can:

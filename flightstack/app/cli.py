@@ -169,6 +169,10 @@ def _sitl_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> No
         help="sign the MAVLink link on both sides with this key file (32 raw bytes or 64 hex "
         "digits); the emulator then obeys only the bridge's ids",
     )
+    p.add_argument("--telemetry-scale", type=float, default=1.0, metavar="N",
+                   help="the emulator sends every telemetry stream at N times its rate, "
+                        "1..50: a load test's flood (scripts/load_test.py) "
+                        "(default: %(default)s)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true", help=_VERBOSE)
 
 
@@ -240,7 +244,8 @@ def _run_sitl(args: argparse.Namespace) -> int:
                        mission={"flight_yaw": args.flight_yaw} if args.flight_yaw else {},
                        autopilot=args.autopilot, arducopter=args.arducopter,
                        signing_key=args.signing_key,
-                       faults=args.faults, world=args.world)  # fmt: skip
+                       faults=args.faults, world=args.world,
+                       telemetry_scale=args.telemetry_scale)  # fmt: skip
     line = ProgressLine()
     try:
         result = run_sitl(opts, line)

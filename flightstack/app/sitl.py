@@ -114,6 +114,8 @@ class SitlOptions:
             --faults``; times on the vehicle clock); copied into the run folder.
         world: World JSON file to fly in instead of the seed's (``sim_hil world`` format);
             copied into the run folder as ``world.json``. Its profile must be ``profile``.
+        telemetry_scale: The emulator sends every telemetry stream at this many times its
+            rate (``sim_hil serve --telemetry-scale``): a load test's flood.
     """
 
     link: str = "mavlink"
@@ -135,6 +137,7 @@ class SitlOptions:
     signing_key: Path | None = None
     faults: Path | None = None
     world: Path | None = None
+    telemetry_scale: float = 1.0
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -152,6 +155,8 @@ class SitlOptions:
             raise ConfigError(f"--link must be one of {', '.join(LINKS)}, got {self.link!r}")
         if not self.speedup > 0.0:
             raise ConfigError(f"--speedup must be > 0, got {self.speedup}")
+        if not 1.0 <= self.telemetry_scale <= 50.0:  # also False for NaN
+            raise ConfigError(f"--telemetry-scale must be in [1, 50], got {self.telemetry_scale}")
         if self.vehicle not in (None, *AIRFRAME_RADIUS_M):
             raise ConfigError(f"--vehicle must be one of {', '.join(AIRFRAME_RADIUS_M)}")
 
@@ -355,6 +360,8 @@ def _emulator_args(opts: SitlOptions, world_path: Path, run_dir: Path) -> tuple[
     args = ["--world", str(world_path), "--seed", str(opts.seed), "--speedup", str(opts.speedup),
             "--ground-truth", str(run_dir / "ground_truth.json"),
             "--vehicle", opts.airframe]  # fmt: skip
+    if opts.telemetry_scale != 1.0:
+        args += ["--telemetry-scale", str(opts.telemetry_scale)]
     if opts.link == "mavlink":
         if opts.signing_key is not None:  # a path on the command line, never the key itself
             ids = f"{BRIDGE_IDS[0]}:{BRIDGE_IDS[1]}"
@@ -403,6 +410,8 @@ def run_sitl(opts: SitlOptions, progress: Callable[[Progress], None] | None = No
         gt = _read_json(run_dir / "ground_truth.json")
         summary = build_summary(opts_dict(opts), executive, recorder, world, gt,
                                 time.monotonic() - wall0)  # fmt: skip
+        emulator_stats = read_emulator_stats(run_dir / "emulator.log")
+        summary["link_stats"] = {"bridge": link_stats, "emulator": emulator_stats}
         if opts.signing_key is not None:
             summary["signing"] = signing_summary(link_stats, run_dir / "emulator.log")
         summary["coverage"] = reachable_coverage(executive.ctx.grid, world)
@@ -458,6 +467,7 @@ def opts_dict(opts: SitlOptions) -> dict[str, Any]:
         "selector": opts.selector, "model": str(opts.model_path),
         "speedup": opts.speedup, "vehicle": opts.airframe, "autopilot": opts.autopilot,
         "faults": FAULTS_NAME if opts.faults else None,
+        "telemetry_scale": opts.telemetry_scale,
         "faults_source": str(opts.faults) if opts.faults else None,
         "world_source": str(opts.world) if opts.world else None,
     }  # fmt: skip
@@ -489,20 +499,32 @@ SIGNING_REFUSALS = ("unsigned", "bad_signature", "replayed", "foreign_sender")
 """The emulator's counters of packets refused on a signed link."""
 
 
+def read_emulator_stats(emulator_log: Path) -> dict[str, dict[str, int]]:
+    """The emulator's counters by endpoint kind (``mavlink``, ``crtp``...), {} if none.
+
+    They come from the ``stats KIND ENDPOINT {json}`` lines it prints on exit.
+    """
+    try:
+        lines = emulator_log.read_text(errors="replace").splitlines()
+    except OSError:
+        lines = []
+    out: dict[str, dict[str, int]] = {}
+    for line in lines:
+        parts = line.split(" ", 3)
+        if len(parts) == 4 and parts[0] == "stats":
+            with contextlib.suppress(ValueError):
+                counters = json.loads(parts[3])
+                if isinstance(counters, dict):
+                    out[parts[1]] = {str(k): int(v) for k, v in counters.items()}
+    return out
+
+
 def signing_summary(bridge: dict[str, int], emulator_log: Path) -> dict[str, Any]:
     """Packets each side refused on a signed link, by kind (``summary.json``'s ``signing``).
 
     The emulator's counters come from the ``stats mavlink ...`` line it prints on exit.
     """
-    counters: dict[str, int] = {}
-    try:
-        lines = emulator_log.read_text(errors="replace").splitlines()
-    except OSError:
-        lines = []
-    for line in lines:
-        if line.startswith("stats mavlink "):
-            with contextlib.suppress(ValueError, IndexError):
-                counters = json.loads(line.split(" ", 3)[3])
+    counters = read_emulator_stats(emulator_log).get("mavlink", {})
     return {
         "bridge_refused": {k: int(bridge.get(k, 0)) for k in SIGNING_REFUSALS[:3]},
         "emulator_refused": {k: int(counters.get(k, 0)) for k in SIGNING_REFUSALS},

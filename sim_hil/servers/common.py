@@ -15,10 +15,13 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
+import math
 from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
+
+from flightstack.core.errors import ConfigError
 
 
 class FaultModel(Protocol):
@@ -148,3 +151,17 @@ class FaultyLink:
             heapq.heappush(self._held, (self._now_s + delay, next(self._tie), data))
         else:
             self._send(data)
+
+
+MAX_TELEMETRY_SCALE = 50.0
+"""Above this a scaled 10 Hz stream outruns the emulator's 2 ms poll (500 Hz)."""
+
+
+def check_telemetry_scale(scale: float) -> None:
+    """Validate a telemetry rate multiplier.
+
+    Raises:
+        ConfigError: Not a number in [1, ``MAX_TELEMETRY_SCALE``].
+    """
+    if not (math.isfinite(scale) and 1.0 <= scale <= MAX_TELEMETRY_SCALE):
+        raise ConfigError(f"telemetry scale must be in [1, {MAX_TELEMETRY_SCALE:g}], got {scale}")

@@ -16,6 +16,7 @@ import struct
 from dataclasses import dataclass, field
 
 from sim_hil.autopilot import VehicleSnapshot
+from sim_hil.servers.common import check_telemetry_scale
 from sim_hil.servers.crtp_toc import (
     LOG_FORMATS,
     LOG_SIZES,
@@ -54,9 +55,15 @@ class CrtpLog:
 
     Args:
         variables: The log TOC, in id order.
+        telemetry_scale: Every block's period divided by this (after the firmware's 10 ms
+            floor): a load test's flood of real extra log packets (1: as the firmware).
     """
 
-    def __init__(self, variables: tuple[LogVar, ...] = LOG_VARIABLES) -> None:
+    def __init__(
+        self, variables: tuple[LogVar, ...] = LOG_VARIABLES, telemetry_scale: float = 1.0
+    ) -> None:
+        check_telemetry_scale(telemetry_scale)
+        self._scale = telemetry_scale
         self._vars = variables
         self._items = [toc_item(v.type_id, v.group, v.name) for v in variables]
         self.crc = toc_crc(self._items)
@@ -165,7 +172,7 @@ class CrtpLog:
         period = raw[0] if len(raw) == 1 else struct.unpack("<H", raw)[0]
         if period == 0:
             return errno.EINVAL
-        block.period_s = max(period * unit_ms, 10.0) / 1000.0
+        block.period_s = max(period * unit_ms, 10.0) / 1000.0 / self._scale
         block.started = True
         block.next_s = 0.0
         return 0

@@ -78,6 +78,7 @@ class CrtpServer:
         port: UDP port to bind (cflib's scan probes 19850-19859); 0 picks a free one.
         rng: Source of randomness for link-fault decisions.
         faults: Optional link-fault model.
+        telemetry_scale: Log-block rates times this (``CrtpLog``; 1: as the firmware).
     """
 
     def __init__(
@@ -87,6 +88,7 @@ class CrtpServer:
         port: int,
         rng: np.random.Generator,
         faults: FaultModel | None = None,
+        telemetry_scale: float = 1.0,
     ) -> None:
         self._ap = autopilot
         self.stats: dict[str, int] = {}
@@ -96,7 +98,7 @@ class CrtpServer:
         self._sock.bind((host, port))
         self._client: tuple[str, int] | None = None
         self._link = FaultyLink(faults, rng, self.stats, self._send_raw)
-        self._log = CrtpLog()
+        self._log = CrtpLog(telemetry_scale=telemetry_scale)
         self._params = CrtpParams(autopilot.params, self.stats)
         self._commander = CrtpCommander(autopilot, self.stats)
         self._errors = HandlerErrors(f"crtp {self.endpoint}", self.stats, logger)

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 from flightstack.core.errors import ConfigError
+from sim_hil.servers.common import check_telemetry_scale
 from sim_hil.servers.mavlink_codec import GeoOrigin
 
 # Default rates, Hz, as an ArduCopter sends them once a GCS has set its stream-rate params
@@ -52,6 +53,8 @@ class MavlinkServerConfig:
         params_per_poll: PARAM_VALUE messages sent per poll while answering a list request.
         accept_from: The one (system id, component id) whose packets are handled (a ground
             station's or companion's); None handles every sender.
+        telemetry_scale: Every stream rate (default or requested) times this: a load test's
+            flood of real extra messages (1: the normal rates).
     """
 
     system_id: int = 1
@@ -63,6 +66,7 @@ class MavlinkServerConfig:
     zrange_max_m: float = 4.0
     params_per_poll: int = 10
     accept_from: tuple[int, int] | None = None
+    telemetry_scale: float = 1.0
 
     def __post_init__(self) -> None:
         """Validate ids, rates and ranges."""
@@ -77,5 +81,6 @@ class MavlinkServerConfig:
             raise ConfigError("zrange_max_m must be in (0, 600] m")
         if self.accept_from is not None and not all(0 <= i <= 255 for i in self.accept_from):
             raise ConfigError("accept_from needs a system and a component id in 0..255")
+        check_telemetry_scale(self.telemetry_scale)
         if self.params_per_poll < 1:
             raise ConfigError("params_per_poll must be >= 1")

@@ -117,7 +117,7 @@ class MavlinkServer:
         self._udp_parser = self._new_parser()
         self._stream_parsers: dict[Peer, Any] = {}
         self._ctx = tm.TelemetryContext(self._cfg, autopilot.kind, self._cfg.origin)
-        self._sched = tm.StreamScheduler(dict(self._cfg.rates_hz))
+        self._sched = tm.StreamScheduler(dict(self._cfg.rates_hz), self._cfg.telemetry_scale)
         self._params = MavlinkParams(
             autopilot.params, autopilot.kind is AutopilotKind.PX4, self.stats
         )

@@ -356,9 +356,14 @@ def builder_for_id(msg_id: int) -> tuple[str, Builder] | None:
 
 @dataclass
 class StreamScheduler:
-    """Message intervals on the vehicle clock; ``due(now_s)`` yields the names to send now."""
+    """Message intervals on the vehicle clock; ``due(now_s)`` yields the names to send now.
+
+    ``scale`` multiplies every rate, the defaults and those asked for alike (a load test's
+    telemetry flood: ``python -m sim_hil serve --telemetry-scale``).
+    """
 
     defaults_hz: dict[str, float]
+    scale: float = 1.0
     intervals_s: dict[str, float] = field(default_factory=dict)
     next_s: dict[str, float] = field(default_factory=dict)
     earliest_s: float = 0.0
@@ -374,7 +379,7 @@ class StreamScheduler:
             self.intervals_s.pop(name, None)
             self.next_s.pop(name, None)
             return
-        self.intervals_s[name] = 1.0 / rate_hz
+        self.intervals_s[name] = 1.0 / (rate_hz * self.scale)
         self.next_s.setdefault(name, 0.0)
         self.earliest_s = 0.0
 
