@@ -13,6 +13,13 @@ retransmits over UDP, so every request below is answered:
 * 3 / 7 / 8 / 6 / 9 setpoints, high-level commander, localization and supervisor:
   ``crtp_commander``.
 
+One link per Crazyflie, as a radio paired to its address: the first sender becomes the
+client, and packets from any other address are counted (``foreign_sender``) and dropped
+unhandled, so stray datagrams (garbage, another program) neither command the vehicle nor take
+its telemetry. A sender takes the link over with the request cflib opens every connection
+with (``LINK_OPENER``: link control, source channel), or once the client has been silent for
+``CLIENT_SILENCE_S`` of vehicle time (a flight stack that reconnects from a new socket).
+
 Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
 counted in ``stats`` and dropped; ``poll`` never blocks. Any other exception raised while
 handling one datagram (or building one log-data packet) is caught there, counted as
@@ -43,6 +50,10 @@ MAX_READS_PER_POLL = 512
 P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC = 0, 2, 3, 4, 5, 6
 P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
 NULL_HEADER = 0xFF
+LINK_OPENER = bytes([0xFD, 0x00])
+"""cflib's first packet on connecting: link control (15), source channel (1), payload 0."""
+CLIENT_SILENCE_S = 5.0
+"""Vehicle time of silence after which another sender may take the link over, s."""
 logger = logging.getLogger(__name__)
 # (port, channel) pairs whose first payload byte is a command (for the ``received`` tally).
 _COMMAND_CHANNELS = frozenset(
@@ -97,6 +108,7 @@ class CrtpServer:
         self._sock.setblocking(False)
         self._sock.bind((host, port))
         self._client: tuple[str, int] | None = None
+        self._client_heard_s = 0.0
         self._link = FaultyLink(faults, rng, self.stats, self._send_raw)
         self._log = CrtpLog(telemetry_scale=telemetry_scale)
         self._params = CrtpParams(autopilot.params, self.stats)
@@ -177,7 +189,9 @@ class CrtpServer:
             except OSError:
                 count(self.stats, "socket_errors")
             return
-        self._client = addr  # one link per Crazyflie, as a radio: the latest sender
+        if not self._take_client(addr, data, now_s):
+            count(self.stats, "foreign_sender")
+            return
         port, channel = head >> 4, head & 0x03
         key = f"P{port}C{channel}"
         if payload and (port, channel) in _COMMAND_CHANNELS:
@@ -190,6 +204,17 @@ class CrtpServer:
             count(self.stats, "bad_packet")
         except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
             self._errors.report("handler_error", key, e)
+
+    def _take_client(self, addr: tuple[str, int], data: bytes, now_s: float) -> bool:
+        """True when ``addr`` is (or now becomes) the link's client; notes when it was heard."""
+        if self._client is not None and addr != self._client and data != LINK_OPENER:
+            if now_s - self._client_heard_s < CLIENT_SILENCE_S:
+                return False
+            logger.info("crtp %s: %s silent, link taken over by %s", self.endpoint,
+                        self._client, addr)  # fmt: skip
+        self._client = addr
+        self._client_heard_s = now_s
+        return True
 
     def _dispatch(
         self, port: int, channel: int, payload: bytes, snap: VehicleSnapshot, now_s: float
