@@ -164,6 +164,7 @@ class Flooder:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", 0))
         self._sock.setblocking(False)
+        self.own_port: int = self._sock.getsockname()[1]
 
     def start(self) -> Flooder:
         """Start flooding (returns self)."""
@@ -193,6 +194,7 @@ class Flooder:
                 break
             if now >= next_scan:
                 found = udp_ports(process_tree(self.root_pid))
+                found.pop(self.own_port, None)
                 ports = found if ports or len(found) >= self.min_ports else {}
                 next_scan = now + 0.5
             if ports:

@@ -36,16 +36,17 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from load_flood import Flooder  # noqa: E402
+from load_flood import Flooder
 
-from flightstack.app.flightlog import read_log  # noqa: E402
+from flightstack.app.flightlog import read_log
 
 MIN_SETPOINT_HZ = 20.0
 BENCH_P99_MS = 30.0
 """Decision-latency target of ``flightstack bench-mission`` (README: p99, 30 ms)."""
 SLACK = 1.25
 """Allowed p99 growth over the same host's baseline when the baseline misses the target."""
-COMPLETED = ("complete", "coverage", "no_frontiers", "plateau")
+COMPLETED = ("complete", "coverage plateau")
+"""Termination reasons of a mission explored to its end (``flightstack.mission.termination``)."""
 
 
 def setpoint_rates(times_s: list[float], window_s: float = 1.0) -> tuple[float, float]:
@@ -71,13 +72,13 @@ def analyse(run_dir: Path) -> dict[str, Any]:
     wall_hz, _ = setpoint_rates([m.publish_time_ns / 1e9 for m in sp])
     total = [float(d["timing_ms"]["total_ms"]) for d in log.topic("/decision")]
     lat = {
-        f"p{q}": round(float(np.percentile(total, q)), 2) if total else None
-        for q in (50, 95, 99)
+        f"p{q}": round(float(np.percentile(total, q)), 2) if total else None for q in (50, 95, 99)
     }
     lat["max"] = round(max(total), 2) if total else None
     return {
         "termination_reason": summary["termination_reason"],
-        "completed": summary["final_state"] == "done" and summary["failure"] is None,
+        "completed": summary["final_state"] == "done"
+        and summary["termination_reason"] in COMPLETED,
         "landed": bool(summary["landed"]),
         "coverage": summary["coverage"],
         "collisions": summary["collisions"],
@@ -124,7 +125,9 @@ def fly(args: argparse.Namespace, link: str, loaded: bool) -> dict[str, Any]:
         row["flood"] = {
             "datagrams": flooder.total,
             "ports": {str(p): n for p, n in sorted(flooder.sent.items())},
-            "per_port_hz": round(max(flooder.sent.values(), default=0) / max(flooder.active_s, 1e-9)),
+            "per_port_hz": round(
+                max(flooder.sent.values(), default=0) / max(flooder.active_s, 1e-9)
+            ),
             "send_errors": flooder.errors,
         }
     try:
@@ -198,7 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scale", type=float, default=10.0, help="telemetry rate multiplier")
     p.add_argument("--rate", type=float, default=1000.0, help="garbage datagrams/s a port")
     p.add_argument("--timeout", type=float, default=300.0, help="wall limit of a run, s")
-    p.add_argument("--out", type=Path, default=Path("runs") / f"load-{time.strftime('%Y%m%d-%H%M%S')}")
+    p.add_argument(
+        "--out", type=Path, default=Path("runs") / f"load-{time.strftime('%Y%m%d-%H%M%S')}"
+    )
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     args = p.parse_args(argv)
     links = ("mavlink", "crazyflie") if args.link == "both" else (args.link,)

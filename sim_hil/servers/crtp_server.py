@@ -16,9 +16,10 @@ retransmits over UDP, so every request below is answered:
 One link per Crazyflie, as a radio paired to its address: the first sender becomes the
 client, and packets from any other address are counted (``foreign_sender``) and dropped
 unhandled, so stray datagrams (garbage, another program) neither command the vehicle nor take
-its telemetry. A sender takes the link over with the request cflib opens every connection
-with (``LINK_OPENER``: link control, source channel), or once the client has been silent for
-``CLIENT_SILENCE_S`` of vehicle time (a flight stack that reconnects from a new socket).
+its telemetry. Another sender takes the link over only with the request cflib opens every
+connection with (``LINK_OPENER``: link control, source channel, payload 0): a flight stack that
+reconnects from a new socket. (Taking it over after a silence instead let a flood of garbage
+steal the link while a landing Crazyflie's client was quiet.)
 
 Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
 counted in ``stats`` and dropped; ``poll`` never blocks. Any other exception raised while
@@ -52,8 +53,6 @@ P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
 NULL_HEADER = 0xFF
 LINK_OPENER = bytes([0xFD, 0x00])
 """cflib's first packet on connecting: link control (15), source channel (1), payload 0."""
-CLIENT_SILENCE_S = 5.0
-"""Vehicle time of silence after which another sender may take the link over, s."""
 logger = logging.getLogger(__name__)
 # (port, channel) pairs whose first payload byte is a command (for the ``received`` tally).
 _COMMAND_CHANNELS = frozenset(
@@ -108,7 +107,6 @@ class CrtpServer:
         self._sock.setblocking(False)
         self._sock.bind((host, port))
         self._client: tuple[str, int] | None = None
-        self._client_heard_s = 0.0
         self._link = FaultyLink(faults, rng, self.stats, self._send_raw)
         self._log = CrtpLog(telemetry_scale=telemetry_scale)
         self._params = CrtpParams(autopilot.params, self.stats)
@@ -189,7 +187,7 @@ class CrtpServer:
             except OSError:
                 count(self.stats, "socket_errors")
             return
-        if not self._take_client(addr, data, now_s):
+        if not self._take_client(addr, data):
             count(self.stats, "foreign_sender")
             return
         port, channel = head >> 4, head & 0x03
@@ -205,15 +203,13 @@ class CrtpServer:
         except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
             self._errors.report("handler_error", key, e)
 
-    def _take_client(self, addr: tuple[str, int], data: bytes, now_s: float) -> bool:
-        """True when ``addr`` is (or now becomes) the link's client; notes when it was heard."""
-        if self._client is not None and addr != self._client and data != LINK_OPENER:
-            if now_s - self._client_heard_s < CLIENT_SILENCE_S:
+    def _take_client(self, addr: tuple[str, int], data: bytes) -> bool:
+        """True when ``addr`` is (or now becomes) the link's client."""
+        if self._client is not None and addr != self._client:
+            if data != LINK_OPENER:
                 return False
-            logger.info("crtp %s: %s silent, link taken over by %s", self.endpoint,
-                        self._client, addr)  # fmt: skip
+            logger.info("crtp %s: %s reconnected as %s", self.endpoint, self._client, addr)
         self._client = addr
-        self._client_heard_s = now_s
         return True
 
     def _dispatch(

@@ -46,6 +46,7 @@ class Emulator:
     proc: subprocess.Popen[str]
     lines: list[str] = field(default_factory=list)
     pump: threading.Thread | None = None
+    output: queue.Queue[str] | None = None
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -66,6 +67,8 @@ class Emulator:
     def _release(self) -> None:
         if self.pump is not None:
             self.pump.join(timeout=2.0)
+        while self.output is not None and not self.output.empty():
+            self.lines.append(self.output.get_nowait())  # what it printed last (stats)
         if self.proc.stdout is not None and not self.proc.stdout.closed:
             self.proc.stdout.close()
 
@@ -85,6 +88,7 @@ def start_emulator(world_file: Path, *args: str, speedup: float = SPEEDUP) -> Em
         for line in proc.stdout:
             out.put(line.rstrip())
 
+    emu.output = out
     emu.pump = threading.Thread(target=pump, daemon=True)
     emu.pump.start()
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
