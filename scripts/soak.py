@@ -214,6 +214,7 @@ def verdict(rows: list[dict[str, Any]], warmup: int, max_growth: float) -> dict[
         "rss_max_kib": max(r["rss_kib"] for r in rows),
         "rss_growth": round(growth, 4),
         "rss_growth_from_first": round((last["rss_kib"] - first["rss_kib"]) / first["rss_kib"], 4),
+        "rss_slope_kib_per_mission": rss_slope([r["rss_kib"] for r in rows[warmup - 1 :]]),
         "baseline": {k: base[k] for k in COUNTED},
         "after_first": {k: first[k] for k in COUNTED},
         "max": {k: max(r[k] for r in rows) for k in COUNTED},
@@ -221,6 +222,21 @@ def verdict(rows: list[dict[str, Any]], warmup: int, max_growth: float) -> dict[
     }
     out["ok"] = not out["failures"] and growth < max_growth and not out["above_baseline"]
     return out
+
+
+def rss_slope(values: list[int]) -> float | None:
+    """Least-squares slope of RSS over consecutive missions, KiB a mission (None: under 2).
+
+    Two single readings are noisy (the allocator hands freed pages back or keeps them): a
+    leak shows as a slope that stays positive over many missions.
+    """
+    n = len(values)
+    if n < 2:
+        return None
+    mean_x, mean_y = (n - 1) / 2, sum(values) / n
+    cov = sum((i - mean_x) * (v - mean_y) for i, v in enumerate(values))
+    var = sum((i - mean_x) ** 2 for i in range(n))
+    return round(cov / var, 1)
 
 
 def _line(r: dict[str, Any]) -> str:
@@ -240,7 +256,8 @@ def _summary(v: dict[str, Any]) -> list[str]:
         f"RSS after mission 1 {v['rss_first_kib'] / 1024:.1f} MiB, after the warm-up "
         f"({v['warmup']}) {v['rss_base_kib'] / 1024:.1f} MiB, last {v['rss_last_kib'] / 1024:.1f}"
         f" MiB, max {v['rss_max_kib'] / 1024:.1f} MiB: growth {v['rss_growth']:+.1%} from the "
-        f"warm-up ({v['rss_growth_from_first']:+.1%} from mission 1)",
+        f"warm-up ({v['rss_growth_from_first']:+.1%} from mission 1); trend from the warm-up "
+        f"{v['rss_slope_kib_per_mission']} KiB a mission",
         "after mission 1 " + ", ".join(f"{k} {n}" for k, n in v["after_first"].items()),
         "baseline        " + ", ".join(f"{k} {n}" for k, n in v["baseline"].items()),
         "max             " + ", ".join(f"{k} {n}" for k, n in v["max"].items()),
@@ -276,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     root = logging.getLogger()
     root.setLevel(logging.INFO)  # as `flightstack sitl`: each run's mission.log keeps INFO
     start = resources(0.0)
-    print(f"before: rss {start.rss_kib / 1024:.1f} MiB, threads {start.threads}, fds {start.fds}"
-          f", sockets {start.sockets}, children {start.children}")  # fmt: skip
+    print(f"before: rss {start.rss_kib / 1024:.1f} MiB, threads {start.threads}/"
+          f"{start.os_threads}, fds {start.fds}, sockets {start.sockets}, "
+          f"children {start.children}")  # fmt: skip
     rows = []
     for i in range(args.missions):
         rows.append(fly_one(i, args.first_seed + i, args))
