@@ -51,6 +51,13 @@ class StatusText:
     host_s: float
 
 
+_CYCLE_GAP_S = 0.01
+"""Beams of one DISTANCE_SENSOR cycle are sent within this of each other, s (vehicle time).
+
+ArduPilot and the emulator stamp a cycle's beams with the same ``time_boot_ms``; rangefinders
+stream at 25 Hz or less, so cycles are at least 40 ms apart."""
+
+
 class MavlinkState:
     """Vehicle facts derived from its messages (written by the link thread only)."""
 
@@ -75,6 +82,9 @@ class MavlinkState:
         self._yawspeed = 0.0
         self.position_host_s: float | None = None
         self._beams: dict[int, _Beam] = {}
+        self._cycle: set[int] = set()  # beam ids updated since the last published scan
+        self._cycle_t_s = 0.0  # vehicle time of the cycle's first beam
+        self._beams_learned = False  # a first cycle has ended: the beam set is known
         self.sensors: tuple[int, int] | None = None  # (present, health) of SYS_STATUS
         self.has_gps = False
         self.origin_confirmed = False
@@ -182,10 +192,34 @@ class MavlinkState:
             int(msg.current_distance), int(msg.min_distance), int(msg.max_distance)
         )
         min_m, max_m = msg.min_distance / 100.0, msg.max_distance / 100.0
-        self._beams[int(msg.id)] = _Beam(angle, reading, min_m, max_m, t)
-        self._publish_scan(t)
+        beam_id = int(msg.id)
+        # One DISTANCE_SENSOR is one beam; a scan is published once per cycle of them, not
+        # after each: the mapper fuses every published scan, and one made after the first
+        # beam of a cycle would carry the other beams from the cycle before. A cycle ends
+        # when each live beam has reported, or (a beam lost) when the next one starts.
+        if self._cycle and (beam_id in self._cycle or t - self._cycle_t_s > _CYCLE_GAP_S):
+            self._beams_learned = True
+            self._publish_scan(self._cycle_t_s)
+        if not self._cycle:
+            self._cycle_t_s = t
+        self._beams[beam_id] = _Beam(angle, reading, min_m, max_m, t)
+        self._cycle.add(beam_id)
+        if self._cycle_complete(t):
+            self._publish_scan(t)
+
+    def _cycle_complete(self, t: float) -> bool:
+        """Whether every beam heard within the beam timeout has reported in this cycle.
+
+        Never before the first cycle has ended by a repeat or a gap: until then the beam
+        set is still being learned (the first beam alone would look like a whole cycle).
+        """
+        if not self._beams_learned:
+            return False
+        live = {i for i, b in self._beams.items() if t - b.t_s <= self._beam_timeout_s}
+        return live <= self._cycle
 
     def _publish_scan(self, t: float) -> None:
+        self._cycle.clear()
         fresh = [b for b in self._beams.values() if t - b.t_s <= self._beam_timeout_s]
         if not fresh:
             return
