@@ -30,7 +30,8 @@ class MavlinkConfig:
         heartbeat_timeout_s: The vehicle's silence after which the link is LOST, s (vehicle time).
         min_silence_host_s: ...and at least this much host time (protects a fast SITL), s.
         message_rates_hz: SET_MESSAGE_INTERVAL requests made on connect, Hz.
-        command_retry_s: COMMAND_LONG retransmission period while no ACK arrived, s.
+        command_retry_s: COMMAND_LONG retransmission period while no ACK arrived, s (vehicle
+            time: shorter in host time on a SITL vehicle faster than real time).
         position_timeout_s: A LOCAL_POSITION_NED older than this is no position estimate, s.
         range_beam_timeout_s: A DISTANCE_SENSOR beam older than this leaves the scan, s.
         px4_prestream_s: Setpoints streamed before asking PX4 for OFFBOARD, s (vehicle time).

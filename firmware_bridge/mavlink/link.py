@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import threading
 import time
 from collections import Counter
@@ -55,6 +56,7 @@ class Ack:
 
     result: int
     texts: tuple[StatusText, ...]
+    sends: int = 1  # COMMAND_LONGs sent: more than one when the ACK was slow or lost
 
     @property
     def accepted(self) -> bool:
@@ -218,14 +220,24 @@ class MavlinkLink:
                 if now >= next_send:
                     conf = min(confirmation, 255)
                     self.send(command_sender(sysid, compid, command, conf, params))
-                    confirmation, next_send = confirmation + 1, now + self._cfg.command_retry_s
+                    confirmation, next_send = confirmation + 1, now + self._retry_host_s()
                 if keepalive is not None and now >= next_keep:
                     keepalive()
                     next_keep = now + 0.05
                 waiter.event.wait(0.01)
         finally:
             self._acks.pop(command, None)
-        return Ack(waiter.result, tuple(self._state.texts_since(start - 0.05)))
+        return Ack(waiter.result, tuple(self._state.texts_since(start - 0.05)), confirmation)
+
+    def _retry_host_s(self) -> float:
+        """``command_retry_s`` (vehicle time) in host seconds.
+
+        A SITL vehicle at 10x would otherwise wait 10 of its seconds for a retry: ArduCopter
+        disarms 10 s after arming when no take-off came (issue 21: 20 % loss at 10x).
+        """
+        rate = self._clock.rate
+        rate = rate if math.isfinite(rate) and rate > 0.0 else 1.0
+        return self._cfg.command_retry_s / min(max(rate, 0.1), 100.0)
 
     def _run(self) -> None:
         while not self._stop.is_set():

@@ -93,6 +93,11 @@ class MavlinkState:
         self._texts: collections.deque[StatusText] = collections.deque(maxlen=50)
         self._chunks: dict[int, list[str]] = {}
 
+    @property
+    def has_landed_state(self) -> bool:
+        """Whether the vehicle reports its landed state (EXTENDED_SYS_STATE)."""
+        return self._has_landed_state
+
     def handle(self, msg: Any) -> None:
         """Update from one message (the link thread filters foreign systems first)."""
         kind = msg.get_type()

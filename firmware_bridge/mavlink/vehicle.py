@@ -36,12 +36,19 @@ from flightstack.core.types import Setpoint
 from flightstack.transport.errors import LinkLost, NotConnected, NotReady, UnsupportedLink
 from flightstack.transport.store import EventQueue, TelemetryStore
 from flightstack.transport.timing import LinkClock
-from flightstack.transport.vehicle import LinkEvent, LinkStatus, Readiness, VehicleInfo
+from flightstack.transport.vehicle import (
+    FlightPhase,
+    LinkEvent,
+    LinkStatus,
+    Readiness,
+    VehicleInfo,
+)
 
 logger = logging.getLogger(__name__)
 
 FORCE_DISARM_MAGIC = 21196.0
 _NAN = math.nan
+_CLIMBING_M = 0.1  # above the ground: a take-off under way, m
 
 
 class MavlinkVehicle:
@@ -347,7 +354,13 @@ class _MavActions:
                 raise CommandRejected(label, "home altitude unknown (no HOME_POSITION yet)")
             altitude = home + height_m
         params = (0.0, 0.0, 0.0, _NAN, _NAN, _NAN, altitude)
-        v.run_command(label, M.MAV_CMD_NAV_TAKEOFF, params, timeout_s)
+        v.require_link(label)
+        ack = v.io.command(M.MAV_CMD_NAV_TAKEOFF, params, timeout_s)
+        if ack.accepted or (ack.sends > 1 and _taking_off(v)):
+            # A refused retry of a take-off whose first ACK was lost: the vehicle took the
+            # first copy and refuses the second ("already flying"). That is the take-off.
+            return
+        raise CommandRejected(label, refusal_reason(ack))
 
     def land(self, timeout_s: float = 5.0) -> None:
         v = self._v
@@ -369,6 +382,15 @@ class _MavActions:
             v.offboard.transmit(Setpoint(pose.x, pose.y, pose.z, pose.yaw))
             return
         v.ensure_mode(HOLD_MODE[v.flavour], timeout_s)
+
+
+def _taking_off(vehicle: MavlinkVehicle) -> bool:
+    """Whether the vehicle says it left the ground (EXTENDED_SYS_STATE), or climbs."""
+    state = vehicle.store.state()
+    if state is not None and state.phase in (FlightPhase.TAKING_OFF, FlightPhase.IN_AIR):
+        return vehicle.state.has_landed_state
+    pose = vehicle.store.pose()
+    return state is not None and state.armed and pose is not None and pose.z > _CLIMBING_M
 
 
 def offboard_mode(vehicle: MavlinkVehicle) -> str:

@@ -35,8 +35,17 @@ class _Peer:
         refuse_arm: str | None = None,
         key: bytes | None = None,
         boot_offset_s: float = 0.0,
+        time_scale: float = 1.0,
+        lose_takeoff_ack: bool = False,
+        takeoff_climbs: bool = True,
     ):
         self.boot_offset_s = boot_offset_s
+        self.time_scale = time_scale  # vehicle seconds per host second (a fast SITL)
+        # The first NAV_TAKEOFF is taken but its ACK lost; a retry meets "already flying".
+        self.lose_takeoff_ack = lose_takeoff_ack
+        self.takeoff_climbs = takeoff_climbs  # whether that first take-off leaves the ground
+        self.taking_off = False
+        self.takeoff_host_s: list[float] = []
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.005)
@@ -70,7 +79,7 @@ class _Peer:
             now = time.monotonic()
             if self.silent.is_set() or self.client is None:
                 continue
-            boot_ms = int((now - t0 + self.boot_offset_s) * 1000)
+            boot_ms = int(((now - t0) * self.time_scale + self.boot_offset_s) * 1000)
             if now >= next_hb:
                 next_hb = now + 0.2
                 self._heartbeat()
@@ -81,6 +90,10 @@ class _Peer:
                 self.mav.local_position_ned_send(boot_ms, 1.0, 2.0, -0.5, 0.0, 0.0, 0.0)
                 self.mav.distance_sensor_send(boot_ms, 2, 400, 150, 0, 0, 0, 0)
                 self.mav.distance_sensor_send(boot_ms, 2, 400, 401, 0, 1, 6, 0)
+                if self.lose_takeoff_ack:
+                    landed = M.MAV_LANDED_STATE_TAKEOFF if self.taking_off else (
+                        M.MAV_LANDED_STATE_ON_GROUND)  # fmt: skip
+                    self.mav.extended_sys_state_send(0, landed)
 
     def _heartbeat(self) -> None:
         ap = M.MAV_AUTOPILOT_PX4 if self.px4 else M.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -120,6 +133,12 @@ class _Peer:
             )
         elif msg.command == M.MAV_CMD_NAV_TAKEOFF:
             self.mav.home_position_send(0, 0, 488_000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+            self.takeoff_host_s.append(time.monotonic())
+            if self.lose_takeoff_ack:
+                if len(self.takeoff_host_s) == 1:
+                    self.taking_off = self.takeoff_climbs
+                    return  # taken; the ACK is lost on the way
+                result = M.MAV_RESULT_FAILED  # ArduCopter: can't take off again
         self.mav.command_ack_send(
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
@@ -383,3 +402,32 @@ def test_external_poses_are_stamped_on_the_vehicle_clock() -> None:
     finally:
         v.close()
         p.close()
+
+
+def test_a_lost_takeoff_ack_is_retried_in_vehicle_time_and_already_flying_counts() -> None:
+    # A SITL vehicle at 10x: the retry comes after command_retry_s of *vehicle* time (0.1 s
+    # of host time, not 1 s: 10 vehicle seconds, when ArduCopter disarms an idle vehicle),
+    # and its refusal, with the vehicle reporting TAKEOFF, is the take-off done.
+    peer = _Peer(time_scale=10.0, lose_takeoff_ack=True)
+    v = _connect(peer)
+    try:
+        time.sleep(1.0)  # the link clock measures the rate
+        v.action.takeoff(1.0, timeout_s=5.0)
+        assert len(peer.takeoff_host_s) == 2
+        gap = peer.takeoff_host_s[1] - peer.takeoff_host_s[0]
+        assert 0.05 < gap < 0.4
+    finally:
+        v.close()
+        peer.close()
+
+
+def test_a_refused_retry_while_still_on_the_ground_is_a_refusal() -> None:
+    peer = _Peer(lose_takeoff_ack=True, takeoff_climbs=False)
+    v = _connect(peer)
+    try:
+        with pytest.raises(CommandRejected, match="takeoff"):
+            v.action.takeoff(1.0, timeout_s=4.0)
+        assert len(peer.takeoff_host_s) == 2
+    finally:
+        v.close()
+        peer.close()
