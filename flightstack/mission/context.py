@@ -21,6 +21,7 @@ from flightstack.core.errors import InvalidInput, LinkTimeout
 from flightstack.core.types import Frontier, GridSpec, Pose, RangeScan, Setpoint
 from flightstack.estimation import FilteredPose, PoseFilter
 from flightstack.mapping import OccupancyGrid
+from flightstack.mission.beam_health import BeamHealth
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
 from flightstack.mission.decision import FlightPath, Survey, survey
@@ -175,6 +176,8 @@ class MissionContext:
         """Free rays the sweep fill added between successive readings of a beam."""
         self.reading_interval_s: float | None = None
         """Measured time between range readings, s (None until two arrived)."""
+        self.beam_health = BeamHealth()
+        """No-returns that contradict the map are withheld; dead beams (``beam_health``)."""
         self._undelivered = 0
 
     @property

@@ -8,6 +8,9 @@
 * The distance flown is integrated from the filtered pose.
 * The wedges between successive readings of a turning beam are filled as free space when
   the profile allows it (``flightstack.mapping.sweep``; ``MissionConfig.sweep_fill``).
+* A no-return reading whose ray crosses a confirmed obstacle is not mapped, and a beam that
+  keeps doing so is declared dead (``flightstack.mission.beam_health``): a dead sensor
+  reads as open space and would erase the mapped poles.
 * The time between successive range readings is measured (the median of the latest
   ``READING_WINDOW``, in ``ctx.reading_interval_s``), so the spin can turn no faster than
   the readings can cover.
@@ -148,6 +151,7 @@ class Perception:
         if pose is None or pose.z < ctx.config.min_mapping_height_m:
             return
         t0 = time.perf_counter()
+        scan = self._screen(ctx, scan, pose)
         try:
             ctx.grid.integrate(scan, pose)
         except InvalidInput as e:
@@ -160,6 +164,23 @@ class Perception:
         ctx.scans_since_decision += 1
         ctx.scans_fused += 1
         ctx.observer.on_scan(ctx.now_s, scan, pose)
+
+    def _screen(self, ctx: MissionContext, scan: RangeScan, pose: Pose) -> RangeScan:
+        """Withhold the no-returns that contradict the map (``beam_health``)."""
+        if np.all(scan.hit | ~scan.valid):
+            return scan  # nothing but returns: nothing to screen
+        clip = ctx.config.mapper.max_range_m
+        screened, events = ctx.beam_health.screen(
+            scan, pose, ctx.grid.log_odds(), ctx.spec, math.inf if clip is None else clip
+        )
+        for e in events:
+            where = f"rangefinder beam at {math.degrees(e.angle_rad):+.0f} deg (body)"
+            if e.dead:
+                ctx.message(logging.WARNING, f"{where} declared dead: {e.reason}; its "
+                            "no-returns are no longer mapped")  # fmt: skip
+            else:
+                ctx.message(logging.INFO, f"{where} returned again: mapped again")
+        return screened
 
     def _fill_wedges(
         self, ctx: MissionContext, prev: tuple[RangeScan, Pose], scan: RangeScan, pose: Pose

@@ -123,9 +123,12 @@ class PathTracker:
         velocity_out = ctx.config.controller.output == "velocity"
         rx, ry = cmd.reference_xy if velocity_out else cmd.carrot_xy
         vx, vy = cmd.velocity_xy
-        if ctx.config.flight_yaw == "path":
+        scan = ctx.tel.scan
+        offset = None if scan is None else ctx.beam_health.forward_offset_rad(scan.angles_rad)
+        if ctx.config.flight_yaw == "path" or offset is not None:
             # Face along the path (projection -> carrot), not at the carrot from the vehicle:
-            # near the goal the latter swings around and would spin the vehicle.
+            # near the goal the latter swings around and would spin the vehicle. With the
+            # front beam dead, a live one faces along the path (beam_health).
             dx = cmd.carrot_xy[0] - cmd.reference_xy[0]
             dy = cmd.carrot_xy[1] - cmd.reference_xy[1]
             if math.hypot(dx, dy) > _FACE_MIN_M:
@@ -134,7 +137,10 @@ class PathTracker:
                 rate = ctx.config.flight_yaw_rate_rad_s
                 step = max(
                     -rate * ctx.dt_s,
-                    min(rate * ctx.dt_s, wrap_angle(math.atan2(dy, dx) - self._yaw)),
+                    min(
+                        rate * ctx.dt_s,
+                        wrap_angle(math.atan2(dy, dx) - (offset or 0.0) - self._yaw),
+                    ),
                 )
                 ahead = wrap_angle(self._yaw + step - pose.yaw)
                 lead = rate * _YAW_LEAD_S
