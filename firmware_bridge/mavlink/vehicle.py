@@ -48,6 +48,7 @@ logger = logging.getLogger(__name__)
 
 FORCE_DISARM_MAGIC = 21196.0
 _NAN = math.nan
+_CLOCK_RATE_WAIT_S = 1.0  # at most this long for the link clock's first rate, s
 _CLIMBING_M = 0.1  # above the ground: a take-off under way, m
 
 
@@ -139,10 +140,22 @@ class MavlinkVehicle:
             )
         self.connected = True
         logger.info("%s: %s", self._uri, self.info.description)
+        self._wait_clock_rate(min(_CLOCK_RATE_WAIT_S, timeout_s - (time.monotonic() - start)))
         remaining = timeout_s - (time.monotonic() - start)
         self._request_rates(max(0.2, min(3.0, remaining)))
         if self.state.flavour is Flavour.ARDUPILOT and self.config.gcs_failsafe:
             self._enable_gcs_failsafe()
+
+    def _wait_clock_rate(self, budget_s: float) -> None:
+        """Until the link clock has measured the vehicle's rate (a few hundred ms at most).
+
+        Command retries and timeouts are paced in vehicle time: with the rate still at its
+        initial 1.0, a 10x SITL's first commands (rates, arm) would wait 10 vehicle seconds
+        for a retry, and ArduCopter disarms 10 s after arming without a take-off.
+        """
+        deadline = time.monotonic() + max(0.0, budget_s)
+        while not self._clock.rate_measured and time.monotonic() < deadline:
+            time.sleep(0.01)
 
     def _enable_gcs_failsafe(self) -> None:
         """Have the vehicle land by itself if we go silent (``failsafe`` module docstring)."""

@@ -94,12 +94,19 @@ class LinkClock:
         self._last_host = 0.0
         self._last_now = 0.0
         self._refit_host = -float("inf")
+        self._measured = False
 
     @property
     def rate(self) -> float:
         """Measured vehicle seconds per host second (1.0 until measured)."""
         with self._lock:
             return self._rate
+
+    @property
+    def rate_measured(self) -> bool:
+        """Whether ``rate`` comes from the vehicle's stamps yet (not the 1.0 it starts at)."""
+        with self._lock:
+            return self._measured
 
     def stamp(self, vehicle_time_s: float) -> float:
         """Record a vehicle timestamp as just received and return it on this clock, s."""
@@ -134,6 +141,7 @@ class LinkClock:
         if (early or span >= 0.25 * self._window_s) and last_veh > first_veh:
             rate = (last_veh - first_veh) / (last_host - first_host)
             self._rate = min(_MAX_RATE, max(_MIN_RATE, rate))
+            self._measured = True
         self._offset = max(veh - self._rate * host for host, veh in self._samples)
 
     def now_s(self) -> float:

@@ -62,10 +62,12 @@ def test_link_clock_learns_a_10x_rate_within_a_quarter_second_of_host_time() -> 
     the take-off and first spin of every mission used to run at 2 Hz of vehicle time."""
     host = _Host()
     clock = LinkClock(host, window_s=4.0)
+    assert not clock.rate_measured
     for i in range(250):  # 0.25 s of host time, 1 kHz of stamps at 10x with 3 ms jitter
         host.t = 100.0 + i / 1000.0
         clock.stamp(i / 100.0 - 0.003 * (i % 4 == 0))
     assert clock.rate == pytest.approx(10.0, rel=0.05)
+    assert clock.rate_measured  # what MavlinkVehicle.connect waits for
     host.t += 0.005  # 5 ms of host time later: 50 ms of vehicle time
     assert clock.now_s() == pytest.approx(2.49 + 0.05, abs=0.01)
 
@@ -77,6 +79,7 @@ def test_link_clock_keeps_1x_on_a_few_bunched_handshake_stamps() -> None:
         host.t = 100.0 + i * 0.06
         clock.stamp(2.0 + i * 0.001)
     assert clock.rate == 1.0  # not 0.02: too few stamps for an early fit
+    assert not clock.rate_measured
     for i in range(4500):  # then the log blocks run at 10x, until the handshake leaves the window
         host.t = 100.4 + i / 1000.0
         clock.stamp(3.0 + i / 100.0)
