@@ -51,8 +51,11 @@ class LinkFaults:
     def drop(self, rng: np.random.Generator) -> bool:
         """True when this packet is lost (down window, or random loss drawn from ``rng``)."""
         now = self._clock() if self._clock is not None else 0.0
+        pct = self.config.packet_loss_pct
+        # Lost only when the first transmission and every link-layer resend are.
+        tries = 1 + self.config.retransmits
         lost = self.is_down(now) or (
-            self.config.packet_loss_pct > 0.0 and rng.random() * 100.0 < self.config.packet_loss_pct
+            pct > 0.0 and all(rng.random() * 100.0 < pct for _ in range(tries))
         )
         self.dropped += int(lost)
         return lost

@@ -53,16 +53,24 @@ class LinkFaultConfig:
         latency_s: Added one-way latency, s.
         jitter_s: Standard deviation of the extra latency, s.
         down: Windows of vehicle time during which every packet is lost.
+        retransmits: Link-layer resends of a lost packet before the loss reaches the
+            protocol: ``packet_loss_pct`` is then the loss of one radio transmission (the
+            Crazyradio's nRF24 auto-retransmit, which cflib sets to 3; 0 = every loss reaches
+            the protocol, as on UDP).
     """
 
     packet_loss_pct: float = 0.0
     latency_s: float = 0.0
     jitter_s: float = 0.0
     down: tuple[Window, ...] = ()
+    retransmits: int = 0
 
     def __post_init__(self) -> None:
         """Validate."""
         _check_pct("packet_loss_pct", self.packet_loss_pct)
+        if not (isinstance(self.retransmits, int) and 0 <= self.retransmits <= 15):
+            raise ConfigError(f"retransmits must be an integer in [0, 15] (the nRF24's ARC), "
+                              f"got {self.retransmits!r}")  # fmt: skip
         if not (0.0 <= self.latency_s <= 10.0 and 0.0 <= self.jitter_s <= 10.0):
             raise ConfigError("latency_s and jitter_s must be in [0, 10] s")
         _check_windows("down", self.down)

@@ -7,6 +7,7 @@ File format (every table and key optional; unknown keys are a ``ConfigError``)::
     latency_s = 0.02            # added one-way latency, s
     jitter_s = 0.005            # standard deviation of extra latency, s
     down = [[30.0, 32.5]]       # windows [start_s, end_s) of vehicle time with the link dead
+    retransmits = 3             # link-layer resends of a lost packet (the Crazyradio's ARC)
 
     [mavlink]                   # per-protocol overrides, same keys as [link]
     [crtp]
@@ -224,9 +225,16 @@ def _link(r: _Reader, base: LinkFaultConfig | None = None) -> LinkFaultConfig:
         r.num("latency_s", b.latency_s),
         r.num("jitter_s", b.jitter_s),
         r.windows("down") or b.down,
+        _count(r.num("retransmits", b.retransmits), "retransmits"),
     )
     r.finish()
     return cfg
+
+
+def _count(value: float, name: str) -> int:
+    if value != int(value):
+        raise ConfigError(f"faults: {name} must be a whole number, got {value}")
+    return int(value)
 
 
 def _sensor(r: _Reader) -> SensorFaultConfig:

@@ -94,7 +94,8 @@ ROWS: tuple[FaultRow, ...] = (
                         "at 1x would hold)"))),
     FaultRow("mocap_loss_10s", "mocap lost for 10 s", LAND,
              "tracking stale past the 8 s hold timeout: land where it is", "mocap_loss_10s"),
-    FaultRow("packet_loss_20pct", "20 % packet loss, both ways", CARRY_ON,
+    FaultRow("packet_loss_20pct", "20 % packet loss, both ways (crazyflie: per radio "
+             "transmission, resent up to 3 times as the Crazyradio does)", CARRY_ON,
              "the 20 Hz streams survive 1 in 5 lost; no link or tracking timeout is reached",
              "packet_loss_20pct"),
     FaultRow("latency_300ms", "300 ms added latency", CARRY_ON,

@@ -98,6 +98,8 @@ def test_empty_file_breaks_nothing() -> None:
         ("[link]\ndown = [1, 2]", r"\[\[start_s, end_s\]"),
         ("[battery]\ninitial_soc = 1.5", "initial_soc"),
         ("[link]\npacket_loss_pct = true", "must be a number"),
+        ("[crtp]\nretransmits = 1.5", "whole number"),
+        ("[crtp]\nretransmits = 20", "ARC"),
         ("link = 3", "must be a table"),
         ("[link\n", "not valid TOML"),
     ],
@@ -164,3 +166,23 @@ def test_windows_are_half_open() -> None:
     assert not in_any_window(((1.0, 2.0),), 2.0)
     with pytest.raises(ConfigError, match="unknown link"):
         FaultConfig().link("wifi")
+
+
+def test_link_layer_retransmits_leave_the_loss_of_every_try() -> None:
+    # 20 % loss per radio transmission, resent 3 times: 0.2^4 = 0.16 % reach the protocol.
+    rng = np.random.default_rng(7)
+    plain = LinkFaults(LinkFaultConfig(20.0), rng)
+    radio = LinkFaults(LinkFaultConfig(20.0, retransmits=3), rng)
+    n = 100_000
+    assert sum(plain.drop(rng) for _ in range(n)) / n == pytest.approx(0.20, abs=0.01)
+    assert sum(radio.drop(rng) for _ in range(n)) / n == pytest.approx(0.0016, abs=0.0006)
+    # A down window is lost whatever the radio retries.
+    down = LinkFaults(LinkFaultConfig(retransmits=3, down=((0.0, 5.0),)), rng, lambda: 1.0)
+    assert down.drop(rng)
+
+
+def test_the_crtp_table_inherits_the_link_loss_and_adds_its_retransmits() -> None:
+    cfg = FaultConfig.from_toml("[link]\npacket_loss_pct = 20\n[crtp]\nretransmits = 3\n")
+    assert cfg.link("crtp").packet_loss_pct == 20.0
+    assert cfg.link("crtp").retransmits == 3
+    assert cfg.link("mavlink").retransmits == 0
