@@ -193,14 +193,30 @@ def print_table(rows: list[dict[str, Any]], verdicts: dict[str, dict[str, bool]]
 def main(argv: list[str] | None = None) -> int:
     """Entry point; 0 when every acceptance condition holds."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--link", choices=("mavlink", "crazyflie", "both"), default="both")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--profile", default="arena")
-    p.add_argument("--density", default="medium")
-    p.add_argument("--speedup", type=float, default=10.0)
-    p.add_argument("--scale", type=float, default=10.0, help="telemetry rate multiplier")
-    p.add_argument("--rate", type=float, default=1000.0, help="garbage datagrams/s a port")
-    p.add_argument("--timeout", type=float, default=300.0, help="wall limit of a run, s")
+    p.add_argument(
+        "--link",
+        choices=("mavlink", "crazyflie", "both"),
+        default="both",
+        help="links to fly the mission on (default: both)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="world seed (default: 1)")
+    p.add_argument("--profile", default="arena", help="mission profile (default: arena)")
+    p.add_argument("--density", default="medium", help="pole density (default: medium)")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=10.0,
+        help="emulator speed-up, vehicle s per wall s (default: 10)",
+    )
+    p.add_argument(
+        "--scale", type=float, default=10.0, help="telemetry rate multiplier (default: 10)"
+    )
+    p.add_argument(
+        "--rate", type=float, default=1000.0, help="garbage datagrams/s a port (default: 1000)"
+    )
+    p.add_argument(
+        "--timeout", type=float, default=300.0, help="wall limit of a run, s (default: 300)"
+    )
     p.add_argument(
         "--out", type=Path, default=Path("runs") / f"load-{time.strftime('%Y%m%d-%H%M%S')}"
     )

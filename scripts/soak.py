@@ -269,18 +269,49 @@ def _summary(v: dict[str, Any]) -> list[str]:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--missions", type=int, default=50)
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--link", choices=("mavlink", "crazyflie", "alternate"), default="alternate")
-    p.add_argument("--profile", default="arena")
-    p.add_argument("--density", default="low")
-    p.add_argument("--selector", choices=("policy", "nearest"), default="policy")
-    p.add_argument("--speedup", type=float, default=10.0)
-    p.add_argument("--timeout", type=float, default=120.0, help="wall limit a mission, s")
-    p.add_argument("--warmup", type=int, default=3, help="missions before the RSS baseline")
-    p.add_argument("--max-growth", type=float, default=0.10, help="allowed RSS growth")
-    p.add_argument("--out", type=Path, default=Path("runs/soak"))
-    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--missions", type=int, default=50, help="missions to fly (default: 50)")
+    p.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="seed of the first mission; each next one +1 (default: 0)",
+    )
+    p.add_argument(
+        "--link",
+        choices=("mavlink", "crazyflie", "alternate"),
+        default="alternate",
+        help="link of the missions; alternate: MAVLink, CRTP, ... (default)",
+    )
+    p.add_argument("--profile", default="arena", help="mission profile (default: arena)")
+    p.add_argument("--density", default="low", help="pole density (default: low)")
+    p.add_argument(
+        "--selector",
+        choices=("policy", "nearest"),
+        default="policy",
+        help="frontier selector (default: policy)",
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=10.0,
+        help="emulator speed-up, vehicle s per wall s (default: 10)",
+    )
+    p.add_argument(
+        "--timeout", type=float, default=120.0, help="wall limit a mission, s (default: 120)"
+    )
+    p.add_argument(
+        "--warmup", type=int, default=3, help="missions before the RSS baseline (default: 3)"
+    )
+    p.add_argument(
+        "--max-growth",
+        type=float,
+        default=0.10,
+        help="allowed RSS growth, a fraction (default: 0.10)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("runs/soak"), help="runs folder (default: runs/soak)"
+    )
+    p.add_argument("--json", type=Path, default=None, help="also write the report here")
     return p
 
 
