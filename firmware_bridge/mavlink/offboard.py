@@ -28,6 +28,9 @@ if TYPE_CHECKING:
     from firmware_bridge.mavlink.vehicle import MavlinkVehicle
 
 logger = logging.getLogger(__name__)
+_STAMP_MAX_LEAD_S = 0.05
+"""How far past the newest vehicle timestamp an external pose may be stamped, s (vehicle
+time): the extrapolation between two telemetry messages (every 35 ms or less at 28 Hz)."""
 
 _MODE_GRACE_S = 0.5
 _ORIGIN_PERIOD_S = 2.0
@@ -171,6 +174,12 @@ class MavlinkMocap:
         v = self._v
         now = v.clock.now_s()
         if now > 0.0:
+            # Never from the vehicle's future: a stamp ahead of its clock (ours extrapolates
+            # up to max_lead_s, 0.5 s, past a stalled lockstep SITL) is taken by ArduPilot's
+            # jitter filter as a shorter link lag, and for its next 100 samples every pose
+            # then looks that much older (0.49 s after a 0.1 s host stall at 5x: the EKF's
+            # LOCAL_POSITION_NED jumped 0.15 m while the vehicle hovered still).
+            now = min(now, v.clock.newest_s() + _STAMP_MAX_LEAD_S)
             return int(now * 1e6)
         return int((time.monotonic() - v.io.boot_host_s) * 1e6)
 

@@ -186,7 +186,10 @@ class MavlinkVehicle:
                 continue
             if not ack.accepted:
                 logger.warning(
-                    "%s: %s refused: %s", self._uri, params[1], codec.result_name(ack.result)
+                    "%s: %s refused: %s",
+                    self._uri,
+                    codec.command_name(command),
+                    codec.result_name(ack.result),
                 )
 
     def _interval_requests(

@@ -133,6 +133,15 @@ class LinkClock:
     def _last_mapped(self) -> float:
         return self._samples[-1][1] if self._samples else 0.0
 
+    def newest_s(self) -> float:
+        """The newest vehicle timestamp received, on this clock, s (0.0 before any).
+
+        Unlike ``now_s()`` it is never ahead of the vehicle: while a lockstep SITL is stalled
+        (its time stops) ``now_s()`` keeps extrapolating, up to ``max_lead_s`` past it.
+        """
+        with self._lock:
+            return self._last_mapped()
+
     def _refit(self) -> None:
         first_host, first_veh = self._samples[0]
         last_host, last_veh = self._samples[-1]

@@ -145,3 +145,16 @@ def test_room_world_beams_end_on_the_walls(x: float, y: float, yaw: float) -> No
         d = world.distance(x, y, heading)
         hx, hy = x + d * math.cos(heading), y + d * math.sin(heading)
         assert max(abs(hx), abs(hy)) == pytest.approx(2.5, abs=1e-9)
+
+
+def test_link_clock_newest_is_the_last_stamp_never_the_extrapolation() -> None:
+    host = _Host()
+    clock = LinkClock(host, max_lead_s=0.5, hold_host_s=0.25)
+    assert clock.newest_s() == 0.0
+    for i in range(200):
+        host.t = 100.0 + i * 0.02
+        clock.stamp(i * 0.1)  # 5x
+    assert clock.rate == pytest.approx(5.0)
+    host.t += 0.2  # a stall: now_s() leads, newest_s() does not
+    assert clock.now_s() == pytest.approx(19.9 + 0.5)
+    assert clock.newest_s() == pytest.approx(19.9)
