@@ -17,9 +17,10 @@ One link per Crazyflie, as a radio paired to its address: the first sender becom
 client, and packets from any other address are counted (``foreign_sender``) and dropped
 unhandled, so stray datagrams (garbage, another program) neither command the vehicle nor take
 its telemetry. Another sender takes the link over only with the request cflib opens every
-connection with (``LINK_OPENER``: link control, source channel, payload 0): a flight stack that
-reconnects from a new socket. (Taking it over after a silence instead let a flood of garbage
-steal the link while a landing Crazyflie's client was quiet.)
+connection with (``LINK_OPENER``: link control, source channel, payload 0), and only once the
+client has been silent ``TAKEOVER_SILENCE_S``: a flight stack that reconnects from a new
+socket. (Either rule alone let a flood of garbage steal the link: a silence while a landing
+Crazyflie's client was quiet; a random opener mid-flight.)
 
 Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
 counted in ``stats`` and dropped; ``poll`` never blocks. Any other exception raised while
@@ -53,6 +54,11 @@ P_GENERIC, P_HL, P_SUPERVISOR, P_PLATFORM, P_LINK = 7, 8, 9, 13, 15
 NULL_HEADER = 0xFF
 LINK_OPENER = bytes([0xFD, 0x00])
 """cflib's first packet on connecting: link control (15), source channel (1), payload 0."""
+TAKEOVER_SILENCE_S = 0.5
+"""The client must have been silent this long (vehicle s) for an opener to take its link: a
+flood of random CRTP makes the two opener bytes now and then (1 in about 300,000), and took a
+streaming client's link mid-flight (scripts/load_test.py: the flooder then armed the
+emergency-stop watchdog and the vehicle fell)."""
 logger = logging.getLogger(__name__)
 # (port, channel) pairs whose first payload byte is a command (for the ``received`` tally).
 _COMMAND_CHANNELS = frozenset(
@@ -107,6 +113,7 @@ class CrtpServer:
         self._sock.setblocking(False)
         self._sock.bind((host, port))
         self._client: tuple[str, int] | None = None
+        self._client_last_s = 0.0  # vehicle time of the client's last datagram
         self._link = FaultyLink(faults, rng, self.stats, self._send_raw)
         self._log = CrtpLog(telemetry_scale=telemetry_scale)
         self._params = CrtpParams(autopilot.params, self.stats)
@@ -187,7 +194,7 @@ class CrtpServer:
             except OSError:
                 count(self.stats, "socket_errors")
             return
-        if not self._take_client(addr, data):
+        if not self._take_client(addr, data, now_s):
             count(self.stats, "foreign_sender")
             return
         port, channel = head >> 4, head & 0x03
@@ -203,13 +210,15 @@ class CrtpServer:
         except Exception as e:  # noqa: BLE001 - the per-message boundary: count, log, go on
             self._errors.report("handler_error", key, e)
 
-    def _take_client(self, addr: tuple[str, int], data: bytes) -> bool:
+    def _take_client(self, addr: tuple[str, int], data: bytes, now_s: float) -> bool:
         """True when ``addr`` is (or now becomes) the link's client."""
         if self._client is not None and addr != self._client:
-            if data != LINK_OPENER:
+            silent_s = now_s - self._client_last_s
+            if data != LINK_OPENER or silent_s < TAKEOVER_SILENCE_S:
                 return False
             logger.info("crtp %s: %s reconnected as %s", self.endpoint, self._client, addr)
         self._client = addr
+        self._client_last_s = now_s
         return True
 
     def _dispatch(
