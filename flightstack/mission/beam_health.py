@@ -10,7 +10,8 @@ odds at least ``CONFIRMED_LOG_ODDS``: returns from at least two readings) contra
 * A contradicting no-return is withheld from the map: a no-return never erases a confirmed
   obstacle (a beam's own returns still clear the cells in front of what it hits). A single
   spike (one return) is not confirmed, so a healthy beam still clears it.
-* A beam is declared dead after ``DEAD_AFTER`` contradictions with no return in between, or
+* A beam is declared dead after ``DEAD_AFTER`` contradictions with no return in between (and
+  ``QUIET_READINGS`` readings since its last return), or
   when it has never returned in ``SILENT_READINGS`` readings while at least two other beams
   returned ``WITNESS_HITS`` times each (the spins turn every beam through every bearing, so a
   forest the others see is not open space for it alone). Every no-return of a dead beam is
@@ -34,7 +35,11 @@ from flightstack.core.types import GridSpec, Pose, RangeScan
 CONFIRMED_LOG_ODDS = 1.5
 """A cell at least this sure is a confirmed obstacle (two returns: 2 x 0.85 log odds)."""
 DEAD_AFTER = 8
-"""Contradicting no-returns, with no return between, that declare a beam dead."""
+"""Contradicting no-returns, with no return between, that declare a beam dead..."""
+QUIET_READINGS = 30
+"""...once it has also gone this many readings without a return: a healthy beam sweeping
+along a pole's edge contradicts the map 8 times now and then, and returns a few readings
+later (6 of 20 healthy acceptance missions declared a beam dead for under 0.6 s without it)."""
 SILENT_READINGS = 60
 """Readings without a single return that, against witnesses, declare a beam dead."""
 WITNESS_HITS = 20
@@ -53,6 +58,7 @@ def _key(angle_rad: float) -> float:
 class _Tally:
     readings: int = 0
     hits: int = 0
+    last_hit_at: int = 0  # ``readings`` at the last return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,10 +109,11 @@ class BeamHealth:
             tally.readings += 1
             if scan.hit[i]:
                 tally.hits += 1
+                tally.last_hit_at = tally.readings
                 self._strikes[key] = 0
                 if key in self.dead:
                     self.dead.discard(key)
-                    self._tally[key] = _Tally(1, 1)
+                    self._tally[key] = _Tally(1, 1, 1)
                     events.append(BeamEvent(key, dead=False, reason="a return"))
                 continue
             if key not in self.dead and self._silent(key):
@@ -117,7 +124,8 @@ class BeamHealth:
             if contradicted:
                 strikes = self._strikes.get(key, 0) + 1
                 self._strikes[key] = strikes
-                if strikes >= DEAD_AFTER and key not in self.dead:
+                quiet = tally.readings - tally.last_hit_at >= QUIET_READINGS
+                if strikes >= DEAD_AFTER and quiet and key not in self.dead:
                     self.dead.add(key)
                     why = f"{strikes} readings of no return through mapped obstacles"
                     events.append(BeamEvent(key, dead=True, reason=why))

@@ -10,7 +10,12 @@ import pytest
 
 from flightstack.core.types import GridSpec, Pose, RangeScan
 from flightstack.mapping import OccupancyGrid
-from flightstack.mission.beam_health import DEAD_AFTER, SILENT_READINGS, BeamHealth
+from flightstack.mission.beam_health import (
+    DEAD_AFTER,
+    QUIET_READINGS,
+    SILENT_READINGS,
+    BeamHealth,
+)
 
 ANGLES = np.array([-math.pi / 2, 0.0, math.pi / 2, math.pi])  # right, front, left, back
 SPEC = GridSpec.centered(10.0, 0.1)
@@ -67,8 +72,10 @@ def test_a_beam_that_keeps_contradicting_is_dead_then_a_return_revives_it() -> N
     health = BeamHealth()
     pole = _map_with_pole(1.5, 0.0, 3.5)
     events = []
-    for _ in range(DEAD_AFTER):
+    for _ in range(QUIET_READINGS - 1):
         events += health.screen(_scan([False] * 4), POSE, pole, SPEC)[1]
+    assert events == []  # DEAD_AFTER contradictions, but not yet quiet long enough
+    events += health.screen(_scan([False] * 4), POSE, pole, SPEC)[1]
     assert [(e.angle_rad, e.dead) for e in events] == [(0.0, True)]
     # Dead: its no-returns are withheld even where the map has nothing.
     empty = np.zeros(SPEC.shape, dtype=np.float32)
@@ -113,7 +120,7 @@ def test_a_withheld_no_return_keeps_a_mapped_pole_that_a_dead_beam_would_erase()
         unscreened.integrate(dead, POSE)
     assert unscreened.log_odds()[r, c] < 0.0  # the pole is gone from the map
     health = BeamHealth()
-    for _ in range(20):
+    for _ in range(QUIET_READINGS + 10):
         screened, _ = health.screen(dead, POSE, grid.log_odds(), SPEC)
         if screened.valid.any():
             grid.integrate(screened, POSE)
@@ -156,3 +163,14 @@ def test_a_live_beam_faces_the_path_once_the_front_one_is_dead() -> None:
     assert abs(health.forward_offset_rad(ANGLES) or 0.0) == pytest.approx(math.pi / 2)
     health.dead = {round(math.pi, 2)}  # the back one dead: the front still looks ahead
     assert health.forward_offset_rad(ANGLES) is None
+
+
+def test_a_beam_along_a_pole_edge_that_returns_soon_is_not_declared_dead() -> None:
+    # Eight contradictions in a row, then a return: a healthy beam grazing a pole.
+    health = BeamHealth()
+    pole = _map_with_pole(1.5, 0.0, 3.5)
+    for _ in range(5):
+        for _ in range(DEAD_AFTER + 2):
+            health.screen(_scan([False] * 4), POSE, pole, SPEC)
+        health.screen(_scan([False, True, False, False]), POSE, pole, SPEC)
+    assert health.dead == set()
