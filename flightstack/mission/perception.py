@@ -167,8 +167,8 @@ class Perception:
 
     def _screen(self, ctx: MissionContext, scan: RangeScan, pose: Pose) -> RangeScan:
         """Withhold the no-returns that contradict the map (``beam_health``)."""
-        if np.all(scan.hit | ~scan.valid):
-            return scan  # nothing but returns: nothing to screen
+        # Every reading goes through, returns too: they revive dead beams and are the
+        # witnesses of the silent-beam rule.
         clip = ctx.config.mapper.max_range_m
         screened, events = ctx.beam_health.screen(
             scan, pose, ctx.grid.log_odds(), ctx.spec, math.inf if clip is None else clip
