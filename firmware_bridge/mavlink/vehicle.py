@@ -20,6 +20,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
@@ -246,11 +247,16 @@ class MavlinkVehicle:
         params: tuple[float, float, float, float, float, float, float],
         timeout_s: float,
         keepalive: Any = None,
+        done_anyway: Callable[[Ack], bool] | None = None,
     ) -> Ack:
-        """Send a command and raise ``CommandRejected`` with the vehicle's reason if refused."""
+        """Send a command and raise ``CommandRejected`` with the vehicle's reason if refused.
+
+        ``done_anyway`` may say a refusal means the command took effect (a retry refused
+        because its first copy, whose ACK was lost, was carried out).
+        """
         self.require_link(label)
         ack = self.io.command(command, params, timeout_s, keepalive)
-        if not ack.accepted:
+        if not ack.accepted and not (done_anyway is not None and done_anyway(ack)):
             raise CommandRejected(label, refusal_reason(ack))
         return ack
 
@@ -370,13 +376,10 @@ class _MavActions:
                 raise CommandRejected(label, "home altitude unknown (no HOME_POSITION yet)")
             altitude = home + height_m
         params = (0.0, 0.0, 0.0, _NAN, _NAN, _NAN, altitude)
-        v.require_link(label)
-        ack = v.io.command(M.MAV_CMD_NAV_TAKEOFF, params, timeout_s)
-        if ack.accepted or (ack.sends > 1 and _taking_off(v)):
-            # A refused retry of a take-off whose first ACK was lost: the vehicle took the
-            # first copy and refuses the second ("already flying"). That is the take-off.
-            return
-        raise CommandRejected(label, refusal_reason(ack))
+        # A refused retry of a take-off whose first ACK was lost: the vehicle took the first
+        # copy and refuses the second ("already flying"). That is the take-off.
+        v.run_command(label, M.MAV_CMD_NAV_TAKEOFF, params, timeout_s,
+                      done_anyway=lambda ack: ack.sends > 1 and _taking_off(v))  # fmt: skip
 
     def land(self, timeout_s: float = 5.0) -> None:
         v = self._v

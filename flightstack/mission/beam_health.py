@@ -59,6 +59,7 @@ class _Tally:
     readings: int = 0
     hits: int = 0
     last_hit_at: int = 0  # ``readings`` at the last return
+    strikes: int = 0  # contradicting no-returns since the last return
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +75,6 @@ class BeamHealth:
     """Per-beam contradictions; the beams declared dead (see the module docstring)."""
 
     def __init__(self) -> None:
-        self._strikes: dict[float, int] = {}
         self._tally: dict[float, _Tally] = {}
         self.dead: set[float] = set()
         """Body-frame directions (rad, rounded to 0.01) of the beams declared dead."""
@@ -110,7 +110,7 @@ class BeamHealth:
             if scan.hit[i]:
                 tally.hits += 1
                 tally.last_hit_at = tally.readings
-                self._strikes[key] = 0
+                tally.strikes = 0
                 if key in self.dead:
                     self.dead.discard(key)
                     self._tally[key] = _Tally(1, 1, 1)
@@ -122,12 +122,11 @@ class BeamHealth:
                 events.append(BeamEvent(key, dead=True, reason=why))
             contradicted = _crosses_obstacle(pose, pose.yaw + float(angle), reach, log_odds, spec)
             if contradicted:
-                strikes = self._strikes.get(key, 0) + 1
-                self._strikes[key] = strikes
+                tally.strikes += 1
                 quiet = tally.readings - tally.last_hit_at >= QUIET_READINGS
-                if strikes >= DEAD_AFTER and quiet and key not in self.dead:
+                if tally.strikes >= DEAD_AFTER and quiet and key not in self.dead:
                     self.dead.add(key)
-                    why = f"{strikes} readings of no return through mapped obstacles"
+                    why = f"{tally.strikes} readings of no return through mapped obstacles"
                     events.append(BeamEvent(key, dead=True, reason=why))
             if contradicted or key in self.dead:
                 keep[i] = False
