@@ -17,7 +17,9 @@
  *   3. idle, CRTP priority active, commander inactivity > holdMs
  *        -> high-level relative go_to (0,0,0,0) over 1.0 s, relax the
  *           commander priority, state = hovering.
- *   4. state != landing, link down for > landMs
+ *   4. state != landing, and the link down for > landMs, or hovering (rule 3)
+ *      for > landMs without the stream coming back (a killed or hung ground
+ *      process whose radio link, or cflib's own pings, live on)
  *        -> high-level land to z = 0 over max(z / landVel, 1.0) s, relax the
  *           commander priority if the high-level commander is not in charge,
  *           state = landing.
@@ -75,6 +77,8 @@ static uint8_t state = LINKWD_IDLE;
 // Link tracking (rule 6)
 static bool linkDown = false;
 static TickType_t linkDownSince = 0;
+// When rule 3 took over (rule 4's second trigger)
+static TickType_t hoverSince = 0;
 
 // Landing bookkeeping: the high-level commander is stopped once per landing
 static bool landStopped = false;
@@ -168,6 +172,7 @@ void appMain()
     if (state == LINKWD_IDLE && streamStale) {
       if (handToHighLevel(LINKWD_CMD_HOVER, 0.0f)) {
         state = LINKWD_HOVERING;
+        hoverSince = now;
         refusedReported = false;
         DEBUG_PRINT("No setpoint for %lu ms: hovering on the high-level commander\n",
                     (unsigned long)T2M(inactivity));
@@ -176,8 +181,10 @@ void appMain()
       }
     }
 
-    // 4. Link down for too long: land
-    if (state != LINKWD_LANDING && linkDown && (now - linkDownSince) > M2T(landMs)) {
+    // 4. Link down, or hovering without a stream, for too long: land
+    const bool linkDownTooLong = linkDown && (now - linkDownSince) > M2T(landMs);
+    const bool hoveredTooLong = state == LINKWD_HOVERING && (now - hoverSince) > M2T(landMs);
+    if (state != LINKWD_LANDING && (linkDownTooLong || hoveredTooLong)) {
       float z = 0.0f;
       if (logVarIdIsValid(idZ)) {
         z = logGetFloat(idZ);
@@ -192,8 +199,10 @@ void appMain()
         state = LINKWD_LANDING;
         landStopped = false;
         refusedReported = false;
-        DEBUG_PRINT("Link down for %lu ms: landing from z=%.2f over %.1f s\n",
-                    (unsigned long)T2M(now - linkDownSince), (double)z, (double)duration);
+        DEBUG_PRINT("%s for %lu ms: landing from z=%.2f over %.1f s\n",
+                    linkDownTooLong ? "Link down" : "No setpoint",
+                    (unsigned long)T2M(now - (linkDownTooLong ? linkDownSince : hoverSince)),
+                    (double)z, (double)duration);
       } else {
         reportRefused("Land");
       }

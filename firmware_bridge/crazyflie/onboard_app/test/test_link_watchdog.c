@@ -121,7 +121,7 @@ static void reset(void)
   streaming = true; radioUp = true; lastPacket = 0; flying = true; z = 1.0f;
   lastLandDuration = -1.0f; goTos = lands = stops = relaxes = 0; motorsOffSince = 0;
   enable = 1; holdMs = 300; landMs = 9000; landVel = 0.2f;
-  state = LINKWD_IDLE; linkDown = false; linkDownSince = 0; landStopped = false;
+  state = LINKWD_IDLE; linkDown = false; linkDownSince = 0; landStopped = false; hoverSince = 0;
   refusedReported = false;
 }
 
@@ -146,19 +146,38 @@ int main(void)
   streaming = false;                       // and again
   runUntil(8400); CHECK(state == LINKWD_HOVERING && goTos == 2);
 
-  // 3 + 4 + 6. Radio lost: hover, link down at +1 s, land after > 9 s down,
-  // stop the planner when the landing is done, idle once not flying.
+  // 3 + 4. Radio lost while streaming: hover, land 9 s into the hover (before
+  // the link-down trigger, 1 s later), stop the planner when the landing is
+  // done, idle once not flying.
   reset();
   runUntil(2000); streaming = false; radioUp = false;   // last packet 2000
   runUntil(2340); CHECK(state == LINKWD_HOVERING);
   runUntil(3000); CHECK(!linkDown);
   runUntil(3045); CHECK(linkDown && linkDownSince >= 3000 && linkDownSince <= 3045);
-  runUntil(12010); CHECK(state == LINKWD_HOVERING && lands == 0);
-  runUntil(12080); CHECK(state == LINKWD_LANDING && lands == 1);
+  runUntil(11300); CHECK(state == LINKWD_HOVERING && lands == 0);
+  runUntil(11400); CHECK(state == LINKWD_LANDING && lands == 1);
   CHECK(fabsf(lastLandDuration - 5.0f) < 1e-4f);        // z 1.0 / 0.2 m/s
-  runUntil(16900); CHECK(stops == 0);
-  runUntil(17100); CHECK(stops == 1 && state == LINKWD_LANDING);
+  runUntil(16300); CHECK(stops == 0);
+  runUntil(16500); CHECK(stops == 1 && state == LINKWD_LANDING);
   runUntil(20000); CHECK(!flying && state == LINKWD_IDLE && stops == 1);
+
+  // 3 + 4. A hung ground process (link alive, no setpoints): land 9 s into
+  // the hover.
+  reset();
+  runUntil(2000); streaming = false;                    // radio stays up
+  runUntil(2340); CHECK(state == LINKWD_HOVERING);
+  runUntil(11300); CHECK(state == LINKWD_HOVERING && lands == 0 && !linkDown);
+  runUntil(11400); CHECK(state == LINKWD_LANDING && lands == 1);
+
+  // 4 + 6. The ground had handed over to the high-level commander itself (a
+  // hold: the app stays idle), then the radio is lost: link down at +1 s,
+  // land after > 9 s down.
+  reset();
+  runUntil(2000); streaming = false; prio = COMMANDER_PRIORITY_HIGHLEVEL; hl = HL_ACTIVE;
+  trajEnd = 1000000; radioUp = false;                   // last packet 2000
+  runUntil(3045); CHECK(state == LINKWD_IDLE && linkDown);
+  runUntil(11990); CHECK(state == LINKWD_IDLE && lands == 0);
+  runUntil(12080); CHECK(state == LINKWD_LANDING && lands == 1 && goTos == 0);
 
   // 4. Link back during a landing: the landing goes on.
   reset();
