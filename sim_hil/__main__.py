@@ -68,7 +68,7 @@ from flightstack.core.errors import ConfigError, FlightstackError
 from flightstack.core.hints import with_hint
 from flightstack.core.profiles import DENSITIES, PROFILES
 from sim_hil import json_server
-from sim_hil.autopilot import AutopilotKind
+from sim_hil.autopilot import AutopilotConfig, AutopilotKind
 from sim_hil.faults import FaultConfig
 from sim_hil.lifeline import watch_parent
 from sim_hil.simulator import SimConfig, Simulator
@@ -166,6 +166,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--lidar", action="store_true", help="fit the optional 360-degree lidar")
     s.add_argument("--no-internal-mocap", action="store_true", help="only client mocap/extpos")
+    s.add_argument(
+        "--stock-firmware",
+        action="store_true",
+        help="a Crazyflie without the project's onboard link-watchdog app (linkwd: a lost link "
+        "stops the motors after 2 s) (default: the app is flashed, off until enabled)",
+    )
     s.add_argument("--ground-truth", type=Path, help="write the ground truth JSON here on exit")
     s.add_argument(
         "--duration",
@@ -239,6 +245,7 @@ def build_simulator(args: argparse.Namespace) -> Simulator:
         internal_mocap=not args.no_internal_mocap,
         faults=faults,
         ranges=RangeSamplerConfig(lidar=args.lidar),
+        autopilot_config=AutopilotConfig(onboard_apps=() if args.stock_firmware else ("linkwd",)),
     )
     rng = np.random.default_rng([args.seed, _SIM_SEED_SALT])
     return Simulator(world, config, rng)

@@ -180,11 +180,7 @@ class Autopilot(AutopilotLoop):
             return CommandResult.ok()
         e = self._est
         speed = 0.5 * self._limits().speed_down_m_s
-        dur = duration_s or MinJerkSegment.duration_for(e.z, speed, 1.0)
-        self._fly_segment((e.x, e.y, 0.0), self._target_yaw(), dur)
-        self._hl_landing = True
-        self._landed = LandedState.LANDING
-        self._say(SEV_INFO, "Landing")
+        self._hl_land(duration_s or MinJerkSegment.duration_for(e.z, speed, 1.0))
         return CommandResult.ok()
 
     def go_to(

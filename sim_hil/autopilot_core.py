@@ -41,6 +41,7 @@ from sim_hil.battery import LEVEL_CRITICAL, Battery, BatteryMonitor
 from sim_hil.dynamics import RigidBodyState
 from sim_hil.estimator import Estimate, Estimator
 from sim_hil.flight_control import PositionController
+from sim_hil.onboard_app import LINK_WATCHDOG, LinkWatchdog, link_watchdog_params
 from sim_hil.params import ParamSpec, ParamStore, arducopter_params, crazyflie_params, px4_params
 from sim_hil.sensors import MultiRangerReading
 from sim_hil.vehicle_params import VehicleParams
@@ -49,14 +50,22 @@ STATUSTEXT_RING_SIZE = 200
 _EVENT_LOG_MAX = 5000
 
 
-def default_params(kind: AutopilotKind, vehicle: VehicleParams) -> ParamStore:
-    """The parameter table of ``kind``, battery thresholds scaled to the vehicle's pack."""
+def default_params(
+    kind: AutopilotKind, vehicle: VehicleParams, apps: tuple[str, ...] = ()
+) -> ParamStore:
+    """The parameter table of ``kind``, battery thresholds scaled to the vehicle's pack.
+
+    ``apps``: onboard apps flashed on a Crazyflie; each adds its parameter group.
+    """
     tables: dict[AutopilotKind, list[ParamSpec]] = {
         AutopilotKind.ARDUCOPTER: arducopter_params(),
         AutopilotKind.PX4: px4_params(),
         AutopilotKind.CRAZYFLIE: crazyflie_params(),
     }
-    store = ParamStore(tables[kind])
+    specs = tables[kind]
+    if kind is AutopilotKind.CRAZYFLIE and LINK_WATCHDOG in apps:
+        specs = [*specs, *link_watchdog_params()]
+    store = ParamStore(specs)
     b = vehicle.battery
     if kind is AutopilotKind.ARDUCOPTER:
         store.force("BATT_LOW_VOLT", b.cells * (b.low_cell_v + 0.1))
@@ -84,7 +93,8 @@ class AutopilotCore:
         self.vehicle = vehicle
         self.battery = battery if battery is not None else Battery(vehicle.battery)
         self.config = config if config is not None else AutopilotConfig()
-        self.params = default_params(kind, vehicle)
+        self.params = default_params(kind, vehicle, self.config.onboard_apps)
+        self.link_watchdog = LinkWatchdog()
         self.estimator = Estimator(self.config.estimator)
         self.controller = PositionController(vehicle)
         self._now_s = 0.0

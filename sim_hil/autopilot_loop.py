@@ -207,6 +207,14 @@ class AutopilotLoop(AutopilotCore):
             self._hl_landing = False
             self._stream_target = None
 
+    def _hl_land(self, duration_s: float) -> None:
+        """Crazyflie high-level land: a smooth segment to z = 0 where the vehicle is."""
+        e = self._est
+        self._fly_segment((e.x, e.y, 0.0), self._target_yaw(), duration_s)
+        self._hl_landing = True
+        self._landed = LandedState.LANDING
+        self._say(SEV_INFO, "Landing")
+
     def _enter_mode(self, mode: Mode) -> None:
         _phases.enter_mode(self, mode)
 

@@ -76,7 +76,8 @@ def _flying(ap: AutopilotLoop) -> bool:
 
 
 def supervise_crazyflie(ap: AutopilotLoop) -> None:
-    """Commander watchdog and high-level-commander completion."""
+    """Commander watchdog and high-level-commander completion (after the onboard app)."""
+    ap.link_watchdog.step(ap)
     now = ap._now_s
     if ap._priority is Priority.HIGH_LEVEL:
         seg = ap._target.segment

@@ -114,6 +114,8 @@ class AutopilotConfig:
         idle_thrust_fraction: Thrust of spinning-but-idle motors (armed on the ground), of max.
         has_multiranger: The Multi-ranger deck is fitted.
         has_zranger: A downward ranger (flow deck) is fitted.
+        onboard_apps: App-layer programs flashed on a Crazyflie (``linkwd``: the project's
+            link watchdog, ``sim_hil.onboard_app``); empty = stock firmware.
     """
 
     control_rate_hz: float = 100.0
@@ -124,6 +126,7 @@ class AutopilotConfig:
     idle_thrust_fraction: float = 0.05
     has_multiranger: bool = True
     has_zranger: bool = True
+    onboard_apps: tuple[str, ...] = ("linkwd",)
 
     def __post_init__(self) -> None:
         """Validate."""
@@ -135,6 +138,9 @@ class AutopilotConfig:
             raise ConfigError("landed_debounce_s must be in [0, 5]")
         if not 0.0 <= self.idle_thrust_fraction < 0.25:
             raise ConfigError("idle_thrust_fraction must be in [0, 0.25)")
+        unknown = sorted(set(self.onboard_apps) - {"linkwd"})
+        if unknown:
+            raise ConfigError(f"onboard_apps: unknown app(s) {unknown} (known: linkwd)")
 
 
 class TargetKind(enum.Enum):

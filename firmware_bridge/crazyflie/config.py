@@ -37,6 +37,9 @@ class CrazyflieConfig:
             (vehicle time), so a hung flight stack still meets the firmware's watchdog, s.
         keepalive_poll_s: Host-time period of the keepalive thread, s.
         cache_dir: cflib TOC cache directory (None: no cache).
+        link_watchdog: Enable the onboard link-watchdog app (``linkwd.enable``) on connecting
+            when the firmware has it (``onboard_app/``): a lost stream hovers, a lost link
+            lands, instead of the stock firmware's motor stop 2 s into the silence.
         max_position_var_m2: Above this ``kalman.varPX``/``varPY`` the vehicle's position is
             dead reckoning (no mocap, no extpos) and is not published as a pose, m^2.
     """
@@ -60,6 +63,7 @@ class CrazyflieConfig:
     keepalive_max_s: float = 1.5
     keepalive_poll_s: float = 0.01
     cache_dir: str | None = None
+    link_watchdog: bool = True
     max_position_var_m2: float = 0.05
 
     def __post_init__(self) -> None:

@@ -5,13 +5,15 @@ URIs (``flightstack.app.wiring`` strips the ``crazyflie:`` scheme), handed verba
 ``crazyflie:udp://HOST:PORT`` (SITL / the emulator).
 
 ``connect()`` opens the link with ``Crazyflie.open_link`` and an ``Event`` with a timeout
-(``SyncCrazyflie.open_link`` would wait forever), waits until cflib has every parameter,
-reads the deck params and starts log blocks packed within the 26-byte limit: pose at 50 Hz,
-ranges + battery + supervisor state at 10 Hz. cflib calls back on its own thread; the bridge
-publishes latest values and adds one supervision thread (20 Hz) that turns silence into a LOST
-event. Take-off and landing use the high-level commander; flight uses streamed position
-setpoints (``offboard.send``), so the firmware's setpoint watchdog (level after 500 ms, stop
-after 2 s) protects a lost link. Arming goes through the supervisor after the deck and battery
+(``SyncCrazyflie.open_link`` would wait forever), waits until cflib has every parameter, reads the
+deck params and starts log blocks packed within the 26-byte limit: pose at 50 Hz, ranges + battery +
+supervisor state at 10 Hz. cflib calls back on its own thread; the bridge publishes latest values
+and adds one supervision thread (20 Hz) that turns silence into a LOST event. Take-off and landing
+use the high-level commander; flight uses streamed position setpoints (``offboard.send``). On stock
+firmware the setpoint watchdog (level after 500 ms, stop after 2 s) is all that meets a lost link,
+and the vehicle falls; with the project's onboard app (``onboard_app/``, params ``linkwd.*``)
+flashed, ``connect`` enables it, and a lost stream hovers on the high-level commander and a link
+down for ``linkwd.landMs`` lands. Arming goes through the supervisor after the deck and battery
 checks. Mocap goes out as extpose (position + quaternion) or extpos.
 """
 
@@ -101,6 +103,7 @@ class CrazyflieVehicle:
         self.arm_reply = threading.Event()
         self.arm_result = (False, False)
         self.decks: dict[str, int | None] = {}
+        self.link_watchdog = False
         self._quality: float | None = None
         self._console: collections.deque[str] = collections.deque(maxlen=20)
         self._log_configs: list[Any] = []
@@ -138,7 +141,10 @@ class CrazyflieVehicle:
             f"crazyflie:{self.uri}",
             has_rangefinders=has_ranges,
             setpoint_min_rate_hz=20.0,
-            description=f"CRTP protocol {self.protocol_version}, decks {self.decks}",
+            description=(
+                f"CRTP protocol {self.protocol_version}, decks {self.decks}, "
+                f"link watchdog {'on' if self.link_watchdog else 'off (stock firmware)'}"
+            ),
         )
 
     def connect(self, timeout_s: float = 10.0) -> None:
@@ -171,6 +177,7 @@ class CrazyflieVehicle:
             )
         self.protocol_version = int(cf.platform.get_protocol_version())
         self._read_decks()
+        self._enable_link_watchdog()
         self._start_logs()
         if not self._wait_first_log(max(0.5, timeout_s - (time.monotonic() - start))):
             self.close()
@@ -178,6 +185,23 @@ class CrazyflieVehicle:
         self._thread = threading.Thread(target=self._supervise, name="crazyflie", daemon=True)
         self._thread.start()
         self.events.push(LinkEvent(LinkEventKind.CONNECTED, self._clock.now_s(), self.uri))
+
+    def _enable_link_watchdog(self) -> None:
+        """Turn the onboard link-watchdog app on (``linkwd.enable``), or say it is missing."""
+        self.link_watchdog = False
+        if not self.config.link_watchdog:
+            return
+        if self.cf.param.toc.get_element_by_complete_name("linkwd.enable") is None:
+            logger.warning(
+                "crazyflie:%s: no linkwd.enable parameter: stock firmware, so a lost link or a "
+                "killed flight stack stops the motors after 2 s (flash "
+                "firmware_bridge/crazyflie/onboard_app to hover and land instead)",
+                self.uri,
+            )
+            return
+        self.cf.param.set_value("linkwd.enable", "1")
+        self.link_watchdog = True
+        logger.info("crazyflie:%s: onboard link watchdog enabled", self.uri)
 
     def _read_decks(self) -> None:
         toc = self.cf.param.toc

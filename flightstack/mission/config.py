@@ -350,7 +350,9 @@ class MissionConfig:
             the hop safe (the unknown space next to it was mapped on the way).
         odometry_deadband_m: The path odometer counts steps of at least this, m
             (``perception``: hover jitter and mocap noise are not path).
-        tick_rate_hz: Executive rate on the vehicle clock, Hz.
+        tick_rate_hz: Executive rate on the vehicle clock, Hz. Each tick sends one setpoint;
+            25 Hz keeps the stream above the 20 Hz a load test asks for with a tick or two
+            lost to the host (at 20 Hz one late tick made a 19-setpoint second).
         height_tolerance_m: Take-off is complete within this of the cruise height, m.
         min_mapping_height_m: Ranges are fused only above this height, m.
         sensor_range_m: Mapping range for selectors (IG radius), m.
@@ -392,7 +394,7 @@ class MissionConfig:
     standoff_max_m: float = 1.0
     fly_past_standoff: bool = True
     odometry_deadband_m: float = 0.1
-    tick_rate_hz: float = 20.0
+    tick_rate_hz: float = 25.0
     height_tolerance_m: float = 0.15
     min_mapping_height_m: float = 0.5
     sensor_range_m: float = 3.0

@@ -9,8 +9,9 @@ It is also the last line of defence around the executive:
 * A wall-clock limit aborts a mission that runs far too long (and stops waiting after a
   grace period for the landing).
 
-Between ticks it waits for the vehicle clock to advance one period, but on a link clock (one
-with a measured ``rate``) never longer than that period's host time (``period / rate``):
+Between ticks it waits for the vehicle clock to reach the next tick of a fixed grid
+(``next_due``), but on a link clock (one with a measured ``rate``) never longer than that
+wait's host time (``wait / rate``):
 such a clock holds still while telemetry is late (it may not run ahead of the newest
 sample), and waiting for it then would stop the setpoint stream while the vehicle's own time
 runs on (at 10x real time, 50 ms of late telemetry is a 0.5 s setpoint gap, enough for a
@@ -140,6 +141,7 @@ def run_mission(
     timed_out = False
     last_wall = wall_clock.now_s()
     last_now: float | None = None
+    due: float | None = None
     while not executive.is_done:
         try:
             now = clock.now_s()
@@ -160,9 +162,10 @@ def run_mission(
             if elapsed > limits.wall_timeout_s + limits.landing_grace_s:
                 logger.error("landing not confirmed %.0f s after the limit", limits.landing_grace_s)
                 break
+            due = next_due(due, now, limits.period_s)
             rate = clock.rate if isinstance(clock, RatedClock) else math.nan
-            host_period = limits.period_s / rate if rate > 0.0 else 0.0
-            wait_next_tick(clock, now + limits.period_s, host_tick + host_period)
+            host_wait = max(0.0, due - now) / rate if rate > 0.0 else 0.0
+            wait_next_tick(clock, due, host_tick + host_wait)
         except KeyboardInterrupt:
             _interrupted(executive)
         except Exception as e:
@@ -199,6 +202,28 @@ def is_interrupt(error: BaseException) -> bool:
 def _interrupted(executive: MissionExecutive) -> None:
     logger.warning("interrupted: landing (Ctrl-C again escalates)")
     executive.abort("operator interrupt (Ctrl-C)")
+
+
+def next_due(due_s: float | None, now_s: float, period_s: float) -> float:
+    """Vehicle time of the next tick: one period after the tick just due, not after ``now_s``.
+
+    Counting each period from the tick's actual start let every late wake-up (the sleep's
+    overshoot, a clock that advances in steps) push all later ticks back: 20 Hz ticks ran at
+    19.9 Hz, and a 1-s window held 19 setpoints (``scripts/load_test.py``). Ticks stay on a
+    fixed grid while they are less than one period off it; beyond that (a host stall, a
+    held link clock) the grid restarts at ``now_s``, so the loop never bursts to catch up.
+
+    Args:
+        due_s: When the tick that just ran was due (None before the first), s.
+        now_s: The vehicle time it started at, s.
+        period_s: Tick period, s.
+
+    Returns:
+        When the next tick is due, s (vehicle clock).
+    """
+    if due_s is None or abs(now_s - due_s) >= period_s:
+        return now_s + period_s
+    return due_s + period_s
 
 
 def wait_next_tick(clock: VehicleClock, until_s: float, host_deadline_s: float) -> None:

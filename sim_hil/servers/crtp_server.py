@@ -13,13 +13,14 @@ retransmits over UDP, so every request below is answered:
 * 3 / 7 / 8 / 6 / 9 setpoints, high-level commander, localization and supervisor:
   ``crtp_commander``.
 
-One link per Crazyflie, as a radio paired to its address: the first sender becomes the
-client, and packets from any other address are counted (``foreign_sender``) and dropped
-unhandled, so stray datagrams (garbage, another program) neither command the vehicle nor take
-its telemetry. Another sender takes the link over only with the request cflib opens every
-connection with (``LINK_OPENER``: link control, source channel, payload 0), and only once the
-client has been silent ``TAKEOVER_SILENCE_S``: a flight stack that reconnects from a new
-socket. (Either rule alone let a flood of garbage steal the link: a silence while a landing
+One link per Crazyflie, as a radio paired to its address: the first sender of cflib's link opener
+(``LINK_OPENER``) becomes the client (a load test's garbage, sent before the flight stack connected,
+had become the client and kept cflib out), and packets from any other address are counted
+(``foreign_sender``) and dropped unhandled, so stray datagrams (garbage, another program) neither
+command the vehicle nor take its telemetry. Another sender takes the link over only with the request
+cflib opens every connection with (``LINK_OPENER``: link control, source channel, payload 0), and
+only once the client has been silent ``TAKEOVER_SILENCE_S``: a flight stack that reconnects from a
+new socket. (Either rule alone let a flood of garbage steal the link: a silence while a landing
 Crazyflie's client was quiet; a random opener mid-flight.)
 
 Malformed input (empty or oversize datagrams, unknown ports, wrong lengths, NaN values) is
@@ -212,6 +213,8 @@ class CrtpServer:
 
     def _take_client(self, addr: tuple[str, int], data: bytes, now_s: float) -> bool:
         """True when ``addr`` is (or now becomes) the link's client."""
+        if self._client is None and data != LINK_OPENER:
+            return False  # a link begins with cflib's opener: garbage first must not own it
         if self._client is not None and addr != self._client:
             silent_s = now_s - self._client_last_s
             if data != LINK_OPENER or silent_s < TAKEOVER_SILENCE_S:
@@ -219,6 +222,7 @@ class CrtpServer:
             logger.info("crtp %s: %s reconnected as %s", self.endpoint, self._client, addr)
         self._client = addr
         self._client_last_s = now_s
+        self._ap.link_watchdog.packet_received(now_s)
         return True
 
     def _dispatch(

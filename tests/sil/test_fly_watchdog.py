@@ -6,10 +6,11 @@ after that. The emulator's ground truth then says where the vehicle ended:
 
 * MAVLink (ArduCopter): the bridge set the GCS failsafe to LAND on connect; with our
   heartbeats gone the vehicle lands by itself ``FS_GCS_TIMEOUT`` (10 s) later;
-* CRTP (Crazyflie): the stock firmware has no landing of its own: its commander watchdog
+* CRTP (Crazyflie): the stock firmware has no landing of its own (its commander watchdog
   levels the vehicle after 0.5 s without setpoints and stops the motors after 2 s, a free fall
-  from the cruise height (a crash). Marked as an expected failure, strictly, until the
-  vehicle side has a way down (an onboard app, or flying on the high-level commander).
+  from the cruise height); the project's onboard app (``linkwd``, enabled by the bridge on
+  connect) hovers on the high-level commander 0.3 s after the last setpoint and lands 9 s
+  later (``sim_hil.onboard_app``, ``firmware_bridge/crazyflie/onboard_app``).
 
 Every child is stopped by PID in a ``finally``; every wait has a timeout.
 """
@@ -95,13 +96,18 @@ def _emulator(link: str, tmp: Path) -> tuple[subprocess.Popen[bytes], list[str],
 
 
 def _wait_airborne(fly: subprocess.Popen[bytes], out: Path, timeout_s: float = 60.0) -> None:
-    """Until the preflight said GO, then 6 s more (30 vehicle s: well into exploring)."""
+    """Until the preflight said GO, then 3 s more (15 vehicle s: climbed, scanning or flying).
+
+    Not later: the generic quad's arena mission (0.55 m planner radius) has ended "complete"
+    20 vehicle s in, at 16 % known, in some runs, and a mission already over has nothing to
+    kill.
+    """
     deadline = time.monotonic() + timeout_s
     while "result    GO" not in out.read_text(errors="replace"):
         if fly.poll() is not None or time.monotonic() > deadline:
             raise AssertionError(f"fly did not start ({fly.poll()}): {out.read_text()[-2000:]}")
         time.sleep(0.1)
-    time.sleep(6.0)
+    time.sleep(3.0)
     if fly.poll() is not None:
         tail = out.read_text(errors="replace")[-2000:]
         raise AssertionError(f"fly ended before the kill ({fly.returncode}): {tail}")
@@ -124,17 +130,19 @@ def _kill_in_flight(link: str, tmp: Path) -> dict[str, Any]:
             fly.wait(timeout=10.0)
         finally:
             _stop(fly, signal.SIGKILL)
-        time.sleep(20.0 / float(SPEEDUP) + 6.0)  # 20 s of vehicle time, and a margin
+        time.sleep(25.0 / float(SPEEDUP) + 6.0)  # 25 s of vehicle time, and a margin
     finally:
         _stop(emulator)
     return dict(json.loads(gt.read_text()))
 
 
-def _down_safely(gt: dict[str, Any]) -> None:
+def _down_safely(gt: dict[str, Any], disarmed: bool = True) -> None:
     traj = gt["trajectory"]
     assert max(traj["z"]) > 0.5  # it was flying
     assert traj["z"][-1] < 0.1
-    assert not traj["armed"][-1]
+    assert max(abs(v) for v in traj["vz"][-20:]) < 0.05  # at rest on the ground
+    if disarmed:  # ArduCopter disarms on landing; a Crazyflie stops its motors, armed
+        assert not traj["armed"][-1]
     assert gt["collisions"] == []
     assert gt["crashed"] is False
 
@@ -147,11 +155,13 @@ def test_mavlink_vehicle_lands_by_itself_after_the_flight_stack_is_killed(
     assert any(e["text"] == "GCS Failsafe" for e in gt["events"])
 
 
-@pytest.mark.xfail(
-    strict=True, reason="stock Crazyflie firmware stops the motors 2 s after the last setpoint"
-)
 def test_crazyflie_vehicle_comes_down_safely_after_the_flight_stack_is_killed(
     tmp_path: Path,
 ) -> None:
     gt = _kill_in_flight("crazyflie", tmp_path)
-    _down_safely(gt)
+    _down_safely(gt, disarmed=False)
+    texts = [e["text"] for e in gt["events"]]
+    assert any(t.startswith("LINKWD: no setpoint for") and t.endswith("hovering") for t in texts)
+    assert any(t.startswith("LINKWD:") and t.endswith("landing") for t in texts)
+    assert not any(t.startswith("Watchdog:") for t in texts)  # never levelled out or fell
+    assert texts[-1] == "Landed"

@@ -18,7 +18,7 @@ import pytest
 
 from flightstack.core.types import Pose
 from sim_hil.autopilot import AutopilotKind
-from sim_hil.servers.crtp_server import CrtpServer
+from sim_hil.servers.crtp_server import LINK_OPENER, CrtpServer
 from sim_hil.simulator import SimConfig, Simulator
 from sim_hil.world import World
 
@@ -41,6 +41,7 @@ class RawCrtp:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect((host, int(port)))
         self.sock.settimeout(1.0)
+        self.sock.send(LINK_OPENER)  # a link begins as cflib begins it
 
     def send(self, port: int, channel: int, payload: bytes) -> None:
         self.sock.send(bytes([_header(port, channel)]) + payload)

@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from sim_hil.autopilot import Autopilot, AutopilotKind
 from sim_hil.sensors import MultiRangerReading
 from sim_hil.servers.can_node import CanRangeNode
-from sim_hil.servers.crtp_server import CrtpServer
+from sim_hil.servers.crtp_server import LINK_OPENER, CrtpServer
 from sim_hil.servers.mavlink_server import MavlinkServer
 
 pytestmark = pytest.mark.sil
@@ -198,6 +198,9 @@ def test_crtp_survives_garbage_and_cflib_still_connects() -> None:
     sock.setblocking(False)
     t, slowest = 0.0, 0.0
     try:
+        # open the link as cflib does, so the garbage comes from the client and reaches the
+        # handlers (a stranger's is dropped unread: test_telemetry_scale)
+        sock.sendto(LINK_OPENER, ("127.0.0.1", port))
         for i, datagram in enumerate(_crtp_garbage(rng)):
             sock.sendto(datagram, ("127.0.0.1", port))
             if i % 50 == 0:

@@ -20,7 +20,7 @@ from sim_hil.autopilot import Autopilot, AutopilotKind
 from sim_hil.sensors import MultiRangerReading
 from sim_hil.servers import crtp_log
 from sim_hil.servers.can_node import MAX_SPIN_ERRORS_PER_POLL, CanRangeNode
-from sim_hil.servers.crtp_server import CrtpServer
+from sim_hil.servers.crtp_server import LINK_OPENER, CrtpServer
 
 pytestmark = pytest.mark.sil
 
@@ -37,6 +37,9 @@ def crtp() -> Iterator[tuple[Autopilot, CrtpServer, socket.socket]]:
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.connect((host, int(port)))
     client.settimeout(1.0)
+    client.send(LINK_OPENER)  # a link begins as cflib begins it
+    server.poll(0.0)
+    client.recv(64)  # the source reply
     yield ap, server, client
     client.close()
     server.close()

@@ -89,7 +89,10 @@ def test_only_an_opener_takes_the_link_over() -> None:
     try:
         a, b, c = ("127.0.0.1", 1), ("127.0.0.1", 2), ("127.0.0.1", 3)
         echo = bytes([header(15, 0)]) + b"ping"
-        server.feed(echo, a, 0.0)
+        server.feed(echo, a, 0.0)  # no opener: not a link
+        assert server._client is None
+        server.feed(LINK_OPENER, a, 0.0)
+        server.feed(echo, a, 0.05)
         server.feed(LINK_OPENER, b, 0.2)  # an opener while a is still talking: refused
         assert server._client == a
         server.feed(LINK_OPENER, b, 0.6)  # a reconnecting cflib opens with it, a silent
@@ -97,7 +100,8 @@ def test_only_an_opener_takes_the_link_over() -> None:
         for t in (1.0, 10.0, 100.0):  # however long b is silent, c's traffic is not b's
             server.feed(echo, c, t)
         assert server._client == b
-        assert server.stats["foreign_sender"] == 4
+        # a's echo before its opener, b's early opener, c's three
+        assert server.stats["foreign_sender"] == 5
         server.feed(LINK_OPENER + b"x", c, 101.0)  # only the exact opener
         assert server._client == b
     finally:
