@@ -71,6 +71,11 @@ class AutopilotLoop(AutopilotCore):
         self._landed_at_s: float | None = None
         self._gcs_heartbeat_s: float | None = None
 
+    @property
+    def high_level_active(self) -> bool:
+        """Crazyflie: the high-level commander flies the vehicle (supervisor info bit 8)."""
+        return self._priority is _Priority.HIGH_LEVEL
+
     # ---------------------------------------------------------------- position and home
     def external_pose(
         self,

@@ -4,7 +4,10 @@
   arming request (CRTP port 9, protocol >= 12), whose reply ``[0x81, success, is_armed]`` is
   awaited with a timeout. Older firmware has no supervisor and arms itself.
 * Take-off / land / hold: the high-level commander (take-off, land, go-to). It has no
-  acknowledgement, so each call waits until the supervisor reports HL control active.
+  acknowledgement, so each call waits until the supervisor reports HL control active,
+  re-sending the command every ``HL_RESEND_S`` of vehicle time (a packet lost on the radio is
+  not resent by anyone else), for at most its timeout in vehicle time (at a SITL speed-up
+  of 10, a 3 s wait in host time was 30 s of the vehicle's, the stack's failsafes blind).
 * Offboard: ``send_position_setpoint`` (x, y, z, yaw in degrees) for position setpoints
   (``send_full_state_setpoint`` when they carry a velocity feed-forward) and
   ``send_hover_setpoint`` (body-frame velocity, yaw rate in deg/s, absolute height) for
@@ -32,6 +35,12 @@ from flightstack.transport.vehicle import SetpointStats
 
 if TYPE_CHECKING:
     from firmware_bridge.crazyflie.vehicle import CrazyflieVehicle
+
+
+HL_RESEND_S = 0.5
+"""High-level commands are re-sent this often while unconfirmed, vehicle s."""
+MIN_WAIT_HOST_S = 0.2
+"""A command's wait lasts at least this long in host time (a round trip at any speed-up), s."""
 
 
 class CrazyflieActions:
@@ -75,14 +84,29 @@ class CrazyflieActions:
             return f"deck.{name} = {value}: deck not detected"
         return ""
 
-    def _wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
+    def _wait(
+        self,
+        done: Callable[[], bool],
+        timeout_s: float,
+        what: str,
+        resend: Callable[[], None] | None = None,
+    ) -> None:
+        """Until ``done()``, at most ``timeout_s`` of vehicle time; ``resend`` every HL_RESEND_S."""
+        rate = self._v.clock.rate
+        rate = rate if math.isfinite(rate) and rate > 0.0 else 1.0
+        start = time.monotonic()
+        deadline = start + max(timeout_s / rate, MIN_WAIT_HOST_S)
+        next_send = start + HL_RESEND_S / rate
         while not done():
-            self._v.require_link(what)
-            if time.monotonic() > deadline:
+            cf = self._v.require_link(what)
+            now = time.monotonic()
+            if now > deadline:
                 raise LinkTimeout(
                     f"{what}: not confirmed by the supervisor within {timeout_s:.1f} s"
                 )
+            if resend is not None and now >= next_send and cf is not None:
+                resend()
+                next_send = now + HL_RESEND_S / rate
             time.sleep(0.01)
 
     def _bit(self, bit: int) -> bool:
@@ -144,7 +168,10 @@ class CrazyflieActions:
         v.offboard.deactivate()
         cf.high_level_commander.takeoff(height_m, duration, yaw=None)
         self._wait(
-            lambda: self._bit(codec.BIT_HL_ACTIVE) or self._bit(codec.BIT_FLYING), timeout_s, label
+            lambda: self._bit(codec.BIT_HL_ACTIVE) or self._bit(codec.BIT_FLYING),
+            timeout_s,
+            label,
+            lambda: cf.high_level_commander.takeoff(height_m, duration, yaw=None),
         )
 
     def land(self, timeout_s: float = 5.0) -> None:
@@ -159,6 +186,7 @@ class CrazyflieActions:
             lambda: self._bit(codec.BIT_HL_ACTIVE) or not self._bit(codec.BIT_FLYING),
             timeout_s,
             "land()",
+            lambda: cf.high_level_commander.land(0.0, duration, yaw=None),
         )
 
     def hold(self, timeout_s: float = 5.0) -> None:
@@ -169,8 +197,14 @@ class CrazyflieActions:
         if pose is None:
             raise CommandRejected("hold()", "no pose telemetry")
         v.offboard.release(cf)
-        cf.high_level_commander.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s)
-        self._wait(lambda: self._bit(codec.BIT_HL_ACTIVE), timeout_s, "hold()")
+        hl = cf.high_level_commander
+        hl.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s)
+        self._wait(
+            lambda: self._bit(codec.BIT_HL_ACTIVE),
+            timeout_s,
+            "hold()",
+            lambda: hl.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s),
+        )
 
 
 class CrazyflieOffboard:

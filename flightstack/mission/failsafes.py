@@ -41,6 +41,8 @@ from flightstack.mission.states import Outcome
 from flightstack.transport.vehicle import BatteryLevel
 
 _MIN_RATE_WINDOW_S = 20.0
+GEOFENCE_FIX_AGE_S = 0.25
+"""The soft geofence (return) acts on an estimate at most this far past its last fix, s."""
 _LAND_SPEED_M_S = 0.3
 _LAND_OVERHEAD_S = 5.0
 
@@ -152,6 +154,13 @@ class FailsafeMonitor:
         return None
 
     def _geofence_return(self, ctx: MissionContext) -> Verdict | None:
+        # Judged on a pose the fixes still support: between a fix's loss and the tracking
+        # check's staleness (1.5 s at a 10x SITL) the estimate is dead reckoning, and at
+        # 0.6 m/s it coasted 0.3 m past an arena's fence while the vehicle, its link down,
+        # braked to a hover (issue 21, Crazyflie 5 s link loss). That is tracking's to judge.
+        last = ctx.filter.last_fix_s
+        if last is None or ctx.now_s - last > GEOFENCE_FIX_AGE_S:
+            return None
         breach = self._breach(ctx)
         if breach > self.config.geofence_breach_m:
             return Verdict(

@@ -74,7 +74,6 @@ def decompress_quaternion(comp: int) -> tuple[float, float, float, float]:
 class CommanderState:
     """What the server remembers between packets."""
 
-    hl_active: bool = False
     group_mask: int = 0
     estop_deadline_s: float | None = None
 
@@ -127,7 +126,6 @@ class CrtpCommander:
         elif kind == SP_POSITION:
             x, y, z, yaw_deg = _unpack("<ffff", body)
             _limit((x, y, z), MAX_POS_M)
-            self.state.hl_active = False
             self._ap.set_position_target(x, y, z, math.radians(yaw_deg))
         elif kind == SP_FULL_STATE:
             self._full_state(body)
@@ -142,7 +140,6 @@ class CrtpCommander:
     def _velocity_world(self, vx: float, vy: float, vz: float, rate_deg_s: float) -> None:
         _limit((vx, vy, vz), MAX_VEL_M_S)
         _limit((rate_deg_s,), MAX_YAW_RATE_DEG_S)
-        self.state.hl_active = False
         self._ap.set_velocity_target(vx, vy, vz, math.radians(rate_deg_s))
 
     def _hover(self, kind: int, values: tuple[float, ...], snap: VehicleSnapshot) -> None:
@@ -155,7 +152,6 @@ class CrtpCommander:
         _limit((rate_deg_s,), MAX_YAW_RATE_DEG_S)
         _limit((z,), MAX_POS_M)
         c, s = math.cos(snap.pose.yaw), math.sin(snap.pose.yaw)
-        self.state.hl_active = False
         self._ap.set_velocity_target(
             vx_body * c - vy_body * s,
             vx_body * s + vy_body * c,
@@ -169,7 +165,6 @@ class CrtpCommander:
         x, y, z, vx, vy, vz = (float(i) / 1000.0 for i in v[:6])
         qx, qy, qz, qw = decompress_quaternion(int(v[9]))
         yaw = euler_from_quat(qx, qy, qz, qw)[2]
-        self.state.hl_active = False
         self._ap.set_position_target(x, y, z, yaw, vx, vy, vz)
 
     def high_level(self, data: bytes) -> None:
@@ -183,12 +178,10 @@ class CrtpCommander:
         if not body or not self._in_group(body[0]):
             return
         if cmd == HL_STOP:
-            self.state.hl_active = False
             self._ap.hl_stop()
         elif cmd in (HL_TAKEOFF_2, HL_LAND_2):
             _, height, yaw, use_current, duration = _unpack("<Bff?f", body)
             self._check_height_duration(height, duration)
-            self.state.hl_active = True
             if cmd == HL_TAKEOFF_2:
                 self._ap.takeoff(height, duration, None if use_current else yaw)
             else:
@@ -196,7 +189,6 @@ class CrtpCommander:
         elif cmd in (HL_TAKEOFF, HL_LAND):
             _, height, duration = _unpack("<Bff", body)
             self._check_height_duration(height, duration)
-            self.state.hl_active = True
             if cmd == HL_TAKEOFF:
                 self._ap.takeoff(height, duration, None)
             else:
@@ -221,7 +213,6 @@ class CrtpCommander:
             _, relative, x, y, z, yaw, duration = _unpack("<BBfffff", body)
         _limit((x, y, z), MAX_POS_M)
         self._check_height_duration(0.0, duration)
-        self.state.hl_active = True
         self._ap.go_to(x, y, z, yaw, duration, relative=bool(relative))
 
     def localization(self, channel: int, data: bytes, now_s: float) -> None:

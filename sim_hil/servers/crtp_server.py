@@ -173,7 +173,9 @@ class CrtpServer:
     def _log_context(self) -> LogContext:
         store = self._ap.params
         disabled = "commander.enHighLevel" in store and store.get("commander.enHighLevel") == 0
-        return LogContext(self._commander.state.hl_active, disabled)
+        # The supervisor's bit says who flies the vehicle now (the onboard app may have handed
+        # it to the high-level commander), not which packet came last.
+        return LogContext(self._ap.high_level_active, disabled)
 
     def feed(self, data: bytes, addr: tuple[str, int], now_s: float) -> None:
         """Handle one CRTP datagram from ``addr`` (what ``poll`` does with each it reads)."""

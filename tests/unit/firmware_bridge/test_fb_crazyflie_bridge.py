@@ -134,3 +134,43 @@ def test_a_disconnect_inside_a_send_does_not_wait_forever_for_the_ping_thread() 
     pinger.join(2.0)
     assert not pinger.is_alive()
     assert isinstance(cf.link_statistics.latency._stop_event, threading.Event)
+
+
+def test_a_lost_hold_go_to_is_resent_until_the_supervisor_confirms_it() -> None:
+    from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+    from flightstack.core.types import Pose
+
+    v = _connected({"bcMultiranger": 1})
+    v.cf.high_level_commander = MagicMock(spec=HighLevelCommander)
+    v.store.set_pose(Pose(1.0, 2.0, 0.8, 0.1))
+    v.supervisor_bits = 0b11001  # armed, can fly, flying; HL not (yet) active
+    calls = v.cf.high_level_commander.go_to
+
+    def arrives_on_the_third_copy(*_args: object, **_kw: object) -> None:
+        if calls.call_count == 3:
+            v.supervisor_bits = (v.supervisor_bits or 0) | (1 << 8)  # HL control active
+
+    calls.side_effect = arrives_on_the_third_copy
+    t0 = time.monotonic()
+    v.action.hold(timeout_s=3.0)  # the link clock's rate is 1: a copy every 0.5 s
+    assert calls.call_count == 3
+    assert 0.9 < time.monotonic() - t0 < 1.5
+    assert calls.call_args.args[:3] == (1.0, 2.0, 0.8)
+
+
+def test_a_command_waits_its_timeout_in_vehicle_time() -> None:
+    from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+    from flightstack.core.types import Pose
+
+    v = _connected({"bcMultiranger": 1})
+    v.cf.high_level_commander = MagicMock(spec=HighLevelCommander)
+    v.store.set_pose(Pose(0.0, 0.0, 1.0, 0.0))
+    v.supervisor_bits = 0b11001
+    v._clock._rate = 10.0  # a SITL at 10x real time
+    t0 = time.monotonic()
+    with pytest.raises(LinkTimeout, match=r"hold\(\): not confirmed .* within 3\.0 s"):
+        v.action.hold(timeout_s=3.0)
+    assert time.monotonic() - t0 < 0.6  # 3 vehicle s = 0.3 host s, not 3
+    assert v.cf.high_level_commander.go_to.call_count >= 4  # resent every 0.05 host s

@@ -168,3 +168,13 @@ def test_termination_budgets_and_plateau() -> None:
     assert verdicts[-1] == PLATEAU
     ctx.now_s = 141.0
     assert mon.check(ctx, 0.5).startswith("time budget")
+
+
+def test_a_stale_estimate_past_the_fence_is_tracking_s_to_judge_not_the_geofence_s() -> None:
+    ctx = _ctx(x=ctx_fence_x(0.3))
+    m = _monitor(ctx)
+    assert m.check(ctx).cause == "geofence"  # a fresh fix outside: return
+    ctx.now_s = 100.4  # no fix for 0.4 s, the estimate coasted past the fence
+    assert m.check(ctx) is None  # not yet stale (0.5 s), and no geofence verdict on dead reckoning
+    ctx.now_s = 100.6
+    assert m.check(ctx).cause == "tracking"
