@@ -2,7 +2,8 @@
 
 * Arming: deck and battery checks first (refused with the reason), then the supervisor's
   arming request (CRTP port 9, protocol >= 12), whose reply ``[0x81, success, is_armed]`` is
-  awaited with a timeout. Older firmware has no supervisor and arms itself.
+  awaited (and the request re-sent) for its timeout. Older firmware has no supervisor and
+  arms itself.
 * Take-off / land / hold: the high-level commander (take-off, land, go-to). It has no
   acknowledgement, so each call waits until the supervisor reports HL control active,
   re-sending the command every ``HL_RESEND_S`` of vehicle time (a packet lost on the radio is
@@ -109,6 +110,13 @@ class CrazyflieActions:
                 next_send = now + HL_RESEND_S / rate
             time.sleep(0.01)
 
+    def _await_reply(self, resend: Callable[[], None], timeout_s: float, what: str) -> None:
+        """Until the supervisor's arming reply, re-sending the (idempotent) request."""
+        try:
+            self._wait(self._v.arm_reply.is_set, timeout_s, what, resend)
+        except LinkTimeout as e:
+            raise LinkTimeout(f"{what}: no supervisor reply within {timeout_s:.1f} s") from e
+
     def _bit(self, bit: int) -> bool:
         bits = self._v.supervisor_bits
         return bits is not None and codec.has_bit(bits, bit)
@@ -129,8 +137,7 @@ class CrazyflieActions:
             return  # no supervisor port: legacy firmware arms on the first setpoint
         v.arm_reply.clear()
         cf.supervisor.send_arming_request(True)
-        if not v.arm_reply.wait(timeout_s):
-            raise LinkTimeout(f"arm(): no supervisor reply within {timeout_s:.1f} s")
+        self._await_reply(lambda: cf.supervisor.send_arming_request(True), timeout_s, "arm()")
         success, armed = v.arm_result
         if not (success and armed):
             bits = codec.describe_bits(v.supervisor_bits or 0)
@@ -150,8 +157,7 @@ class CrazyflieActions:
             return
         v.arm_reply.clear()
         cf.supervisor.send_arming_request(False)
-        if not v.arm_reply.wait(timeout_s):
-            raise LinkTimeout(f"disarm(): no supervisor reply within {timeout_s:.1f} s")
+        self._await_reply(lambda: cf.supervisor.send_arming_request(False), timeout_s, "disarm()")
         if v.arm_result[1]:
             raise CommandRejected("disarm()", "supervisor still reports armed")
 

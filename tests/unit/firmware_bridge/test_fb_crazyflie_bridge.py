@@ -174,3 +174,16 @@ def test_a_command_waits_its_timeout_in_vehicle_time() -> None:
         v.action.hold(timeout_s=3.0)
     assert time.monotonic() - t0 < 0.6  # 3 vehicle s = 0.3 host s, not 3
     assert v.cf.high_level_commander.go_to.call_count >= 4  # resent every 0.05 host s
+
+
+def test_a_lost_arming_request_is_resent() -> None:
+    v = _connected({"bcMultiranger": 1})
+    calls = v.cf.supervisor.send_arming_request
+
+    def second_copy_answered(do_arm: bool) -> None:
+        if calls.call_count == 2:  # the first was lost on the radio
+            v._on_supervisor(MagicMock(data=bytes([0x81, 1, 1])))
+
+    calls.side_effect = second_copy_answered
+    v.action.arm(timeout_s=3.0)
+    assert calls.call_count == 2
