@@ -62,7 +62,7 @@ def link_watchdog_params() -> list[ParamSpec]:
         ParamSpec("linkwd.holdMs", ParamType.U16, 300, False, None, None,
                   "streamed-setpoint silence before the app hovers, ms"),
         ParamSpec("linkwd.landMs", ParamType.U16, 9000, False, None, None,
-                  "time the radio link has been down before the app lands, ms"),
+                  "hover without the stream, or radio link down, this long: land, ms"),
         ParamSpec("linkwd.landVel", ParamType.FLOAT, 0.2, False, 0.05, 1.0,
                   "landing speed, m/s"),
     ]  # fmt: skip
