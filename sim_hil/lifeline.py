@@ -67,8 +67,8 @@ def _hard_exit(status: int) -> None:
 def watch_parent(
     pid: int,
     stop: threading.Event,
-    poll_s: float = 0.5,
-    grace_s: float = 3.0,
+    poll_s: float = 0.25,
+    grace_s: float = 1.5,
     exit_now: Callable[[int], None] = _hard_exit,
     death_signal: bool = True,
 ) -> threading.Thread:
@@ -82,7 +82,9 @@ def watch_parent(
         pid: The parent's process id (the one that passed ``--parent-pid``).
         stop: The emulator's stop event.
         poll_s: Poll period, s (host time).
-        grace_s: Host time the clean stop gets once the parent is gone, s.
+        grace_s: Host time the clean stop gets once the parent is gone, s. The poll plus the
+            grace (1.75 s) leave margin under the 5 s an orphan may live: with 0.5 + 3.0 s a
+            CI run on a busy 2-core machine saw the emulator alive 5 s after a ``kill -9``.
         exit_now: Called with ``EXIT_STATUS_ORPHANED`` when the grace is over (tests pass
             their own; the default flushes stdout and stderr and calls ``os._exit``).
         death_signal: Also ask the kernel for SIGTERM at the parent's death (Linux).
