@@ -28,7 +28,7 @@ from cflib.crtp.crtpstack import CRTPPacket
 
 from sim_hil.autopilot import Autopilot, AutopilotKind
 from sim_hil.sensors import MultiRangerReading
-from sim_hil.servers.crtp_server import CrtpServer
+from sim_hil.servers.crtp_server import TAKEOVER_SILENCE_S, CrtpServer
 
 pytestmark = pytest.mark.sil
 T = TypeVar("T")
@@ -128,6 +128,10 @@ def test_connect_reads_params_and_caches_tocs(bare: Any, tmp_path: Path) -> None
     items_first = server.received["P5C0:2"]
     assert items_first > 20  # the log TOC was downloaded item by item
     assert any(p.name.endswith(".json") for p in tmp_path.iterdir())
+    # A new socket takes the link over only once the old client has been silent
+    # TAKEOVER_SILENCE_S (a CI run reconnected sooner: cflib's source request went
+    # unanswered and cflib, which never resends over UDP, waited forever).
+    time.sleep(TAKEOVER_SILENCE_S + 0.2)
     scf = connect(server.endpoint, Crazyflie(rw_cache=str(tmp_path)))
     within(5.0, scf.close_link)
     assert server.received["P5C0:2"] == items_first  # second time from the CRC-keyed cache
