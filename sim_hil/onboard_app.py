@@ -87,7 +87,10 @@ class LinkWatchdog:
 
         now, p = ap._now_s, ap.params
         link_up = self._last_rx_s is not None and now - self._last_rx_s < LINK_ACTIVITY_TIMEOUT_S
-        self._down_since_s = None if link_up else (self._down_since_s or now)
+        if link_up:
+            self._down_since_s = None
+        elif self._down_since_s is None:
+            self._down_since_s = now
         flying = ap._armed and not ap._crashed and ap._landed is not LandedState.ON_GROUND
         if "linkwd.enable" not in p or not int(p.get("linkwd.enable")) or not flying:
             self.state = LinkWatchdogState.IDLE

@@ -90,9 +90,11 @@ class CrazyflieActions:
         done: Callable[[], bool],
         timeout_s: float,
         what: str,
-        resend: Callable[[], None] | None = None,
+        send: Callable[[], None] | None = None,
     ) -> None:
-        """Until ``done()``, at most ``timeout_s`` of vehicle time; ``resend`` every HL_RESEND_S."""
+        """``send()`` now and every HL_RESEND_S until ``done()``, for ``timeout_s`` vehicle s."""
+        if send is not None:
+            send()
         rate = self._v.clock.rate
         rate = rate if math.isfinite(rate) and rate > 0.0 else 1.0
         start = time.monotonic()
@@ -105,15 +107,16 @@ class CrazyflieActions:
                 raise LinkTimeout(
                     f"{what}: not confirmed by the supervisor within {timeout_s:.1f} s"
                 )
-            if resend is not None and now >= next_send and cf is not None:
-                resend()
+            if send is not None and now >= next_send and cf is not None:
+                send()
                 next_send = now + HL_RESEND_S / rate
             time.sleep(0.01)
 
-    def _await_reply(self, resend: Callable[[], None], timeout_s: float, what: str) -> None:
-        """Until the supervisor's arming reply, re-sending the (idempotent) request."""
+    def _await_reply(self, send: Callable[[], None], timeout_s: float, what: str) -> None:
+        """Send the (idempotent) arming request until the supervisor replies."""
+        self._v.arm_reply.clear()
         try:
-            self._wait(self._v.arm_reply.is_set, timeout_s, what, resend)
+            self._wait(self._v.arm_reply.is_set, timeout_s, what, send)
         except LinkTimeout as e:
             raise LinkTimeout(f"{what}: no supervisor reply within {timeout_s:.1f} s") from e
 
@@ -135,8 +138,6 @@ class CrazyflieActions:
             raise CommandRejected("arm()", "; ".join(problems))
         if v.protocol_version < 12:
             return  # no supervisor port: legacy firmware arms on the first setpoint
-        v.arm_reply.clear()
-        cf.supervisor.send_arming_request(True)
         self._await_reply(lambda: cf.supervisor.send_arming_request(True), timeout_s, "arm()")
         success, armed = v.arm_result
         if not (success and armed):
@@ -155,8 +156,6 @@ class CrazyflieActions:
         if v.protocol_version < 12:
             cf.commander.send_stop_setpoint()
             return
-        v.arm_reply.clear()
-        cf.supervisor.send_arming_request(False)
         self._await_reply(lambda: cf.supervisor.send_arming_request(False), timeout_s, "disarm()")
         if v.arm_result[1]:
             raise CommandRejected("disarm()", "supervisor still reports armed")
@@ -172,7 +171,6 @@ class CrazyflieActions:
         climb = height_m - (pose.z if pose is not None else 0.0)
         duration = max(1.0, climb / v.config.takeoff_speed_m_s)
         v.offboard.deactivate()
-        cf.high_level_commander.takeoff(height_m, duration, yaw=None)
         self._wait(
             lambda: self._bit(codec.BIT_HL_ACTIVE) or self._bit(codec.BIT_FLYING),
             timeout_s,
@@ -187,7 +185,6 @@ class CrazyflieActions:
         v.offboard.release(cf)
         pose = v.store.pose()
         duration = max(1.0, (pose.z if pose is not None else 1.0) / v.config.land_speed_m_s)
-        cf.high_level_commander.land(0.0, duration, yaw=None)
         self._wait(
             lambda: self._bit(codec.BIT_HL_ACTIVE) or not self._bit(codec.BIT_FLYING),
             timeout_s,
@@ -203,13 +200,13 @@ class CrazyflieActions:
         if pose is None:
             raise CommandRejected("hold()", "no pose telemetry")
         v.offboard.release(cf)
-        hl = cf.high_level_commander
-        hl.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s)
         self._wait(
             lambda: self._bit(codec.BIT_HL_ACTIVE),
             timeout_s,
             "hold()",
-            lambda: hl.go_to(pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s),
+            lambda: cf.high_level_commander.go_to(
+                pose.x, pose.y, pose.z, pose.yaw, v.config.hold_duration_s
+            ),
         )
 
 

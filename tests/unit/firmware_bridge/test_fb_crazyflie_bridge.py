@@ -9,10 +9,12 @@ from unittest.mock import MagicMock
 
 import pytest
 from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crazyflie.supervisor import Supervisor
 
 from firmware_bridge.crazyflie.vehicle import CrazyflieVehicle, bound_latency_stop
 from flightstack.core.errors import CommandRejected, LinkTimeout
+from flightstack.core.types import Pose
 from flightstack.transport import BatteryState, LinkEventKind, LinkLost, UnsupportedLink
 
 
@@ -137,10 +139,6 @@ def test_a_disconnect_inside_a_send_does_not_wait_forever_for_the_ping_thread() 
 
 
 def test_a_lost_hold_go_to_is_resent_until_the_supervisor_confirms_it() -> None:
-    from cflib.crazyflie.high_level_commander import HighLevelCommander
-
-    from flightstack.core.types import Pose
-
     v = _connected({"bcMultiranger": 1})
     v.cf.high_level_commander = MagicMock(spec=HighLevelCommander)
     v.store.set_pose(Pose(1.0, 2.0, 0.8, 0.1))
@@ -160,10 +158,6 @@ def test_a_lost_hold_go_to_is_resent_until_the_supervisor_confirms_it() -> None:
 
 
 def test_a_command_waits_its_timeout_in_vehicle_time() -> None:
-    from cflib.crazyflie.high_level_commander import HighLevelCommander
-
-    from flightstack.core.types import Pose
-
     v = _connected({"bcMultiranger": 1})
     v.cf.high_level_commander = MagicMock(spec=HighLevelCommander)
     v.store.set_pose(Pose(0.0, 0.0, 1.0, 0.0))

@@ -30,14 +30,18 @@ def _texts(sim: Simulator) -> list[str]:
     return [t for _, t in sim.autopilot.statustext_drain()]
 
 
-def _climb_on_stream(sim: Simulator, link: bool = True) -> None:
+def _stream(sim: Simulator, target: tuple[float, float, float], steps: int) -> None:
+    """Stream position setpoints to ``target`` at 50 Hz, the link alive, for ``steps``."""
     ap = sim.autopilot
-    for _ in range(150):  # auto-arms and climbs on streamed setpoints
-        ap.set_position_target(*START, 0.3)
-        if link:
-            ap.link_watchdog.packet_received(ap.now_s)
+    for _ in range(steps):
+        ap.set_position_target(*target, 0.3)
+        ap.link_watchdog.packet_received(ap.now_s)
         sim.step(0.02)
-    assert ap.armed
+
+
+def _climb_on_stream(sim: Simulator) -> None:
+    _stream(sim, START, 150)  # auto-arms and climbs on streamed setpoints
+    assert sim.autopilot.armed
     assert sim.state.z > 0.8
 
 
@@ -82,10 +86,7 @@ def test_a_lost_stream_hovers_before_the_level_out_and_the_stream_takes_back_ove
     assert (sim.state.x, sim.state.y, sim.state.z) == pytest.approx(START, abs=0.1)
     assert ap.armed
     assert ap.landed_state is LandedState.IN_AIR
-    for _ in range(50):  # the stream is back: it pre-empts the high-level commander
-        ap.set_position_target(1.5, -2.0, 1.0, 0.3)
-        ap.link_watchdog.packet_received(ap.now_s)
-        sim.step(0.02)
+    _stream(sim, (1.5, -2.0, 1.0), 50)  # the stream is back: it pre-empts the HL commander
     assert ap.link_watchdog.state is LinkWatchdogState.IDLE
     assert sim.state.x > 1.3
 
