@@ -12,7 +12,9 @@ evaluator's episode (``training.evaluate.run_episode``), one world and model per
 process pool (``--workers``) or of a Ray cluster (``--ray ADDRESS``). It prints each
 model's mean total path (m), per density too, and the paired difference to the first model
 with its standard error, so a checkpoint is chosen here and scored on the test worlds only
-once.
+once. ``--baseline nearest`` (or any heuristic of the registry) runs that selector on the
+same worlds and reports each model's mean path as a ratio of the baseline's, overall and per
+density: the figure the project's targets are stated in (e.g. at most 0.88x Nearest).
 """
 
 from __future__ import annotations
@@ -23,15 +25,19 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.profiles import DENSITIES, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
+from flightstack.policy.registry import SELECTOR_NAMES
 from training.evaluate import EvalTask, run_local, run_ray
 from training.seeds import validation_seeds
+
+BASELINES: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
+"""The selectors ``--baseline`` accepts: every non-learned method of the evaluator."""
 
 
 def density_of(seed: int) -> str:
@@ -40,22 +46,43 @@ def density_of(seed: int) -> str:
 
 
 def make_tasks(
-    models: Sequence[Path], worlds: int, views: int, profile: str = "default"
+    models: Sequence[Path],
+    worlds: int,
+    views: int,
+    profile: str = "default",
+    baseline: str | None = None,
 ) -> list[EvalTask]:
-    """One policy episode per (world, model), world-major so a partial run stays paired."""
-    return [
-        EvalTask(
-            "policy",
-            density_of(seed),
-            k,
-            seed,
-            profile,
-            model_path=str(model),
-            policy_views=views,
-        )
-        for k, seed in enumerate(validation_seeds(worlds))
-        for model in models
-    ]
+    """One policy episode per (world, model), world-major so a partial run stays paired.
+
+    With ``baseline`` (a heuristic's registry name) each world also gets one episode of that
+    selector, after the models' episodes of the world.
+    """
+    tasks: list[EvalTask] = []
+    for k, seed in enumerate(validation_seeds(worlds)):
+        tasks += [
+            EvalTask(
+                "policy",
+                density_of(seed),
+                k,
+                seed,
+                profile,
+                model_path=str(model),
+                policy_views=views,
+            )
+            for model in models
+        ]
+        if baseline is not None:
+            tasks.append(EvalTask(baseline, density_of(seed), k, seed, profile))
+    return tasks
+
+
+def by_density(values: Sequence[float], seeds: Sequence[int]) -> dict[str, float]:
+    """Mean of ``values`` per density of their validation worlds, m."""
+    return {
+        d: float(np.mean([v for v, s in zip(values, seeds, strict=True) if density_of(s) == d]))
+        for d in DENSITIES
+        if any(density_of(s) == d for s in seeds)
+    }
 
 
 def paired(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
@@ -66,40 +93,68 @@ def paired(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
 
 
 def summarise(
-    models: Sequence[Path], seeds: Sequence[int], paths: dict[str, list[float]]
+    models: Sequence[Path],
+    seeds: Sequence[int],
+    paths: dict[str, list[float]],
+    baseline: tuple[str, list[float]] | None = None,
 ) -> dict[str, Any]:
-    """The JSON summary: per-model paths, means, per-density means and paired differences."""
+    """The JSON summary: per-model paths, means, per-density means and paired differences.
+
+    Args:
+        models: The models, the first being the base of the paired differences.
+        seeds: The validation worlds, in episode order.
+        paths: Total path per model (its ``str``) and world, m.
+        baseline: The baseline selector's name and its path per world, m; each model then
+            gets ``ratio_to_baseline`` (its mean over the baseline's) and per density.
+    """
     first = str(models[0])
     out: dict[str, Any] = {"seeds": list(seeds), "densities": [density_of(s) for s in seeds]}
+    base_density: dict[str, float] = {}
+    if baseline is not None:
+        name, base_paths = baseline
+        base_density = by_density(base_paths, seeds)
+        out["baseline"] = {
+            "method": name,
+            "path_m": base_paths,
+            "mean_path_m": float(np.mean(base_paths)),
+            "mean_path_m_by_density": base_density,
+        }
     rows = {}
     for model in map(str, models):
-        by_density = {
-            d: float(
-                np.mean([p for p, s in zip(paths[model], seeds, strict=True) if density_of(s) == d])
-            )
-            for d in DENSITIES
-            if any(density_of(s) == d for s in seeds)
-        }
         diff, se = paired(paths[first], paths[model])
-        rows[model] = {
+        row: dict[str, Any] = {
             "path_m": paths[model],
             "mean_path_m": float(np.mean(paths[model])),
-            "mean_path_m_by_density": by_density,
+            "mean_path_m_by_density": by_density(paths[model], seeds),
             "paired_diff_to_first_m": diff,
             "paired_diff_se_m": se,
         }
+        if baseline is not None:
+            row["ratio_to_baseline"] = row["mean_path_m"] / out["baseline"]["mean_path_m"]
+            row["ratio_to_baseline_by_density"] = {
+                d: v / base_density[d] for d, v in row["mean_path_m_by_density"].items()
+            }
+        rows[model] = row
     out["models"] = rows
     return out
 
 
 def report(summary: dict[str, Any], printer: Callable[[str], None] = print) -> None:
-    """Print one line per model."""
+    """Print one line per model (and one for the baseline, when there is one)."""
+    base = summary.get("baseline")
+    if base is not None:
+        dens = " / ".join(f"{v:.2f}" for v in base["mean_path_m_by_density"].values())
+        printer(f"baseline {base['method']}: mean {base['mean_path_m']:.2f} m ({dens})")
     for model, row in summary["models"].items():
         dens = " / ".join(f"{v:.2f}" for v in row["mean_path_m_by_density"].values())
-        printer(
+        line = (
             f"{model}: mean {row['mean_path_m']:.2f} m ({dens}), "
             f"vs first {row['paired_diff_to_first_m']:+.2f} +- {row['paired_diff_se_m']:.2f} m"
         )
+        if base is not None:
+            ratios = " / ".join(f"{v:.3f}" for v in row["ratio_to_baseline_by_density"].values())
+            line += f", {row['ratio_to_baseline']:.3f}x {base['method']} ({ratios})"
+        printer(line)
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -119,6 +174,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--profile", default="default", help="paper | default | arena (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        metavar="METHOD",
+        help="also run this heuristic (e.g. nearest) on the same worlds and report each "
+        "model's path as a ratio of its path (default: none)",
     )
     parser.add_argument(
         "--workers", type=int, default=1, help="worker processes (default: %(default)s)"
@@ -152,8 +214,12 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
             raise ConfigError(f"no such model: {', '.join(missing)}")
         if len(set(map(str, args.models))) != len(args.models):
             raise ConfigError("a model is named twice")
+        if args.baseline is not None and args.baseline not in BASELINES:
+            raise ConfigError(
+                f"--baseline must be one of {', '.join(sorted(BASELINES))}, got {args.baseline!r}"
+            )
         seeds = validation_seeds(args.worlds)
-        tasks = make_tasks(args.models, args.worlds, args.views, args.profile)
+        tasks = make_tasks(args.models, args.worlds, args.views, args.profile, args.baseline)
         if args.ray:
             outcomes = run_ray(tasks, args.ray, args.timeout_s, progress=not args.no_progress)
         else:
@@ -162,9 +228,14 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
         printer(f"validate: {e}")
         return 1
     paths: dict[str, list[float]] = {str(m): [math.nan] * len(seeds) for m in args.models}
+    base_paths = [math.nan] * len(seeds)
     for task, outcome in zip(tasks, outcomes, strict=True):
-        paths[str(task.model_path)][task.episode] = outcome.row.path_length_m
-    summary = summarise(args.models, seeds, paths)
+        if task.method == "policy":
+            paths[str(task.model_path)][task.episode] = outcome.row.path_length_m
+        else:
+            base_paths[task.episode] = outcome.row.path_length_m
+    baseline = (args.baseline, base_paths) if args.baseline is not None else None
+    summary = summarise(args.models, seeds, paths, baseline)
     summary.update(views=args.views, profile=args.profile, wall_s=time.perf_counter() - start)
     summary["ray"] = args.ray
     report(summary, printer)

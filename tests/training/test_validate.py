@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from training.seeds import VALIDATION
-from training.validate import density_of, main, make_tasks, paired
+from training.validate import density_of, main, make_tasks, paired, summarise
 
 pytestmark = pytest.mark.training
 
@@ -59,3 +59,57 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     assert "--views" in lines[-1]
     assert main([str(SHIPPED), "--worlds", "0"], lines.append) == 1
     assert "validation seed count" in lines[-1]
+
+
+def test_baseline_episodes_follow_each_world_and_ratios_are_of_the_means(tmp_path: Path) -> None:
+    tasks = make_tasks([Path("a.onnx")], 2, 2, "arena", baseline="nearest")
+    assert [(t.method, t.seed) for t in tasks] == [
+        ("policy", 900_000),
+        ("nearest", 900_000),
+        ("policy", 900_001),
+        ("nearest", 900_001),
+    ]
+    assert {t.profile for t in tasks} == {"arena"}
+    # By hand: model 9 and 12 m on a low and a medium world, the baseline 10 and 15 m.
+    summary = summarise(
+        [Path("a.onnx")], [900_000, 900_001], {"a.onnx": [9.0, 12.0]}, ("nearest", [10.0, 15.0])
+    )
+    row = summary["models"]["a.onnx"]
+    assert summary["baseline"]["mean_path_m"] == pytest.approx(12.5)
+    assert row["ratio_to_baseline"] == pytest.approx(10.5 / 12.5)
+    assert row["ratio_to_baseline_by_density"] == pytest.approx({"low": 0.9, "medium": 0.8})
+
+
+def test_a_baseline_run_reports_its_ratio(tmp_path: Path) -> None:
+    out = tmp_path / "val.json"
+    lines: list[str] = []
+    argv = [
+        str(SHIPPED),
+        "--worlds",
+        "1",
+        "--views",
+        "1",
+        "--profile",
+        "arena",
+        "--baseline",
+        "nearest",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
+    assert main(argv, lines.append) == 0
+    summary = json.loads(out.read_text())
+    base = summary["baseline"]["path_m"][0]
+    model = summary["models"][str(SHIPPED)]["path_m"][0]
+    assert base > 5.0
+    assert model > 5.0
+    assert summary["models"][str(SHIPPED)]["ratio_to_baseline"] == pytest.approx(model / base)
+    assert lines[0].startswith("baseline nearest: mean")
+    assert "x nearest" in lines[1]
+
+
+def test_an_unknown_baseline_is_named() -> None:
+    lines: list[str] = []
+    assert main([str(SHIPPED), "--worlds", "1", "--baseline", "closest"], lines.append) == 1
+    assert "--baseline" in lines[-1]
+    assert "closest" in lines[-1]
