@@ -65,6 +65,16 @@ class FrontierConfig:
         reach_connectivity: Connectivity of that component, the planner's: 4 for an
             8-connected planner without corner cutting (it reaches exactly the 4-connected
             region), 8 for the paper's planner, which cuts corners.
+        min_unknown_cells: Clusters whose bordering unknown regions (4-connected) all hold
+            fewer cells are dropped (closed pockets; 0 = keep every pocket).
+        open_unknown_cells: A cluster of fewer than ``min_cells`` (but at least
+            ``open_min_cells``) cells is still kept when an unknown region it borders holds
+            at least this many cells (0 = off). ``min_cells`` is there against specks of
+            noise; but where a short sensor range leaves the known area's edge a diagonal
+            staircase, the frontier cells (free, with a 4-neighbour unknown, clear of
+            obstacles) along it are few, and a gap between poles into half the arena can
+            offer only 4-7 of them (issue 19: arena high seed 6 ended "complete" at 58 %).
+        open_min_cells: The smallest such cluster kept, cells.
     """
 
     min_cells: int = 10
@@ -73,6 +83,8 @@ class FrontierConfig:
     require_reachable: bool = True
     reach_connectivity: int = 4
     min_unknown_cells: int = 0
+    open_unknown_cells: int = 0
+    open_min_cells: int = 3
 
     def __post_init__(self) -> None:
         """Validate; raise ``ConfigError``."""
@@ -80,6 +92,11 @@ class FrontierConfig:
             raise ConfigError("FrontierConfig needs min_cells >= 1 and max_cells >= 1")
         if self.min_unknown_cells < 0:
             raise ConfigError(f"min_unknown_cells must be >= 0: {self.min_unknown_cells}")
+        if self.open_unknown_cells < 0 or self.open_min_cells < 1:
+            raise ConfigError(
+                "FrontierConfig needs open_unknown_cells >= 0 and open_min_cells >= 1, got "
+                f"{self.open_unknown_cells} and {self.open_min_cells}"
+            )
         if not (math.isfinite(self.obstacle_clearance_m) and self.obstacle_clearance_m >= 0.0):
             raise ConfigError(f"obstacle_clearance_m must be >= 0: {self.obstacle_clearance_m}")
         if self.reach_connectivity not in (4, 8):
@@ -93,7 +110,11 @@ class FrontierConfig:
         40 cells (0.4 m² at 0.1 m): in its 20 m forest such pockets, mostly pole shadows
         against the map edge, held about 0.1 % of the map and cost every method 3-8 % of
         its path (``docs/reproduction.md``). ``paper`` keeps the reference's rule; ``arena``
-        (a 5 m arena, 1 m range) keeps every pocket.
+        (a 5 m arena, 1 m range) keeps every pocket, and keeps a cluster of 3-7 cells when the
+        unknown region it opens on holds at least 40 cells (0.4 m²): with the 1 m range the
+        known area's edge is a staircase whose frontier cells are few, and dropping such
+        clusters ended 24 % of the arena env's Nearest episodes below 90 % of the map known
+        (the min 0.49; with the rule none below 0.94, 40 worlds per density, issue 19).
 
         Args:
             name: ``paper``, ``default`` or ``arena``.
@@ -108,7 +129,7 @@ class FrontierConfig:
         if profile == "paper":
             return cls(min_cells=25, max_cells=35, obstacle_clearance_m=0.0, reach_connectivity=8)
         if profile == "arena":
-            return cls(min_cells=8, max_cells=20, obstacle_clearance_m=0.25)
+            return cls(min_cells=8, max_cells=20, obstacle_clearance_m=0.25, open_unknown_cells=40)
         return cls(min_unknown_cells=40)
 
 
@@ -184,8 +205,10 @@ def detect_frontiers(
     elif traversable.shape != spec.shape:
         raise InvalidInput(f"traversable shape {traversable.shape} != spec shape {spec.shape}")
     cells = frontier_cells(states, spec, config.obstacle_clearance_m)
-    cell_r, cell_c, starts = label_regions(cells, config.min_cells)
-    if config.min_unknown_cells > 0 and starts.shape[0] > 1:
+    opening = config.open_unknown_cells > 0 and config.open_min_cells < config.min_cells
+    floor = config.open_min_cells if opening else config.min_cells
+    cell_r, cell_c, starts = label_regions(cells, floor)
+    if (config.min_unknown_cells > 0 or opening) and starts.shape[0] > 1:
         cell_r, cell_c, starts = _drop_pockets(states, cell_r, cell_c, starts, config)
     if starts.shape[0] <= 1:
         return []
@@ -203,16 +226,25 @@ def _drop_pockets(
     starts: IntArray,
     config: FrontierConfig,
 ) -> tuple[IntArray, IntArray, IntArray]:
-    """Remove the clusters whose bordering unknown regions are all smaller than the limit."""
+    """Remove the clusters whose bordering unknown regions are all smaller than their limit.
+
+    The limit is ``min_unknown_cells``, and for a cluster of fewer than ``min_cells`` cells
+    (kept so far by ``open_min_cells``) at least ``open_unknown_cells``.
+    """
     # Padded by one cell all round, so that every frontier cell has four neighbours.
     sizes = np.pad(region_sizes(states == _UNKNOWN, connectivity=4), 1)
     touched = np.zeros(cell_r.shape[0], dtype=np.int64)
     for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         touched = np.maximum(touched, sizes[cell_r + 1 + dr, cell_c + 1 + dc])
-    keep = np.maximum.reduceat(touched, starts[:-1]) >= config.min_unknown_cells
+    counts = np.diff(starts)
+    limit = np.where(
+        counts < config.min_cells,
+        max(config.min_unknown_cells, config.open_unknown_cells),
+        config.min_unknown_cells,
+    )
+    keep = np.maximum.reduceat(touched, starts[:-1]) >= limit
     if keep.all():
         return cell_r, cell_c, starts
-    counts = np.diff(starts)
     cells_kept = np.repeat(keep, counts)
     new_starts = np.zeros(int(keep.sum()) + 1, dtype=np.int64)
     np.cumsum(counts[keep], out=new_starts[1:])

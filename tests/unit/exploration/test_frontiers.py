@@ -191,6 +191,9 @@ def test_profiles_and_validation() -> None:
     assert default.min_unknown_cells == 40
     assert FrontierConfig.for_profile("paper").min_unknown_cells == 0
     assert FrontierConfig.for_profile("arena").min_unknown_cells == 0
+    assert FrontierConfig.for_profile("arena").open_unknown_cells == 40
+    assert FrontierConfig.for_profile("default").open_unknown_cells == 0
+    assert FrontierConfig.for_profile("paper").open_unknown_cells == 0
     arena = FrontierConfig.for_profile("arena")
     assert (arena.min_cells, arena.max_cells, arena.obstacle_clearance_m) == (8, 20, 0.25)
     with pytest.raises(ConfigError):
@@ -250,7 +253,8 @@ def test_goals_are_free_frontier_cells_and_chunks_respect_sizes(seed: int, profi
     for sizes in per_cluster.values():
         # A cluster is one FREE 8-connected piece, so its chunks are all kept or all dropped.
         n = sum(sizes)
-        assert n >= config.min_cells
+        # Below min_cells only through the open rule (the arena's), never below its floor.
+        assert n >= (config.open_min_cells if config.open_unknown_cells else config.min_cells)
         parts = n // config.max_cells
         if parts <= 1:
             assert sizes == [n]
@@ -336,6 +340,72 @@ def test_a_cluster_bordering_a_pocket_and_a_large_region_is_kept() -> None:
     config = FrontierConfig(5, 1000, 0.0, min_unknown_cells=50)
     found = detect_frontiers(states, spec, config)
     assert sum(f.size_cells for f in found) == int(frontier_cells(states, spec, 0.0).sum())
+
+
+def gap_map() -> np.ndarray:
+    """Free below a wall (row 15) with a 7-cell gap (cols 10-16); unknown above it.
+
+    The gap's 5 middle cells are the only frontier cells (the outer two touch the wall), and
+    they open on 14 x 30 = 420 unknown cells. A 1 x 2 unknown pocket at (3, 3-4) in the free
+    part has a rim of 6 frontier cells.
+    """
+    states = np.full((30, 30), FREE, dtype=np.int8)
+    states[15, :] = OCC
+    states[15, 10:17] = FREE
+    states[16:, :] = UNK
+    states[3, 3:5] = UNK
+    return states
+
+
+def test_a_short_cluster_opening_on_a_large_unknown_region_is_kept() -> None:
+    states, spec = gap_map(), spec_for(30, 30)
+    assert int(frontier_cells(states, spec, 0.0).sum()) == 5 + 6
+    plain = FrontierConfig(8, 20, 0.0)
+    assert detect_frontiers(states, spec, plain) == []  # both below min_cells
+    opened = FrontierConfig(8, 20, 0.0, open_unknown_cells=40)
+    (gap,) = detect_frontiers(states, spec, opened)  # the pocket's rim stays dropped
+    assert gap.size_cells == 5
+    assert gap.goal_cell == (15, 13)
+    for config in (
+        FrontierConfig(8, 20, 0.0, open_unknown_cells=421),  # the region holds 420
+        FrontierConfig(8, 20, 0.0, open_unknown_cells=40, open_min_cells=6),
+    ):
+        assert detect_frontiers(states, spec, config) == []
+    # min_cells still rules when it is the smaller floor, and the pocket rule still applies.
+    assert (
+        len(detect_frontiers(states, spec, FrontierConfig(5, 20, 0.0, open_unknown_cells=40))) == 2
+    )
+    pockets = FrontierConfig(5, 20, 0.0, min_unknown_cells=10, open_unknown_cells=40)
+    assert [f.size_cells for f in detect_frontiers(states, spec, pockets)] == [5]
+    with pytest.raises(ConfigError, match="open_unknown_cells"):
+        FrontierConfig(open_unknown_cells=-1)
+    with pytest.raises(ConfigError, match="open_min_cells"):
+        FrontierConfig(open_min_cells=0)
+
+
+@given(st.integers(0, 10_000), st.integers(0, 200), st.integers(1, 9))
+@settings(max_examples=30, deadline=None)
+def test_open_rule_matches_a_labelling_reference(seed: int, limit: int, floor: int) -> None:
+    states, spec, pose = scanned_map(seed)
+    config = FrontierConfig(10, 35, 0.2, open_unknown_cells=limit, open_min_cells=floor)
+    kept = detect_frontiers(states, spec, config, robot_xy=pose.xy)
+    labels, _ = ndimage.label(states == UNK)
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    padded = np.pad(labels, 1)
+    clusters, _ = ndimage.label(frontier_cells(states, spec, 0.2), structure=EIGHT)
+    expected = set()
+    for cid in range(1, int(clusters.max()) + 1):
+        rr, cc = np.nonzero(clusters == cid)
+        near = [padded[rr + 1 + dr, cc + 1 + dc] for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))]
+        opens = limit > 0 and sizes[np.concatenate(near)].max() >= limit
+        if rr.size >= 10 or (opens and rr.size >= floor):
+            expected.add(cid)
+    every = detect_frontiers(
+        states, spec, FrontierConfig(1, 35, 0.2), robot_xy=pose.xy
+    )  # every cluster with a reachable goal
+    reachable_ids = {int(clusters[f.goal_cell]) for f in every}
+    assert {int(clusters[f.goal_cell]) for f in kept} == expected & reachable_ids
 
 
 @given(st.integers(0, 10_000), st.integers(1, 400))
