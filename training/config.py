@@ -133,6 +133,11 @@ class TrainConfig:
         init_from: A saved model (``best.zip``/``last.zip``) whose policy weights start
             this run (a fine-tune: fresh optimizer, step count from 0); None trains
             from scratch.
+        init_temperature: Divide the starting weights' logits by this (>= 1; 1 = as
+            saved): the scorer's output layer is scaled by ``1 / T``, which keeps every
+            argmax (the greedy policy is unchanged) and raises the sampling entropy, so PPO
+            explores around the starting policy. The shipped weights sample the arena's
+            ~2.8 frontiers per decision at 0.06 nats; at T = 5, 0.41 nats (issue 19).
         lr_final: Learning rate at the last step, decayed linearly from
             ``ppo.learning_rate`` over the run; None keeps it constant (Table 2).
         augment_views: 0 for none, or 2, 4 or 8: each training observation is shown in a
@@ -161,6 +166,7 @@ class TrainConfig:
     precision: str = "auto"
     ppo: PpoConfig = dataclasses.field(default_factory=PpoConfig)
     init_from: Path | None = None
+    init_temperature: float = 1.0
     lr_final: float | None = None
     augment_views: int = 0
     eval_snapshots: bool = False
@@ -187,6 +193,14 @@ class TrainConfig:
         _require(
             self.lr_final is None or 0.0 <= self.lr_final <= self.ppo.learning_rate,
             f"lr_final must be in [0, learning_rate={self.ppo.learning_rate}], got {self.lr_final}",
+        )
+        _require(
+            math.isfinite(self.init_temperature) and self.init_temperature >= 1.0,
+            f"init_temperature must be >= 1, got {self.init_temperature}",
+        )
+        _require(
+            self.init_temperature == 1.0 or self.init_from is not None,
+            "init_temperature softens the weights of --init-from; it needs --init-from",
         )
         _require(
             not (self.resume and self.init_from is not None),

@@ -213,6 +213,22 @@ def new_model(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> MaskableP
     )
 
 
+def soften_logits(model: MaskablePPO, temperature: float) -> None:
+    """Divide the actor's logits by ``temperature``: scale the scorer's output layer.
+
+    The logits are that layer's affine output, so scaling its weight and bias by
+    ``1 / temperature`` divides every logit and keeps each argmax.
+    """
+    policy = model.policy
+    if not isinstance(policy, FrontierPolicy):
+        raise ConfigError(f"--init-temperature needs a FrontierPolicy, not {type(policy).__name__}")
+    out = policy.scorer_net.scorer.out
+    with torch.no_grad():
+        out.weight.div_(temperature)
+        out.bias.div_(temperature)
+    say(f"initial logits divided by {temperature:g} (same argmax, higher sampling entropy)")
+
+
 def load_initial_weights(model: MaskablePPO, path: Path) -> None:
     """Copy the policy weights of a saved model into ``model`` (the optimizer stays fresh).
 
@@ -399,6 +415,8 @@ def train(cfg: TrainConfig, on_checkpoint: Callable[[int], None] | None = None) 
         model = load_for_resume(cfg, venv, device) if cfg.resume else new_model(cfg, venv, device)
         if cfg.init_from is not None:
             load_initial_weights(model, cfg.init_from)
+            if cfg.init_temperature != 1.0:
+                soften_logits(model, cfg.init_temperature)
         model.set_logger(configure(str(cfg.out_dir / "logs"), ["csv", "tensorboard"]))
         try:
             summary = _learn(cfg, model, validation_env, on_checkpoint)
@@ -500,6 +518,13 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         default=None,
         help="fine-tune: start from this model's weights (default: a new model)",
     )
+    parser.add_argument(
+        "--init-temperature",
+        type=float,
+        default=1.0,
+        help="divide the --init-from weights' logits by this, >= 1: same greedy policy, more "
+        "exploration (default: %(default)s)",
+    )
     parser.add_argument("--lr", type=float, default=None, help="learning rate (default: Table 2)")
     parser.add_argument(
         "--lr-final",
@@ -548,6 +573,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         precision=args.precision,
         ppo=ppo,
         init_from=args.init_from,
+        init_temperature=args.init_temperature,
         lr_final=args.lr_final,
         augment_views=args.augment_views,
         eval_snapshots=args.eval_snapshots,

@@ -23,6 +23,7 @@ from training.train import (
     new_model,
     parse_args,
     resolve_device,
+    soften_logits,
     train,
 )
 
@@ -293,6 +294,41 @@ def test_fine_tune_refuses_a_missing_or_foreign_model(tmp_path, one_thread):
         dataclasses.replace(cfg, resume=True, init_from=junk)
     with pytest.raises(ConfigError, match="lr_final"):
         dataclasses.replace(cfg, lr_final=1.0)
+
+
+def test_a_softened_start_keeps_every_argmax_and_divides_the_logits(trained, tmp_path):
+    trained.save(tmp_path / "src.zip")
+    model = MaskablePPO.load(tmp_path / "src.zip", device="cpu")
+    env = _toy()
+    obs, _ = env.reset(seed=7)
+    batch = {k: torch.as_tensor(np.asarray(v)[None]) for k, v in obs.items()}
+    mask = torch.as_tensor(env.action_masks()[None])
+
+    def logits() -> torch.Tensor:
+        with torch.no_grad():
+            dist = model.policy.get_distribution(batch, action_masks=mask.numpy())
+        return dist.distribution.logits[mask]
+
+    def entropy() -> float:
+        p = torch.softmax(logits(), dim=-1)
+        return float(-(p * torch.log(p)).sum())
+
+    before, h_before = logits(), entropy()
+    soften_logits(model, 4.0)
+    after = logits()
+    assert int(after.argmax()) == int(before.argmax())
+    # log-softmax logits: the centred raw logits are divided by exactly 4.
+    assert torch.allclose(after - after.mean(), (before - before.mean()) / 4.0, atol=1e-4)
+    assert entropy() > h_before
+    cfg = _cfg(tmp_path, 64)
+    with pytest.raises(ConfigError, match="init_temperature must be >= 1"):
+        dataclasses.replace(cfg, init_from=tmp_path / "src.zip", init_temperature=0.5)
+    with pytest.raises(ConfigError, match="needs --init-from"):
+        dataclasses.replace(cfg, init_temperature=5.0)
+    parsed = parse_args(
+        ["--out", str(tmp_path / "x"), "--init-from", "w.pt", "--init-temperature", "5"]
+    )
+    assert parsed.init_temperature == 5.0
 
 
 def test_fine_tune_starts_from_committed_fp16_weights(tmp_path, one_thread):
