@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -318,3 +319,24 @@ def test_standoff_settings_are_validated() -> None:
         EnvConfig.for_profile("arena", standoff_max_m=-1.0)
     with pytest.raises(ConfigError, match="standoff_shadow_m"):
         EnvConfig.for_profile("arena", standoff_shadow_m=float("nan"))
+
+
+def _nearest_known_fraction(config: EnvConfig, seed: int, density: str) -> float:
+    env = FrontierSelectionEnv(profile=config.profile, config=config)
+    env.reset(seed=seed, options={"density": density})
+    selector, rng = make_selector("nearest"), np.random.default_rng(0)
+    terminated, truncated = not env.has_reachable_frontier, False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, _ = env.run_selector(selector, rng)
+    return float(env.episode.coverage[-1][1])
+
+
+def test_arena_gaps_between_poles_keep_their_short_frontiers() -> None:
+    # Arena high seed 6: four poles in a line; the gaps between them offer clusters of 4-7
+    # frontier cells onto half the arena. Under min_cells = 8 alone the episode ended there.
+    arena = EnvConfig.for_profile("arena")
+    without = dataclasses.replace(
+        arena, frontier=dataclasses.replace(arena.frontier, open_unknown_cells=0)
+    )
+    assert _nearest_known_fraction(without, 6, "high") < 0.65
+    assert _nearest_known_fraction(arena, 6, "high") > 0.94
