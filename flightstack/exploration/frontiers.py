@@ -9,7 +9,10 @@ clustering and splitting numbers of the reference allocator (reference_spec.md 3
 2. Frontier cells are grouped into 8-connected clusters; clusters with fewer than
    ``min_cells`` cells are dropped, and so are clusters whose largest bordering UNKNOWN
    region (4-connected) has fewer than ``min_unknown_cells`` cells: a closed pocket, such as
-   the shadow of a pole against the map edge, that cannot repay the trip (off at 0).
+   the shadow of a pole against the map edge, that cannot repay the trip (off at 0). With
+   ``open_unknown_cells`` > 0 a cluster of ``open_min_cells`` to ``min_cells - 1`` cells is
+   kept when that region holds at least ``open_unknown_cells`` cells: a short opening onto
+   much unknown space, as the arena's 1 m range leaves between poles.
 3. A cluster of ``n`` cells is cut into ``floor(n / max_cells)`` chunks when that is >= 2
    (else it stays whole): its cells are ordered along the boundary and cut into consecutive
    runs of ``ceil(n / n_parts)`` cells. The order is a breadth-first walk inside the
