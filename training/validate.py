@@ -25,19 +25,15 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 import numpy as np
 
 from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.profiles import DENSITIES, check_profile
 from flightstack.exploration.observation import DEFAULT_VIEWS, check_views
-from flightstack.policy.registry import SELECTOR_NAMES
-from training.evaluate import EvalTask, run_local, run_ray
+from training.evaluate import HEURISTICS, EvalTask, run_local, run_ray
 from training.seeds import validation_seeds
-
-BASELINES: Final[tuple[str, ...]] = tuple(n for n in SELECTOR_NAMES if n != "policy")
-"""The selectors ``--baseline`` accepts: every non-learned method of the evaluator."""
 
 
 def density_of(seed: int) -> str:
@@ -214,9 +210,9 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
             raise ConfigError(f"no such model: {', '.join(missing)}")
         if len(set(map(str, args.models))) != len(args.models):
             raise ConfigError("a model is named twice")
-        if args.baseline is not None and args.baseline not in BASELINES:
+        if args.baseline is not None and args.baseline not in HEURISTICS:
             raise ConfigError(
-                f"--baseline must be one of {', '.join(sorted(BASELINES))}, got {args.baseline!r}"
+                f"--baseline must be one of {', '.join(sorted(HEURISTICS))}, got {args.baseline!r}"
             )
         seeds = validation_seeds(args.worlds)
         tasks = make_tasks(args.models, args.worlds, args.views, args.profile, args.baseline)

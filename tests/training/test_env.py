@@ -16,6 +16,7 @@ from flightstack.core.errors import ConfigError
 from flightstack.mapping import CellState
 from flightstack.policy.registry import make_selector
 from training.env import FrontierSelectionEnv
+from training.eval_tasks import EvalTask, run_episode
 from training.profiles import EnvConfig
 from training.registration import ENV_ID
 
@@ -323,12 +324,8 @@ def test_standoff_settings_are_validated() -> None:
 
 def _nearest_known_fraction(config: EnvConfig, seed: int, density: str) -> float:
     env = FrontierSelectionEnv(profile=config.profile, config=config)
-    env.reset(seed=seed, options={"density": density})
-    selector, rng = make_selector("nearest"), np.random.default_rng(0)
-    terminated, truncated = not env.has_reachable_frontier, False
-    while not (terminated or truncated):
-        _, _, terminated, truncated, _ = env.run_selector(selector, rng)
-    return float(env.episode.coverage[-1][1])
+    task = EvalTask("nearest", density, 0, seed, config.profile)
+    return run_episode(env, task).row.known_fraction
 
 
 def test_arena_gaps_between_poles_keep_their_short_frontiers() -> None:
