@@ -179,11 +179,14 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     trav = traversable_mask(states, spec, cfg.planner, rc)
     cut = cfg.planner.allow_corner_cutting
     comp = reachable_component(trav, rc, cut)
-    # Only a pocket needs a way out: test the component already flooded before paying for
-    # connect_pocket's whole-grid labelling on every step.
+    # Only a pocket needs a way out: a component of at most POCKET_MAX_CELLS, or one that
+    # holds no more cells than the rest of the mask (so another component may be larger).
+    # Test the component already flooded before paying for connect_pocket's whole-grid
+    # labelling on every step.
+    own = np.count_nonzero(comp)
     if (
         cfg.escape_pockets
-        and np.count_nonzero(comp) <= POCKET_MAX_CELLS
+        and (own <= POCKET_MAX_CELLS or 2 * own <= np.count_nonzero(trav))
         and connect_pocket(trav, states == CellState.FREE, rc, cut)
     ):
         comp = reachable_component(trav, rc, cut)

@@ -126,6 +126,43 @@ def test_no_way_out_is_opened_across_an_obstacle() -> None:
     assert not connect_pocket(big, passable, (5, 14), corner_cutting=False)  # not a pocket
 
 
+def test_a_robot_cut_off_in_a_dead_end_is_led_out_through_its_mouth() -> None:
+    """A dead end larger than a pocket, whose mouth the inflation closed, still has a way out.
+
+    SITL (default, high density, Nearest): the vehicle flew down a corridor between poles;
+    once their far sides were mapped the corridor's mouth closed, and the vehicle, in a
+    243-cell component, saw no reachable frontier and ended "complete" at 42.7 % known.
+    """
+    trav = np.zeros((30, 30), dtype=bool)
+    trav[:, :12] = True  # the main region (360 cells)
+    trav[5:25, 16:21] = True  # the dead end: 100 cells, larger than a pocket
+    passable = np.zeros((30, 30), dtype=bool)
+    passable |= trav
+    passable[20:23, 12:16] = True  # the closed mouth: known free, not traversable
+    robot = (8, 18)  # far from the mouth: its straight line to the region crosses unknown
+    before = trav.copy()
+    assert connect_pocket(trav, passable, robot, corner_cutting=False)
+    labels, _ = ndimage.label(trav)
+    assert labels[robot] == labels[0, 0]
+    opened = trav & ~before
+    assert np.all(passable[opened])  # only over known-free cells
+    assert set(np.nonzero(opened)[0]) == {21}  # through the mouth, clear of its edges
+    assert opened.sum() == 4  # the shortest way: the mouth's width
+
+
+def test_the_largest_region_and_an_equal_one_get_no_way_out() -> None:
+    trav = np.zeros((30, 30), dtype=bool)
+    trav[:, :10] = True  # 300 cells
+    trav[:, 20:] = True  # 300 cells: as large, so the robot is not cut off from anything
+    passable = np.ones((30, 30), dtype=bool)
+    before = trav.copy()
+    assert not connect_pocket(trav, passable, (5, 25), corner_cutting=False)
+    assert not connect_pocket(trav, passable, (5, 5), corner_cutting=False)
+    assert np.array_equal(trav, before)
+    trav[:, 29] = False  # now the robot's side is smaller: it is led to the larger one
+    assert connect_pocket(trav, passable, (5, 25), corner_cutting=False)
+
+
 def test_single_unknown_cells_between_rays_are_no_hazard() -> None:
     states = np.zeros(SPEC.shape, dtype=np.int8)
     states[10, 10] = CellState.UNKNOWN  # a hole between two rays
