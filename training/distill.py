@@ -57,6 +57,7 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError, PolicyError
+from flightstack.core.profiles import PROFILES
 from flightstack.core.types import GridSpec
 from flightstack.exploration.observation import ObservationSpec
 from flightstack.mapping import CellState
@@ -572,6 +573,8 @@ class FitConfig:
         max_grad_norm: Gradient clipping, as PPO's.
         holdout_episodes: The last N episodes are not trained on; the teacher agreement is
             measured on them after every epoch.
+        profile: The env profile of the model and of the validation worlds (the one the
+            episodes were collected in).
     """
 
     data: Path
@@ -588,6 +591,7 @@ class FitConfig:
     limit_episodes: int | None = None
     max_grad_norm: float = 0.5
     holdout_episodes: int = 0
+    profile: str = "default"
 
     def to_json_dict(self) -> dict[str, Any]:
         """JSON-ready fields (paths as strings)."""
@@ -619,14 +623,15 @@ def soft_cross_entropy(logits: Any, targets: Any, weights: Any = None) -> Any:
 
 
 def _model_for(cfg: FitConfig) -> Any:
-    """A MaskablePPO with the frontier policy (default profile) and ``init_from`` loaded."""
+    """A MaskablePPO with the frontier policy (``cfg.profile``) and ``init_from`` loaded."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from training.config import TrainConfig
     from training.train import load_initial_weights, make_env, new_model, write_run_config
 
     tcfg = TrainConfig(out_dir=cfg.out_dir, n_envs=1, seed=cfg.seed, threads=cfg.threads,
-                       init_from=cfg.init_from, total_steps=1, eval_every=0)  # fmt: skip
+                       init_from=cfg.init_from, total_steps=1, eval_every=0,
+                       profile=cfg.profile)  # fmt: skip
     venv = DummyVecEnv([lambda: make_env("real", tcfg.profile, tcfg.density)])
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     import torch
@@ -690,7 +695,7 @@ def fit(cfg: FitConfig) -> dict[str, Any]:
     start = time.perf_counter()
     from training.train import make_env
 
-    validation_env = make_env("real", "default", "mixed")  # one env, reset per seed
+    validation_env = make_env("real", cfg.profile, "mixed")  # one env, reset per seed
     seeds = validation_seeds(cfg.eval_episodes)
 
     def validate(epoch: int, loss: float | None) -> float:
@@ -798,6 +803,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     c.add_argument("--sampled-worlds", type=int, default=0, help=worlds_help)
     c.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="default",
+        help="env profile of the worlds (default: %(default)s)",
+    )
+    c.add_argument(
         "--out", type=Path, required=True, help="output directory (one .npz per episode)"
     )
     f = sub.add_parser("fit", help="fine-tune the actor on recorded teacher episodes")
@@ -857,6 +868,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="shuffling and initialisation seed (default: %(default)s)",
     )
     f.add_argument(
+        "--profile",
+        choices=PROFILES,
+        default="default",
+        help="env profile of the model and validation (default: %(default)s)",
+    )
+    f.add_argument(
         "--threads",
         type=int,
         default=os.cpu_count() or 1,
@@ -866,7 +883,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "collect":
             s = collect(args.model, args.first_seed, args.episodes, args.out, args.k, args.workers,
-                        sampled_worlds=args.sampled_worlds)  # fmt: skip
+                        profile=args.profile, sampled_worlds=args.sampled_worlds)  # fmt: skip
             say(json.dumps(s))
         else:
             cfg = FitConfig(data=args.data, out_dir=args.out, init_from=args.init_from,
@@ -874,7 +891,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                             learning_rate=args.lr, tau_m=args.tau, weighting=args.weighting,
                             eval_episodes=args.eval_episodes, seed=args.seed,
                             threads=args.threads, limit_episodes=args.limit_episodes,
-                            holdout_episodes=args.holdout_episodes)  # fmt: skip
+                            holdout_episodes=args.holdout_episodes,
+                            profile=args.profile)  # fmt: skip
             s = fit(cfg)
             say(f"best epoch {s['best_epoch']}: {s['best_mean_path_m']:.2f} m; wrote {args.out}")
     except (ConfigError, PolicyError) as e:

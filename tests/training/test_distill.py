@@ -100,7 +100,8 @@ def test_fit_writes_an_exportable_run_that_keeps_the_best_validation(tmp_path, s
     env = make_env("real", "arena", "mixed")
     distill.teacher_episode(env, ARENA_SEED, scorer, k=2).save(data)
     cfg = distill.FitConfig(data=data, out_dir=tmp_path / "run", init_from=WEIGHTS,
-                            epochs=1, batch_size=8, eval_episodes=1, threads=1)  # fmt: skip
+                            epochs=1, batch_size=8, eval_episodes=1, threads=1,
+                            profile="arena")  # fmt: skip
     before = torch.get_num_threads()
     try:
         summary = distill.fit(cfg)
@@ -115,6 +116,8 @@ def test_fit_writes_an_exportable_run_that_keeps_the_best_validation(tmp_path, s
     record = json.loads((run / "run_config.json").read_text())
     assert record["train"]["distill"]["decisions"] == summary["decisions"] > 0
     assert record["obs_spec_fingerprint"]
+    # Collected in the arena, validated and recorded in the arena (the export's profile).
+    assert record["env"]["profile"] == record["train"]["profile"] == "arena"
     shipped = json.loads(Path("checkpoints/shipped/meta.json").read_text())
     assert summary["base_num_timesteps"] == shipped["num_timesteps"] > 0
 
