@@ -2,7 +2,14 @@
 
 Reasons (the summary's ``termination_reason``):
 
-* ``complete``: no reachable frontier is left (blacklisted ones were retried first);
+* ``complete``: no reachable frontier is left (blacklisted ones were retried first), and
+  none is held back but as unobservable (reached and scanned, and still there);
+* ``frontiers unreachable``: no frontier is left to fly to, but some are held back because
+  no path led there, their paths stayed blocked or their flights timed out: the map is not
+  known to be complete (SITL, generic airframe, high density: a vehicle squeezed between a
+  pole and the fence had every path blocked and ended at 23 % known; in 188 "complete"
+  ends of the arena and default runs of 2026-12-25 the only two that held frontiers back
+  ended at 23 % and 41 % known);
 * ``coverage plateau``: the known fraction grew less than ``plateau_min_gain`` over the last
   ``plateau_decisions`` decisions that flew somewhere or arrived at their goal (a choice
   rejected at once, e.g. an unreachable goal, is not counted; a goal reached where the
@@ -19,6 +26,7 @@ from flightstack.mission.config import BudgetConfig
 from flightstack.mission.context import MissionContext
 
 COMPLETE = "complete"
+HELD_BACK = "frontiers unreachable"
 PLATEAU = "coverage plateau"
 
 

@@ -28,7 +28,7 @@ from flightstack.mission.decision import (
 from flightstack.mission.events import DecisionRecord
 from flightstack.mission.selection import Choice
 from flightstack.mission.states import Outcome
-from flightstack.mission.termination import COMPLETE, TerminationMonitor
+from flightstack.mission.termination import COMPLETE, HELD_BACK, TerminationMonitor
 
 _HOME_PATH_EVERY = 5
 SPIN_LEAD_S = 0.5
@@ -211,7 +211,7 @@ class SelectBehavior(BaseBehavior):
                 ctx.message(logging.INFO, f"retrying {released} blacklisted frontier(s)")
                 s = _survey(ctx)
         if not reason and not s.frontiers:
-            reason = COMPLETE
+            reason = _end_without_frontiers(ctx, s)
         if reason:
             ctx.termination_reason = reason
             ctx.exploration_distance_m = ctx.distance_m
@@ -231,6 +231,20 @@ class SelectBehavior(BaseBehavior):
         ctx.pending_cpu_ms = (time.thread_time() - cpu0) * 1e3
         ctx.replans = 0
         return Outcome.SUCCEEDED
+
+
+def _end_without_frontiers(ctx: MissionContext, s: Survey) -> str:
+    """``complete``, or ``frontiers unreachable`` when a frontier is held back for a failure.
+
+    A frontier held back as unobservable was reached and scanned: the sensor cannot map what
+    it borders, and the map is as complete as it gets. One held back because no path led
+    there, or its paths stayed blocked, or its flight timed out, may border much of the map.
+    """
+    for f in s.blacklisted:
+        entry = ctx.blacklist.blocking(f.goal_xy, ctx.now_s)
+        if entry is not None and entry.reason is not BlacklistReason.UNOBSERVABLE:
+            return HELD_BACK
+    return COMPLETE
 
 
 def _drop_unobservable(ctx: MissionContext, s: Survey) -> Survey:

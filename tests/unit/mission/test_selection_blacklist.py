@@ -322,3 +322,33 @@ def test_the_mission_measures_detours_on_the_path_it_would_fly() -> None:
     assert choice.frontier == open_
     assert choice.note.startswith("deferred 1 frontier(s) reached only by a detour (")
     assert "m of path for 0.6 m)" in choice.note  # cell centres: 0.6 m apart
+
+
+@pytest.mark.parametrize(
+    ("reasons", "expected"),
+    [
+        ((), "complete"),
+        ((BlacklistReason.UNOBSERVABLE,), "complete"),
+        ((BlacklistReason.UNOBSERVABLE, BlacklistReason.BLOCKED), "frontiers unreachable"),
+        ((BlacklistReason.UNREACHABLE,), "frontiers unreachable"),
+        ((BlacklistReason.TIMEOUT,), "frontiers unreachable"),
+    ],
+)
+def test_an_end_with_frontiers_held_back_for_a_failure_is_not_called_complete(
+    reasons: tuple[BlacklistReason, ...], expected: str
+) -> None:
+    """SITL (generic airframe, high density): every path of a vehicle squeezed between a
+    pole and the fence stayed blocked, its 4 frontiers were blacklisted and the mission
+    said "complete" at 23 % known."""
+    from types import SimpleNamespace
+    from typing import Any, cast
+
+    from flightstack.mission.behaviors.explore import _end_without_frontiers
+
+    blacklist = FrontierBlacklist(0.3, 30.0, 3)
+    held = [_frontier(-1.0 + 0.5 * i, 1.0) for i in range(len(reasons))]
+    for f, reason in zip(held, reasons, strict=True):
+        blacklist.add(f.goal_xy, reason, 10.0)
+    ctx = SimpleNamespace(blacklist=blacklist, now_s=11.0)
+    survey = SimpleNamespace(blacklisted=held, frontiers=[])
+    assert _end_without_frontiers(cast(Any, ctx), cast(Any, survey)) == expected
