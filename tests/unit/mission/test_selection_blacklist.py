@@ -6,6 +6,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from flightstack.core.errors import ConfigError, PolicyError
 from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.observation import Observation, ObservationSpec
 from flightstack.exploration.selectors import DetourRule, SelectionContext
+from flightstack.mission.behaviors.explore import _end_without_frontiers
 from flightstack.mission.blacklist import BlacklistReason, FrontierBlacklist
 from flightstack.mission.config import SelectionConfig
 from flightstack.mission.decision import (
@@ -340,11 +343,6 @@ def test_an_end_with_frontiers_held_back_for_a_failure_is_not_called_complete(
     """SITL (generic airframe, high density): every path of a vehicle squeezed between a
     pole and the fence stayed blocked, its 4 frontiers were blacklisted and the mission
     said "complete" at 23 % known."""
-    from types import SimpleNamespace
-    from typing import Any, cast
-
-    from flightstack.mission.behaviors.explore import _end_without_frontiers
-
     blacklist = FrontierBlacklist(0.3, 30.0, 3)
     held = [_frontier(-1.0 + 0.5 * i, 1.0) for i in range(len(reasons))]
     for f, reason in zip(held, reasons, strict=True):
