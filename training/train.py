@@ -275,7 +275,15 @@ def load_for_resume(cfg: TrainConfig, venv: VecEnv, device: torch.device) -> Mas
     """
     last = cfg.out_dir / cb.LAST_ZIP
     if last.exists():
-        model = MaskablePPO.load(last, env=venv, device=device)
+        # A resumed run keeps the saved learning rate unless ``--lr-final`` asks for a
+        # decay: then the schedule replaces it, placed by the step count over the whole
+        # run (a run resumed half-way starts at the schedule's midpoint).
+        custom = (
+            {"learning_rate": ppo_kwargs(cfg)["learning_rate"]}
+            if cfg.lr_final is not None
+            else None
+        )
+        model = MaskablePPO.load(last, env=venv, device=device, custom_objects=custom)
         say(f"resuming from {last} at {model.num_timesteps} steps")
         return model
     weights = cfg.out_dir / cb.LAST_FP16

@@ -177,6 +177,23 @@ def test_train_writes_a_run_and_resumes(tmp_path, one_thread):
     assert MaskablePPO.load(run / "last.zip", device="cpu").num_timesteps == 256
 
 
+def test_resume_with_lr_final_decays_from_the_runs_place(tmp_path, one_thread):
+    last = tmp_path / "run" / "last.zip"
+    lr0 = PpoConfig().learning_rate
+    train(_cfg(tmp_path, 64))
+    assert MaskablePPO.load(last, device="cpu").lr_schedule(0.0) == pytest.approx(lr0)
+    train(dataclasses.replace(_cfg(tmp_path, 128, resume=True), lr_final=0.0))
+    model = MaskablePPO.load(last, device="cpu")
+    # Linear from Table 2's 3e-4 to 0 over the whole run; SB3 places it by the step count.
+    assert model.lr_schedule(1.0) == pytest.approx(lr0)
+    assert model.lr_schedule(0.5) == pytest.approx(lr0 / 2)
+    assert model.lr_schedule(0.0) == pytest.approx(0.0)
+    assert model.learning_rate(0.5) == pytest.approx(lr0 / 2)
+    # A plain resume keeps whatever schedule the checkpoint holds (now the decay).
+    train(_cfg(tmp_path, 192, resume=True))
+    assert MaskablePPO.load(last, device="cpu").lr_schedule(0.5) == pytest.approx(lr0 / 2)
+
+
 def test_resume_without_checkpoint_is_refused(tmp_path, one_thread):
     with pytest.raises(ConfigError, match="resume"):
         train(_cfg(tmp_path, 64, resume=True))
