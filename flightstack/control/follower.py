@@ -167,16 +167,22 @@ class PathFollower:
                 break
         return best
 
-    def update(self, x: float, y: float) -> FollowCommand:
-        """The command for a vehicle at (x, y), m, ENU."""
+    def update(self, x: float, y: float, corner_m: float | None = None) -> FollowCommand:
+        """The command for a vehicle at (x, y), m, ENU.
+
+        ``corner_m`` overrides ``FollowerConfig.corner_m`` for this command (0: the carrot
+        stays on the current segment, so the motion follows the path without cutting the
+        next corner). Calling again at the same position gives the same projection.
+        """
         cfg = self.config
+        corner_past = cfg.corner_m if corner_m is None else max(0.0, corner_m)
         p = np.array([x, y], dtype=np.float64)
         if self._seg_len.size:
             self._segment, self._s, cross = self._project(p)
         else:
             cross = float(np.hypot(*(self._pts[0] - p)))
         ref = self._point_at(self._s)
-        corner = float(self._cum[min(self._segment + 1, self._cum.size - 1)]) + cfg.corner_m
+        corner = float(self._cum[min(self._segment + 1, self._cum.size - 1)]) + corner_past
         carrot = self._point_at(min(self._s + cfg.lookahead_m, max(corner, self._s)))
         goal = self._pts[-1]
         to_goal = float(np.hypot(*(goal - p)))

@@ -52,6 +52,9 @@ _MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
 _MAX_STOP_EXTRA_M = 2.0
 """The stopping distance beyond the safety distance is looked for this far at most, m."""
+_CLOSER_M = 0.005
+"""A line of motion passing an obstacle this much nearer than the vehicle's present clearance
+still counts as keeping it (rounding, and a path's slight slant along a wall), m."""
 
 
 class Track(enum.Enum):
@@ -110,9 +113,16 @@ class PathTracker:
             ctx.hover()
             return Track.ARRIVED
         if self._too_close(ctx, cmd.velocity_xy):
-            self._back_off(ctx)
-            ctx.hover()
-            return Track.PROXIMITY
+            # The carrot may lie past the next corner, so the command cuts it; near an
+            # obstacle that line can pass closer than the planned path does. Follow the
+            # path itself (the carrot kept on the current segment) if that motion is clear:
+            # a vehicle between a pole and the geofence otherwise never leaves.
+            tight = follower.update(pose.x, pose.y, corner_m=0.0)
+            if tight.velocity_xy == cmd.velocity_xy or self._too_close(ctx, tight.velocity_xy):
+                self._back_off(ctx)
+                ctx.hover()
+                return Track.PROXIMITY
+            cmd = tight
         if self._map_blocks(ctx):
             ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
@@ -175,8 +185,11 @@ class PathTracker:
         """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals).
 
         Moving fast, the vehicle needs more than the safety distance to stop: an obstacle on
-        its line of motion (laterally within the safety distance) inside the stopping
-        distance of ``FailsafeConfig``'s model stops it too.
+        its line of motion inside the stopping distance of ``FailsafeConfig``'s model stops
+        it too when the line passes it within the safety distance and nearer than the
+        nearest mapped obstacle is now (less ``_CLOSER_M``). A vehicle already within the
+        safety distance of a wall or pole may so move along or away from it (holding there
+        would leave one between a pole and the geofence stuck for good), not closer.
         """
         speed = math.hypot(*velocity_xy)
         if speed < _MOVING_M_S:
@@ -203,7 +216,8 @@ class PathTracker:
         ahead = along / np.maximum(dist, 1e-6)
         lateral = np.abs(dx * velocity_xy[1] - dy * velocity_xy[0]) / speed
         near = (dist < safety) & (ahead > _MOTION_COS)
-        near |= (along > 0.0) & (along < reach) & (lateral < safety)
+        passing = min(safety, float(dist.min()) - _CLOSER_M)
+        near |= (along > 0.0) & (along < reach) & (lateral < passing)
         if np.any(near):
             k = int(np.argmin(np.where(near, dist, np.inf)))
             self._obstacle = (float(dx[k]), float(dy[k]), float(dist[k]))

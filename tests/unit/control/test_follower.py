@@ -59,6 +59,18 @@ def test_follows_an_l_path_to_arrival_within_tolerance_and_speed_limit() -> None
     assert all(b <= a + 1e-9 for a, b in itertools.pairwise(remaining))
 
 
+def test_corner_zero_keeps_the_carrot_on_the_current_segment() -> None:
+    follower = PathFollower(L_PATH, FollowerConfig(lookahead_m=1.0, corner_m=0.25))
+    cut = follower.update(2.6, 0.0)  # 0.4 m before the corner: the carrot is past it
+    assert cut.carrot_xy[1] > 0.2
+    assert cut.velocity_xy[1] > 0.0
+    tight = follower.update(2.6, 0.0, corner_m=0.0)
+    assert tight.carrot_xy == pytest.approx((3.0, 0.0))
+    assert tight.velocity_xy[1] == pytest.approx(0.0)
+    assert math.hypot(*tight.velocity_xy) == pytest.approx(math.hypot(*cut.velocity_xy))
+    assert follower.update(2.6, 0.0) == cut  # the same projection again: the same command
+
+
 def test_projection_does_not_jump_to_a_later_segment_that_passes_close() -> None:
     # A hairpin: the return leg passes 0.2 m from the start.
     hairpin = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 0.2], [0.0, 0.2]])
