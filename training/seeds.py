@@ -60,15 +60,24 @@ EVALUATION: Final = SeedRange("evaluation", 0, 100_000)
 ALL_RANGES: Final = (TRAINING, VALIDATION, EVALUATION)
 
 
-def validation_seeds(count: int) -> tuple[int, ...]:
-    """The first ``count`` validation seeds (the same every call).
+def validation_seeds(count: int, skip: int = 0) -> tuple[int, ...]:
+    """``count`` validation seeds after the first ``skip`` (the same every call).
+
+    ``skip`` leaves out the worlds a training run validated on (its first
+    ``eval_episodes``), so a snapshot picked there is compared on worlds it was not picked on.
 
     Raises:
-        ConfigError: When ``count`` is not in [1, len(VALIDATION)].
+        ConfigError: When ``count`` is not in [1, len(VALIDATION) - skip] or ``skip`` < 0.
     """
-    if not 1 <= count <= len(VALIDATION):
-        raise ConfigError(f"validation seed count must be in [1, {len(VALIDATION)}], got {count}")
-    return tuple(range(VALIDATION.start, VALIDATION.start + count))
+    if skip < 0:
+        raise ConfigError(f"validation seeds to skip must be >= 0, got {skip}")
+    if not 1 <= count <= len(VALIDATION) - skip:
+        raise ConfigError(
+            f"validation seed count must be in [1, {len(VALIDATION) - skip}] after skipping "
+            f"{skip}, got {count}"
+        )
+    start = VALIDATION.start + skip
+    return tuple(range(start, start + count))
 
 
 class TrainingSeeds:

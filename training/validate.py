@@ -6,7 +6,8 @@ Usage::
         --worlds 300 --views 2 --workers 2 --out runs/NAME/validation.json
 
 Every model runs the same worlds: the first ``--worlds`` seeds of
-``training.seeds.VALIDATION`` (never trained on, never used by the final evaluation), the
+``training.seeds.VALIDATION`` after ``--skip`` (never trained on, never used by the final
+evaluation; skip a run's own validation worlds to compare a snapshot picked on them), the
 density cycling low / medium / high with the seed, the default profile's env, the
 evaluator's episode (``training.evaluate.run_episode``), one world and model per task of a
 process pool (``--workers``) or of a Ray cluster (``--ray ADDRESS``). It prints each
@@ -47,14 +48,16 @@ def make_tasks(
     views: int,
     profile: str = "default",
     baseline: str | None = None,
+    skip: int = 0,
 ) -> list[EvalTask]:
     """One policy episode per (world, model), world-major so a partial run stays paired.
 
     With ``baseline`` (a heuristic's registry name) each world also gets one episode of that
-    selector, after the models' episodes of the world.
+    selector, after the models' episodes of the world. ``skip``: leave out the first
+    validation worlds (``validation_seeds``).
     """
     tasks: list[EvalTask] = []
-    for k, seed in enumerate(validation_seeds(worlds)):
+    for k, seed in enumerate(validation_seeds(worlds, skip)):
         tasks += [
             EvalTask(
                 "policy",
@@ -163,6 +166,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--worlds", type=int, default=300, help="validation worlds (default: %(default)s)"
     )
     parser.add_argument(
+        "--skip",
+        type=int,
+        default=0,
+        help="leave out the first validation worlds, e.g. a run's own --eval-episodes that a "
+        "snapshot was picked on (default: %(default)s)",
+    )
+    parser.add_argument(
         "--views",
         type=int,
         default=DEFAULT_VIEWS,
@@ -214,8 +224,10 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
             raise ConfigError(
                 f"--baseline must be one of {', '.join(sorted(HEURISTICS))}, got {args.baseline!r}"
             )
-        seeds = validation_seeds(args.worlds)
-        tasks = make_tasks(args.models, args.worlds, args.views, args.profile, args.baseline)
+        seeds = validation_seeds(args.worlds, args.skip)
+        tasks = make_tasks(
+            args.models, args.worlds, args.views, args.profile, args.baseline, args.skip
+        )
         if args.ray:
             outcomes = run_ray(tasks, args.ray, args.timeout_s, progress=not args.no_progress)
         else:
@@ -232,7 +244,9 @@ def main(argv: Sequence[str] | None = None, printer: Callable[[str], None] = pri
             base_paths[task.episode] = outcome.row.path_length_m
     baseline = (args.baseline, base_paths) if args.baseline is not None else None
     summary = summarise(args.models, seeds, paths, baseline)
-    summary.update(views=args.views, profile=args.profile, wall_s=time.perf_counter() - start)
+    summary.update(
+        views=args.views, profile=args.profile, skip=args.skip, wall_s=time.perf_counter() - start
+    )
     summary["ray"] = args.ray
     report(summary, printer)
     if args.out is not None:

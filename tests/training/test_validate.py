@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from training.seeds import VALIDATION
+from flightstack.core.errors import ConfigError
+from training.seeds import VALIDATION, validation_seeds
 from training.validate import density_of, main, make_tasks, paired, summarise
 
 pytestmark = pytest.mark.training
@@ -59,6 +60,16 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     assert "--views" in lines[-1]
     assert main([str(SHIPPED), "--worlds", "0"], lines.append) == 1
     assert "validation seed count" in lines[-1]
+
+
+def test_skip_leaves_out_the_first_validation_worlds() -> None:
+    tasks = make_tasks([Path("a.onnx")], 3, 2, "arena", skip=30)
+    assert [(t.seed, t.episode) for t in tasks] == [(900_030, 0), (900_031, 1), (900_032, 2)]
+    assert validation_seeds(2, 30) == (900_030, 900_031)
+    with pytest.raises(ConfigError, match="skip"):
+        validation_seeds(2, -1)
+    with pytest.raises(ConfigError, match="after skipping"):
+        validation_seeds(len(VALIDATION), 1)
 
 
 def test_baseline_episodes_follow_each_world_and_ratios_are_of_the_means(tmp_path: Path) -> None:
