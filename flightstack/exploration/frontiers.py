@@ -156,6 +156,40 @@ def frontier_cells(
     return np.asarray(_frontier_mask(states, _halo_half_widths(spec, obstacle_clearance_m)))
 
 
+def frontier_cells_near(
+    grid_states: npt.NDArray[np.integer],
+    spec: GridSpec,
+    xy: tuple[float, float],
+    radius_m: float,
+    obstacle_clearance_m: float,
+) -> bool:
+    """Whether any frontier cell (``frontier_cells``) lies within ``radius_m`` of ``xy``.
+
+    Tested on a window around the point, wide enough that the obstacle clearance sees every
+    obstacle that matters, so the answer is the whole map's. This is how a flight (and the
+    env that models it) tells that a goal was mapped on the way there.
+
+    Args:
+        grid_states: (rows, cols) ``CellState`` codes.
+        spec: Grid geometry.
+        xy: The point, world frame, m (clipped into the grid).
+        radius_m: Search radius, cell centre to the point's cell centre, m.
+        obstacle_clearance_m: As for ``frontier_cells``, m.
+    """
+    res = spec.resolution_m
+    row, col = spec.cell_of(*xy)
+    row, col = min(max(row, 0), spec.rows - 1), min(max(col, 0), spec.cols - 1)
+    reach = max(1, math.ceil(radius_m / res))
+    margin = reach + 1 + max(1, math.ceil(obstacle_clearance_m / res))
+    r0, r1 = max(0, row - margin), min(spec.rows, row + margin + 1)
+    c0, c1 = max(0, col - margin), min(spec.cols, col + margin + 1)
+    window = np.asarray(grid_states)[r0:r1, c0:c1]
+    sub = GridSpec(0.0, 0.0, res, r1 - r0, c1 - c0)
+    rr, cc = np.nonzero(frontier_cells(window, sub, obstacle_clearance_m))
+    near = (rr + r0 - row) ** 2 + (cc + c0 - col) ** 2 <= reach * reach
+    return bool(np.any(near))
+
+
 def _halo_half_widths(spec: GridSpec, clearance_m: float) -> IntArray:
     """Half width in cells of the obstacle halo for each row offset -R..R.
 

@@ -348,6 +348,11 @@ class MissionConfig:
             safe cell at most this far from it, m.
         fly_past_standoff: Fly on from the stand-off to the goal itself once the map shows
             the hop safe (the unknown space next to it was mapped on the way).
+        hold_at_goal: On arrival, hold (and spin, and choose again) at the path's end, not
+            where the follower's ``arrival_tolerance_m`` was first met, up to that much
+            short. The training env scans from the goal itself: with the arena's 1 m range
+            the 0.15 m short were 15 % of a scan's reach, and its flights took 9-10 % more
+            decisions than their env.
         odometry_deadband_m: The path odometer counts steps of at least this, m
             (``perception``: hover jitter and mocap noise are not path).
         tick_rate_hz: Executive rate on the vehicle clock, Hz. Each tick sends one setpoint;
@@ -393,6 +398,7 @@ class MissionConfig:
     unknown_clearance_m: float | None = None
     standoff_max_m: float = 1.0
     fly_past_standoff: bool = True
+    hold_at_goal: bool = False
     odometry_deadband_m: float = 0.1
     tick_rate_hz: float = 25.0
     height_tolerance_m: float = 0.15
@@ -519,6 +525,7 @@ class MissionConfig:
             base["follower"] = FollowerConfig(speed_m_s=0.5)
             base["spin"] = SpinConfig(yaw_rate_rad_s=0.5)
             base["failsafe"] = FailsafeConfig(geofence_margin_m=0.2)
+            base["hold_at_goal"] = True
         base.update(overrides)
         try:
             return cls(**base)  # type: ignore[arg-type]

@@ -71,8 +71,10 @@ class SpinScanBehavior(BaseBehavior):
         return ctx.config.spin.timeout_s
 
     def on_enter(self, ctx: MissionContext) -> None:
-        """Hold here; remember the starting heading; decide whether the turn is worth it."""
-        self._last_yaw = ctx.capture_hold()[3]
+        """Hold here (or at a pinned hold); remember the heading; is the turn worth it?"""
+        if not ctx.hold_pinned:
+            ctx.capture_hold()
+        self._last_yaw = ctx.pose.yaw
         self._started_s = ctx.now_s
         self._target = 0.0
         self._turned = 0.0

@@ -31,14 +31,12 @@ import numpy as np
 from flightstack.control import PathFollower, Target
 from flightstack.core.errors import NoPathFound
 from flightstack.core.frames import wrap_angle
-from flightstack.core.types import GridSpec
-from flightstack.exploration.frontiers import frontier_cells
+from flightstack.exploration.frontiers import frontier_cells_near
 from flightstack.mapping import CellState
 from flightstack.mission.behaviors.base import BaseBehavior
 from flightstack.mission.blacklist import BlacklistReason
 from flightstack.mission.context import MissionContext
 from flightstack.mission.decision import (
-    clipped_cell,
     path_stays_clear,
     plan_home,
     segment_is_safe,
@@ -109,7 +107,13 @@ class PathTracker:
         pose = ctx.pose
         cmd = follower.update(pose.x, pose.y)
         if cmd.arrived:
-            ctx.capture_hold(yaw=self._yaw)
+            if ctx.config.hold_at_goal:
+                # Within the arrival tolerance, still short of the end: go on to it while
+                # the next state (spin, settle) holds there.
+                gx, gy = follower.goal_xy
+                ctx.pin_hold(gx, gy, self._yaw)
+            else:
+                ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
             return Track.ARRIVED
         if self._too_close(ctx, cmd.velocity_xy):
@@ -357,18 +361,14 @@ class FlyBehavior(BaseBehavior):
         """True when no frontier cell is left near the goal (checked on map changes only)."""
         if not self._goal_check.due(ctx):
             return False
-        spec = ctx.spec
-        radius = ctx.config.selection.oscillation_radius_m
-        reach = max(1, math.ceil(radius / spec.resolution_m))
-        row, col = clipped_cell(spec, *goal_xy)
-        r0, r1 = max(0, row - reach - 1), min(spec.rows, row + reach + 2)
-        c0, c1 = max(0, col - reach - 1), min(spec.cols, col + reach + 2)
-        window = ctx.grid.states()[r0:r1, c0:c1]
-        sub = GridSpec(0.0, 0.0, spec.resolution_m, r1 - r0, c1 - c0)
-        cells = frontier_cells(window, sub, ctx.config.frontier.obstacle_clearance_m)
-        rr, cc = np.nonzero(cells)
-        near = (rr + r0 - row) ** 2 + (cc + c0 - col) ** 2 <= reach * reach
-        return not bool(np.any(near))
+        cfg = ctx.config
+        return not frontier_cells_near(
+            ctx.grid.states(),
+            ctx.spec,
+            goal_xy,
+            cfg.selection.oscillation_radius_m,
+            cfg.frontier.obstacle_clearance_m,
+        )
 
 
 def _give_up(ctx: MissionContext, reason: BlacklistReason, why: str) -> Outcome:
