@@ -38,6 +38,7 @@ from gymnasium import spaces
 from flightstack.core.errors import ConfigError, NoPathFound
 from flightstack.core.profiles import DENSITIES, check_density
 from flightstack.core.types import Frontier, GridSpec, Pose
+from flightstack.exploration.frontiers import frontier_cells_near
 from flightstack.exploration.selectors import FrontierSelector, SelectionContext
 from flightstack.mapping import OccupancyGrid
 from flightstack.planning import astar
@@ -116,6 +117,19 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         )
         self.action_space = spaces.Discrete(k)
         self._lidar = Lidar(cfg.lidar)
+        self._route_lidar = (
+            Lidar(
+                dataclasses.replace(
+                    cfg.lidar,
+                    num_beams=cfg.route_beams,
+                    angle_min_rad=0.0,
+                    angle_max_rad=2.0 * math.pi,
+                    endpoint=False,
+                )
+            )
+            if cfg.route_beams > 0
+            else None
+        )
         self._ep: Episode | None = None
         self._dec: Decision | None = None
         self._ctx_index: list[int] = []
@@ -279,10 +293,55 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         except NoPathFound:
             ep.failed.add(goal.goal_cell)
             return self._no_move(self.config.unreachable_penalty, unreachable=True)
+        points, length_m, end_xy = self._fly_route(points, length_m, end_xy, goal.goal_xy)
         ep.move_to(end_xy, points, length_m)
         self._scan_and_observe()
         reward = -length_m / self.config.reward_scale_m
         return self._obs(), reward, self._terminated(), self._truncated(), self._info(length_m)
+
+    def _fly_route(
+        self,
+        points: npt.NDArray[np.float64],
+        length_m: float,
+        end_xy: tuple[float, float],
+        goal_xy: tuple[float, float],
+    ) -> tuple[npt.NDArray[np.float64], float, tuple[float, float]]:
+        """Read the route beams along a move, and stop it where its goal is seen.
+
+        Every ``route_spacing_m`` of the path the ``route_beams`` are read at the episode's
+        heading and fused; every ``route_check_m``, with ``route_seen_radius_m`` set, the
+        move ends there once no frontier cell is left near the goal (the flight's
+        ``FLY --SEEN--> SPIN_SCAN``). Returns the points flown, their length (m, in the
+        profile's measure, prorated) and where the move ends.
+        """
+        cfg, ep = self.config, self.episode
+        if self._route_lidar is None or points.shape[0] < 2:
+            return points, length_m, end_xy
+        seg = np.hypot(*np.diff(points, axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        total = float(cum[-1])
+        check_every = max(1, round(cfg.route_check_m / cfg.route_spacing_m))
+        spec = ep.grid.spec
+        for k, s_m in enumerate(np.arange(cfg.route_spacing_m, total, cfg.route_spacing_m), 1):
+            i = min(int(np.searchsorted(cum, s_m, side="right")) - 1, seg.size - 1)
+            f = (s_m - cum[i]) / seg[i] if seg[i] > 0.0 else 0.0
+            x, y = points[i] + f * (points[i + 1] - points[i])
+            pose = Pose(float(x), float(y), ep.pose.z, ep.heading_rad)
+            ep.grid.integrate(self._route_lidar.scan(ep.world, pose, ep.rng), pose)
+            if (
+                cfg.route_seen_radius_m > 0.0
+                and k % check_every == 0
+                and not frontier_cells_near(
+                    ep.grid.states(),
+                    spec,
+                    goal_xy,
+                    cfg.route_seen_radius_m,
+                    cfg.frontier.obstacle_clearance_m,
+                )
+            ):
+                flown = np.vstack([points[: i + 1], [[x, y]]])
+                return flown, length_m * s_m / total, (float(x), float(y))
+        return points, length_m, end_xy
 
     def step_to_cell(
         self, cell: tuple[int, int], traversable: npt.NDArray[np.bool_] | None = None
@@ -327,7 +386,14 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         grid = OccupancyGrid(world.grid_spec(self.config.resolution_m), self.config.mapper)
         stream = [ep_seed, 1] if noise_draw == 0 else [ep_seed, 1, noise_draw]
         sensor_rng = np.random.default_rng(stream)
-        self._ep = Episode(world=world, grid=grid, pose=world.start, seed=ep_seed, rng=sensor_rng)
+        self._ep = Episode(
+            world=world,
+            grid=grid,
+            pose=world.start,
+            seed=ep_seed,
+            rng=sensor_rng,
+            heading_rad=world.start.yaw,
+        )
         self._scan_and_observe()
 
     def _scan_and_observe(self) -> None:
@@ -335,6 +401,7 @@ class FrontierSelectionEnv(gym.Env[ObsDict, np.int64]):
         for _ in range(self.config.scans_per_stop):
             scan = self._lidar.scan(ep.world, ep.pose, ep.rng, timestamp_s=float(ep.steps))
             ep.grid.integrate(scan, ep.pose)
+        ep.heading_rad += self.config.route_turn_rad  # the flight's spin at each stop
         self._dec = observe(ep, self.config)
         ep.record_coverage(ep.grid.known_fraction())
 

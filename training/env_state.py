@@ -24,6 +24,7 @@ from flightstack.planning import (
     astar,
     connect_pocket,
     path_length_cells,
+    shortcut,
     traversable_mask,
 )
 from sim_hil.world import World
@@ -92,6 +93,8 @@ class Episode:
         coverage: (path_m, known fraction) after each scan.
         failed: Goal cells that failed since the last move.
         true_occupied: The world rasterised on the grid, computed on demand.
+        heading_rad: The heading the route beams look along (``EnvConfig.route_beams``),
+            ENU, rad: the start's, turned by ``route_turn_rad`` at every stop.
     """
 
     world: World
@@ -106,6 +109,7 @@ class Episode:
     coverage: list[tuple[float, float]] = field(default_factory=list)
     failed: set[Cell] = field(default_factory=set)
     true_occupied: npt.NDArray[np.bool_] | None = None
+    heading_rad: float = 0.0
 
     def __post_init__(self) -> None:
         """Start the trajectory at the start pose."""
@@ -222,7 +226,7 @@ def plan_move(
         uniform_cost=cfg.planner.uniform_cost,
         allow_corner_cutting=cfg.planner.allow_corner_cutting,
     )
-    return path_points(cells, ep.grid.spec, cfg)
+    return move_points(cells, dec.traversable, ep, cfg)
 
 
 def plan_standoff_move(
@@ -249,7 +253,33 @@ def plan_standoff_move(
         return None
     if cells.shape[0] < 2:
         return None
-    return path_points(cells, spec, cfg)
+    return move_points(cells, safe, ep, cfg)
+
+
+def move_points(
+    cells: npt.NDArray[np.int64], mask: npt.NDArray[np.bool_], ep: Episode, cfg: EnvConfig
+) -> tuple[FloatArray, float]:
+    """The points (n, 2) a move flies and its length as ``EnvConfig.path_measure`` counts, m.
+
+    ``cells``: the A* cell path from the robot's cell; ``mask``: the mask it was planned on.
+    ``flown``: the follower's line-of-sight waypoints from the robot's position, as
+    ``flightstack.mission.decision`` hands them to the flight (the A* cell path zigzags
+    over the grid, about 12 % longer in the arena than what the flights fly).
+    """
+    if cfg.path_measure == "cells" or cells.shape[0] < 2:
+        return path_points(cells, ep.grid.spec, cfg)
+    wp = shortcut(cells, mask)
+    x, y = ep.grid.spec.cell_to_world(wp[:, 0], wp[:, 1])
+    points = np.stack([x, y], axis=1)
+    points[0] = (ep.pose.x, ep.pose.y)
+    return points, polyline_length(points)
+
+
+def polyline_length(points: FloatArray) -> float:
+    """Length of a polyline (n, 2), m."""
+    if points.shape[0] < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(points, axis=0).T).sum())
 
 
 def path_points(

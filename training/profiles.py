@@ -65,6 +65,22 @@ class EnvConfig:
             flights took 19-22 decisions where the teleporting env took 15-16 (issue 19).
         standoff_shadow_m: The unseen side of seen obstacles that the stand-off's safe mask
             keeps clear of (the flight's ``obstacle_shadow_m``), m.
+        path_measure: How a move's length counts: ``cells``, the A* cell path's (the
+            reference's); ``flown``, the line-of-sight waypoints the flight's follower flies
+            (``flightstack.planning.shortcut`` over the mask the path was planned on, from the
+            robot's position).
+        route_beams: Range beams read along each move, evenly spread round the body (0: none,
+            the reference's move, mapped only where it stops; the Crazyflie's Multi-ranger
+            has 4). The flight keeps its heading along a leg (``flight_yaw = "keep"``), so
+            they look along fixed world directions.
+        route_spacing_m: Path distance between two readings of the route beams, m (the
+            follower's speed over the deck's rate).
+        route_turn_rad: How far the heading turns at each stop, rad (the flight's spin).
+        route_seen_radius_m: Stop a move where no frontier cell is left within this of its
+            goal, m, as the flight does when its beams map the goal on the way
+            (``oscillation_radius_m``); 0: fly every move to its end.
+        route_check_m: Path distance between two such tests, m (the flight's
+            ``replan_check_period_s`` at its speed).
         escape_pockets: When new readings close the inflation over the robot and leave it in
             a pocket of the traversable mask, open a straight way out over known-free cells
             (``flightstack.planning.connect_pocket``, as the flight does); otherwise (``paper``,
@@ -89,6 +105,12 @@ class EnvConfig:
     standoff_max_m: float = 0.0
     standoff_shadow_m: float = 0.0
     escape_pockets: bool = True
+    path_measure: str = "cells"
+    route_beams: int = 0
+    route_spacing_m: float = 0.05
+    route_turn_rad: float = 0.0
+    route_seen_radius_m: float = 0.0
+    route_check_m: float = 0.125
 
     def __post_init__(self) -> None:
         """Validate the environment's own fields."""
@@ -102,10 +124,26 @@ class EnvConfig:
         for name in ("unreachable_penalty", "invalid_action_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"EnvConfig.{name} must be finite")
-        for name in ("standoff_max_m", "standoff_shadow_m"):
+        for name in ("standoff_max_m", "standoff_shadow_m", "route_seen_radius_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"EnvConfig.{name} must be finite and >= 0, got {value}")
+        self._check_move_fields()
+
+    def _check_move_fields(self) -> None:
+        """Validate how a move is measured and what it senses on the way."""
+        if self.path_measure not in ("cells", "flown"):
+            raise ConfigError(
+                f"EnvConfig.path_measure must be 'cells' or 'flown', got {self.path_measure!r}"
+            )
+        if self.route_beams < 0:
+            raise ConfigError(f"EnvConfig.route_beams must be >= 0, got {self.route_beams}")
+        for name in ("route_spacing_m", "route_check_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"EnvConfig.{name} must be finite and > 0, got {value}")
+        if not math.isfinite(self.route_turn_rad):
+            raise ConfigError("EnvConfig.route_turn_rad must be finite")
 
     @property
     def max_frontiers(self) -> int:
