@@ -264,7 +264,7 @@ def move_points(
     ``cells``: the A* cell path from the robot's cell; ``mask``: the mask it was planned on.
     ``flown``: the follower's line-of-sight waypoints from the robot's position, as
     ``flightstack.mission.decision`` hands them to the flight (the A* cell path zigzags
-    over the grid, about 12 % longer in the arena than what the flights fly).
+    over the grid, about 4 % longer over a whole arena episode than its waypoints).
     """
     if cfg.path_measure == "cells" or cells.shape[0] < 2:
         return path_points(cells, ep.grid.spec, cfg)
