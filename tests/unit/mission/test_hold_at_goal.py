@@ -7,7 +7,6 @@ scans, with a 1 m range; ``MissionConfig.hold_at_goal`` makes the hold the path'
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -65,5 +64,4 @@ def test_the_spin_keeps_a_pinned_hold_and_turns_there(make_harness: Callable[...
 def test_only_the_arena_holds_at_the_goal() -> None:
     assert MissionConfig.for_profile("arena").hold_at_goal
     assert not MissionConfig.for_profile("default").hold_at_goal
-    off = dataclasses.replace(MissionConfig.for_profile("arena"), hold_at_goal=False)
-    assert not off.hold_at_goal
+    assert not MissionConfig.for_profile("paper").hold_at_goal
