@@ -2,32 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+from tests.script_loader import load_script
 
 
 def _table() -> Any:
-    sys.path.insert(0, str(ROOT / "scripts"))  # the script imports its sibling
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "acc_table", ROOT / "scripts" / "acceptance_table.py"
-        )
-        assert spec is not None
-        assert spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["acc_table"] = module  # a dataclass looks its module up there
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
-    return module
+    return load_script("acceptance_table", "acc_table")
 
 
 def _row(seed: int, ratio: float | None, selector: str = "policy", **extra: Any) -> dict[str, Any]:

@@ -2,31 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+from tests.script_loader import load_script
 
 
 def _script() -> Any:
-    sys.path.insert(0, str(ROOT / "scripts"))  # the script imports its sibling
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "env_agreement", ROOT / "scripts" / "env_agreement.py"
-        )
-        assert spec is not None
-        assert spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["env_agreement"] = module
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
-    return module
+    return load_script("env_agreement")
 
 
 def _row(seed: int, selector: str, path_m: float, link: str = "crazyflie") -> dict[str, Any]:

@@ -7,7 +7,6 @@ hang when there is one.
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from typing import Any
@@ -15,24 +14,15 @@ from typing import Any
 import pytest
 from hypothesis import strategies as st
 
-ROOT = Path(__file__).resolve().parents[3]
+from tests.script_loader import load_script
+
 INPUTS = 200
 NOT_YET: dict[str, str] = {}
 """Decoders left out of the CI slice, with the reason (none: every decoder is in)."""
 
 
 def _load(name: str) -> Any:
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-        assert spec is not None
-        assert spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-        return module
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
+    return load_script(name)
 
 
 fuzz = _load("fuzz")
