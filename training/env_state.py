@@ -272,14 +272,8 @@ def move_points(
     x, y = ep.grid.spec.cell_to_world(wp[:, 0], wp[:, 1])
     points = np.stack([x, y], axis=1)
     points[0] = (ep.pose.x, ep.pose.y)
-    return points, polyline_length(points)
-
-
-def polyline_length(points: FloatArray) -> float:
-    """Length of a polyline (n, 2), m."""
-    if points.shape[0] < 2:
-        return 0.0
-    return float(np.hypot(*np.diff(points, axis=0).T).sum())
+    # The planner's polyline sum: on world points it is metres.
+    return points, path_length_cells(points)
 
 
 def path_points(

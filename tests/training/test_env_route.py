@@ -16,7 +16,6 @@ from flightstack.core.errors import ConfigError
 from flightstack.mapping import CellState
 from flightstack.planning import path_length_cells
 from training.env import FrontierSelectionEnv
-from training.env_state import polyline_length
 from training.profiles import EnvConfig
 
 pytestmark = pytest.mark.training
@@ -41,7 +40,7 @@ def test_the_flown_measure_counts_the_line_of_sight_waypoints() -> None:
     assert (flown_env.pose.x, flown_env.pose.y) == pytest.approx(
         (cells_env.pose.x, cells_env.pose.y)
     )
-    assert flown_info["path_length_m"] == pytest.approx(polyline_length(flown_pts))
+    assert flown_info["path_length_m"] == pytest.approx(path_length_cells(flown_pts))
     assert flown_pts[0] == pytest.approx(start)
     assert flown_info["path_length_m"] <= cells_info["path_length_m"] + 1e-9
     cell_pts = np.asarray(cells_env.episode.trajectory)
@@ -59,7 +58,7 @@ def test_route_beams_map_along_the_way_at_the_heading_and_turn_at_each_stop() ->
     along = np.array([math.cos(heading), math.sin(heading)])
     points = np.array([[x0, y0], [x0 + 1.5 * along[0], y0 + 1.5 * along[1]]])
     points = np.clip(points, -2.4, 2.4)
-    total = polyline_length(points)
+    total = path_length_cells(points)
     flown, length, end = env._fly_route(points, total, tuple(points[-1]), tuple(points[-1]))
     assert length == pytest.approx(total)  # no seen-stop asked: flown to the end
     assert end == pytest.approx(tuple(points[-1]))
@@ -78,7 +77,7 @@ def test_a_move_stops_where_its_goal_is_seen_on_the_way() -> None:
     here = (ep.pose.x, ep.pose.y)
     points = np.array([here, (here[0] + 0.01, here[1] + 1.0)])
     points = np.clip(points, -2.4, 2.4)
-    total = polyline_length(points)
+    total = path_length_cells(points)
     flown, length, end = env._fly_route(points, 7.0, tuple(points[-1]), here)
     first_check = cfg.route_spacing_m * round(cfg.route_check_m / cfg.route_spacing_m)
     assert length == pytest.approx(7.0 * first_check / total)  # prorated to the stop
