@@ -75,6 +75,9 @@ the training env plans with. With 0.30 m, Nearest's arena flights (low, seeds 2,
 31.2, 26.1 and 31.7 m against 20.4, 23.5 and 24.5 m with 0.25 m (env 22.4, 17.7, 20.1 m)."""
 SAFETY_MARGIN_M = 0.12
 """Proximity stop distance beyond the airframe radius (a reading this close stops it), m."""
+CRAWL_MARGIN_M = 0.08
+"""A crawl keeps the airframe radius plus this from mapped obstacles (``crawl_floor_m``): a
+map cell's centre lies up to 0.07 m off the surface it was hit on, m."""
 UNKNOWN_MARGIN_M = 0.15
 """Flight paths keep the airframe radius plus this from unknown cells (unseen poles), m."""
 AIRFRAME_STOPPING = {"crazyflie": (0.4, 1.6), "generic": (0.5, 1.5)}
@@ -339,6 +342,7 @@ def mission_config(opts: SitlOptions, world: TrueWorld) -> MissionConfig:
     safety = dataclasses.replace(
         base.failsafe,
         safety_distance_m=body + SAFETY_MARGIN_M,
+        crawl_floor_m=body + CRAWL_MARGIN_M,
         stop_reaction_s=reaction,
         brake_decel_m_s2=decel,
     )

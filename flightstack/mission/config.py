@@ -165,6 +165,13 @@ class FailsafeConfig:
             Crazyflie airframe in ``sim_hil`` on both firmwares (measured stopping distances
             in ``tests/unit/app/test_stopping_model.py``); measure a real vehicle's.
         brake_decel_m_s2: Stopping model, quadratic term: the deceleration, m/s^2.
+        crawl_floor_m: The hard floor of a crawl, m (0: no crawl). When every motion along
+            the path is stopped for passing within ``safety_distance_m`` (a vehicle standing
+            between a pole row and the geofence, whose only way out runs nearer the poles),
+            the tracker creeps along the path at ``crawl_speed_m_s`` as long as no mapped
+            obstacle or beam reading comes within this floor ahead; below
+            ``safety_distance_m``, above the airframe's radius.
+        crawl_speed_m_s: Speed of such a crawl, m/s.
         land_timeout_s: Deadline for a normal landing, s.
         emergency_timeout_s: Give up on a lost vehicle after this long, s.
         emergency_descent_m_s: Descent rate commanded by the emergency landing, m/s.
@@ -181,6 +188,8 @@ class FailsafeConfig:
     safety_distance_m: float = 0.12
     stop_reaction_s: float = 0.4
     brake_decel_m_s2: float = 1.6
+    crawl_floor_m: float = 0.0
+    crawl_speed_m_s: float = 0.15
     land_timeout_s: float = 25.0
     emergency_timeout_s: float = 30.0
     emergency_descent_m_s: float = 0.3
@@ -198,6 +207,7 @@ class FailsafeConfig:
             "safety_distance_m",
             "stop_reaction_s",
             "brake_decel_m_s2",
+            "crawl_speed_m_s",
             "land_timeout_s",
             "emergency_timeout_s",
             "emergency_descent_m_s",
@@ -207,6 +217,11 @@ class FailsafeConfig:
             raise ConfigError("FailsafeConfig.geofence_land_m must exceed geofence_breach_m")
         if not 0.0 <= self.battery_reserve_frac < 1.0 or self.geofence_margin_m < 0.0:
             raise ConfigError("FailsafeConfig: reserve must be in [0, 1), margin >= 0")
+        if not 0.0 <= self.crawl_floor_m < self.safety_distance_m:
+            raise ConfigError(
+                f"FailsafeConfig.crawl_floor_m must be in [0, safety_distance_m = "
+                f"{self.safety_distance_m}), got {self.crawl_floor_m}"
+            )
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from flightstack.control import PathFollower, Target
+from flightstack.control import FollowCommand, PathFollower, Target
 from flightstack.core.errors import NoPathFound
 from flightstack.core.frames import wrap_angle
 from flightstack.exploration.frontiers import frontier_cells_near
@@ -50,6 +50,16 @@ _MOVING_M_S = 0.05
 _MAX_HOME_REPLANS = 10
 _MAX_STOP_EXTRA_M = 2.0
 """The stopping distance beyond the safety distance is looked for this far at most, m."""
+_DRIFT_M_S = 0.15
+"""Below this measured speed the measured motion is not checked against the map, m/s."""
+_SAME_MOTION_COS = math.cos(math.radians(20.0))
+"""A measured motion this close in direction to the command is covered by its check."""
+_CRAWL_LEAD_S = 1.0
+"""A crawl's position setpoint lies this many seconds of crawl speed ahead (a position loop
+of about 1/s gain then flies it at about the crawl speed), s."""
+_CRAWL_CHECK_M = 0.3
+"""A crawl checks this much of the path ahead against its floor, m."""
+_CRAWL_SAMPLE_M = 0.02
 _CLOSER_M = 0.005
 """A line of motion passing an obstacle this much nearer than the vehicle's present clearance
 still counts as keeping it (rounding, and a path's slight slant along a wall), m."""
@@ -116,17 +126,26 @@ class PathTracker:
                 ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
             return Track.ARRIVED
+        floor = None
         if self._too_close(ctx, cmd.velocity_xy):
             # The carrot may lie past the next corner, so the command cuts it; near an
             # obstacle that line can pass closer than the planned path does. Follow the
             # path itself (the carrot kept on the current segment) if that motion is clear:
             # a vehicle between a pole and the geofence otherwise never leaves.
             tight = follower.update(pose.x, pose.y, corner_m=0.0)
-            if tight.velocity_xy == cmd.velocity_xy or self._too_close(ctx, tight.velocity_xy):
-                self._back_off(ctx)
-                ctx.hover()
-                return Track.PROXIMITY
-            cmd = tight
+            if tight.velocity_xy != cmd.velocity_xy and not self._too_close(ctx, tight.velocity_xy):
+                cmd = tight
+            else:
+                crawl = self._crawl(ctx, tight)
+                if crawl is None:
+                    self._back_off(ctx)
+                    ctx.hover()
+                    return Track.PROXIMITY
+                cmd, floor = crawl, ctx.config.failsafe.crawl_floor_m
+        if self._drifting_in(ctx, cmd.velocity_xy, floor):
+            self._back_off(ctx)
+            ctx.hover()
+            return Track.PROXIMITY
         if self._map_blocks(ctx):
             ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
@@ -170,9 +189,80 @@ class PathTracker:
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy, yaw_rate=yaw_rate))
         return Track.RUNNING
 
-    def _too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+    def _too_close(
+        self, ctx: MissionContext, velocity_xy: tuple[float, float], floor: float | None = None
+    ) -> bool:
+        """True when moving along ``velocity_xy`` (m/s, world) would come too near.
+
+        ``floor`` (m) replaces the safety distance in every rule (a crawl's hard floor).
+        """
         self._obstacle = None
-        return self._beam_too_close(ctx, velocity_xy) or self._map_too_close(ctx, velocity_xy)
+        return self._beam_too_close(ctx, velocity_xy, floor) or self._map_too_close(
+            ctx, velocity_xy, floor
+        )
+
+    def _crawl(self, ctx: MissionContext, tight: FollowCommand) -> FollowCommand | None:
+        """The path's own motion at crawl speed, if it keeps ``crawl_floor_m``; else None.
+
+        The safety distance is a margin, not the airframe: a vehicle standing between a pole
+        row and the geofence, whose only way out passes the poles a few centimetres inside
+        it, would otherwise land there with the map unexplored (``default`` high, generic
+        airframe, CRTP seed 1: 23 % known). Slow, its stopping distance is a few
+        centimetres, so the floor can sit just outside the airframe.
+        """
+        fs = ctx.config.failsafe
+        floor = fs.crawl_floor_m
+        if floor <= 0.0 or self._beam_too_close(ctx, tight.velocity_xy, floor):
+            return None
+        # The path itself, not the line of motion: the line runs on past the segment's end
+        # for the stopping distance, where a way out that slants in and then runs along the
+        # row turns away from it.
+        ahead = _polyline_ahead(ctx.pose.xy, ctx.follower, _CRAWL_CHECK_M)
+        if _nearest_obstacle_m(ctx, ahead, floor + _CRAWL_CHECK_M) < floor:
+            return None
+        pose = ctx.pose
+        vx, vy = tight.velocity_xy
+        speed = math.hypot(vx, vy)
+        scale = min(1.0, fs.crawl_speed_m_s / speed) if speed > 1e-9 else 0.0
+        # Position output: the vehicle's own loop flies to the setpoint, so a near one is a
+        # slow one; velocity output: the feed-forward is cut to the crawl speed.
+        cx, cy = tight.carrot_xy[0] - pose.x, tight.carrot_xy[1] - pose.y
+        lead = math.hypot(cx, cy)
+        near = min(1.0, fs.crawl_speed_m_s * _CRAWL_LEAD_S / lead) if lead > 1e-9 else 0.0
+        self.detail = "crawling past an obstacle inside the safety distance"
+        return dataclasses.replace(
+            tight,
+            carrot_xy=(pose.x + cx * near, pose.y + cy * near),
+            velocity_xy=(vx * scale, vy * scale),
+        )
+
+    def _drifting_in(
+        self, ctx: MissionContext, command_xy: tuple[float, float], floor: float | None
+    ) -> bool:
+        """True when the measured motion, not the commanded one, heads into an obstacle.
+
+        A heavy vehicle carries its momentum: after a reversal it went on sliding towards a
+        pole while the new path's setpoint lay the other way, and hit it at 0.6 m/s (the
+        generic airframe, MAVLink seed 8). The commanded motion passed the rules; the
+        measured one, judged by the same rules, is what decides whether it comes too near.
+        Checked only when the vehicle moves and its motion differs from the command.
+        """
+        est = ctx.estimate
+        if est is None:
+            return False
+        measured = (est.twist.vx, est.twist.vy)
+        speed = math.hypot(*measured)
+        if speed < _DRIFT_M_S:
+            return False
+        cmd_speed = math.hypot(*command_xy)
+        if cmd_speed > 1e-9:
+            cos = (measured[0] * command_xy[0] + measured[1] * command_xy[1]) / (speed * cmd_speed)
+            if cos > _SAME_MOTION_COS:
+                return False  # the command's own check covered this motion
+        if not self._too_close(ctx, measured, floor):
+            return False
+        self.detail = f"measured motion ({speed:.2f} m/s): {self.detail}"
+        return True
 
     def _back_off(self, ctx: MissionContext) -> None:
         """Hold at the safety distance from the obstacle that stopped us (not at it)."""
@@ -185,7 +275,9 @@ class PathTracker:
                 x, y = x - ox / dist * gap, y - oy / dist * gap
         ctx.pin_hold(x, y, self._yaw)
 
-    def _map_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+    def _map_too_close(
+        self, ctx: MissionContext, velocity_xy: tuple[float, float], floor: float | None = None
+    ) -> bool:
         """A mapped obstacle within the safety distance ahead (the 4 beams miss diagonals).
 
         Moving fast, the vehicle needs more than the safety distance to stop: an obstacle on
@@ -200,7 +292,7 @@ class PathTracker:
             return False
         spec = ctx.spec
         fs = ctx.config.failsafe
-        safety = fs.safety_distance_m
+        safety = fs.safety_distance_m if floor is None else floor
         pose = ctx.pose
         est = ctx.estimate
         v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
@@ -229,9 +321,11 @@ class PathTracker:
             return True
         return False
 
-    def _beam_too_close(self, ctx: MissionContext, velocity_xy: tuple[float, float]) -> bool:
+    def _beam_too_close(
+        self, ctx: MissionContext, velocity_xy: tuple[float, float], floor: float | None = None
+    ) -> bool:
         scan = ctx.tel.scan
-        safety = ctx.config.failsafe.safety_distance_m
+        safety = ctx.config.failsafe.safety_distance_m if floor is None else floor
         if scan is None or ctx.tel.min_range_m >= safety:
             return False
         speed = math.hypot(*velocity_xy)
@@ -270,6 +364,41 @@ class PathTracker:
         if not clear:
             self.detail = f"the map now blocks the path (segment {segment})"
         return not clear
+
+
+def _polyline_ahead(
+    start_xy: tuple[float, float], follower: PathFollower | None, length_m: float
+) -> np.ndarray:
+    """Points along the path ahead, (k, 2), world frame, m.
+
+    Every ``_CRAWL_SAMPLE_M`` along vehicle -> projection -> the waypoints ahead, for
+    ``length_m`` at most.
+    """
+    pts = np.asarray([start_xy], dtype=float)
+    if follower is not None:
+        pts = np.vstack([pts, follower.remaining_waypoints()])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.arange(0.0, min(length_m, float(cum[-1])) + 1e-9, _CRAWL_SAMPLE_M)
+    return np.column_stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])])
+
+
+def _nearest_obstacle_m(ctx: MissionContext, points: np.ndarray, radius_m: float) -> float:
+    """Distance from ``points`` (k, 2) to the nearest occupied cell centre, m.
+
+    Only cells within ``radius_m`` of the vehicle count (inf when there is none).
+    """
+    spec = ctx.spec
+    r = math.ceil(radius_m / spec.resolution_m)
+    row, col = spec.cell_of(ctx.pose.x, ctx.pose.y)
+    r0, c0 = max(0, row - r), max(0, col - r)
+    window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
+    rows, cols = np.nonzero(window == CellState.OCCUPIED)
+    if rows.size == 0:
+        return math.inf
+    x, y = spec.cell_to_world(rows + r0, cols + c0)
+    d = np.hypot(points[:, 0, None] - x[None, :], points[:, 1, None] - y[None, :])
+    return float(d.min())
 
 
 class FlyBehavior(BaseBehavior):
