@@ -1,0 +1,204 @@
+# ruff: noqa: T201 (a command-line script: it prints its table)
+r"""Where two flights of the same world part ways, and how repeatable flights are.
+
+    python scripts/flight_divergence.py runs/A [runs/B ...] [--goal-tol 0.3]
+
+Every acceptance run (``scripts/sitl_acceptance.py``'s folders) flies each world once per
+link; two runs fly it twice more. For every pair of flights of one (profile, density, seed,
+selector) this reads both flight logs' decisions and prints the first decision whose chosen
+goal lies more than ``--goal-tol`` apart, with what differed there: the map cells whose state
+differs, the distance between the two decision poses, the frontiers each saw. Pooled per
+selector:
+
+* how many pairs lie within 15 % of each other (the path criterion's tolerance);
+* the per-flight spread they imply, ``sd = rms(ln(a / b)) / sqrt(2)``;
+* the training env's own spread on the same worlds, its episodes differing only in the lidar
+  noise stream (``env_paths_m`` of the acceptance rows), for comparison.
+
+A row-by-row criterion "95 % of rows within 15 % of the env" needs a per-flight spread of at
+most ``0.15 / 1.96 = 0.077``: flights that part ways more than that, whatever the env, cannot
+meet it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from sitl_acceptance import PATH_TOLERANCE  # a sibling script, not a package
+
+Key = tuple[str, str, int, str]  # profile, density, seed, selector
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One mission folder: its summary and its logged decisions."""
+
+    folder: Path
+    key: Key
+    link: str
+    path_m: float
+    decisions: list[dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Where a pair of flights first chose differently.
+
+    Attributes:
+        index: The first decision whose goals lie apart (the shorter flight's count when none).
+        cells: Map cells whose state differs at that decision (-1 when none diverged).
+        pose_m: Distance between the two decision poses there, m (nan when none diverged).
+        frontiers: Frontiers each flight saw there ((-1, -1) when none diverged).
+    """
+
+    index: int
+    cells: int
+    pose_m: float
+    frontiers: tuple[int, int]
+
+
+def _goal(decision: dict[str, Any]) -> tuple[float, float] | None:
+    goal = decision.get("goal_xy")
+    return None if goal is None else (float(goal[0]), float(goal[1]))
+
+
+def first_divergence(
+    a: list[dict[str, Any]], b: list[dict[str, Any]], goal_tol_m: float
+) -> Divergence:
+    """The first decision at which ``a`` and ``b`` (``/decision`` messages) choose apart."""
+    from flightstack.app.schemas import unpack_states
+
+    for k, (da, db) in enumerate(zip(a, b, strict=False)):
+        ga, gb = _goal(da), _goal(db)
+        if ga is not None and gb is not None and math.dist(ga, gb) <= goal_tol_m:
+            continue
+        if ga is None and gb is None:
+            continue
+        sa, sb = da["spec"], db["spec"]
+        cells = -1
+        if (sa["rows"], sa["cols"]) == (sb["rows"], sb["cols"]):
+            ma = unpack_states(da["states"], sa["rows"], sa["cols"])
+            mb = unpack_states(db["states"], sb["rows"], sb["cols"])
+            cells = int(np.count_nonzero(ma != mb))
+        pa, pb = da["pose"], db["pose"]
+        pose_m = math.hypot(pa["x"] - pb["x"], pa["y"] - pb["y"])
+        return Divergence(k, cells, pose_m, (len(da["frontiers"]), len(db["frontiers"])))
+    return Divergence(min(len(a), len(b)), -1, math.nan, (-1, -1))
+
+
+def load_flight(folder: Path) -> Flight | None:
+    """A mission folder's flight, or None where it has no summary or no flight log."""
+    from flightstack.app import flightlog
+
+    summary_path, log = folder / "summary.json", folder / "flight.mcap"
+    if not summary_path.exists() or not log.exists():
+        return None
+    s = json.loads(summary_path.read_text())
+    path = s.get("exploration_path_m")
+    if path is None:
+        return None
+    decisions = flightlog.read_log(log, topics=["/decision"]).topic("/decision")
+    key = (str(s["profile"]), str(s["density"]), int(s["seed"]), str(s["selector"]))
+    return Flight(folder, key, str(s["link"]), float(path), decisions)
+
+
+def pairs(flights: list[Flight]) -> list[tuple[Flight, Flight]]:
+    """Every pair of flights of the same (profile, density, seed, selector)."""
+    by: dict[Key, list[Flight]] = {}
+    for f in flights:
+        by.setdefault(f.key, []).append(f)
+    return [p for key in sorted(by) for p in itertools.combinations(by[key], 2)]
+
+
+def agree(ratio: float) -> bool:
+    """Two flights agree when the longer is at most 15 % longer than the shorter."""
+    return max(ratio, 1.0 / ratio) - 1.0 <= PATH_TOLERANCE
+
+
+def flight_sd(ratios: list[float]) -> float:
+    """Per-flight log spread implied by pairs' path ratios: rms(ln r) / sqrt(2)."""
+    if not ratios:
+        return math.nan
+    return math.sqrt(statistics.fmean([math.log(r) ** 2 for r in ratios]) / 2.0)
+
+
+def env_sd(rows: list[dict[str, Any]]) -> float:
+    """Pooled per-world log spread of the env's noise draws (``env_paths_m``), or nan."""
+    variances = []
+    seen: set[Key] = set()
+    for r in rows:
+        key = (str(r["profile"]), str(r["density"]), int(r["seed"]), str(r["selector"]))
+        paths = [p for p in r.get("env_paths_m") or [] if p]
+        if key in seen or len(paths) < 2:
+            continue
+        seen.add(key)
+        variances.append(statistics.variance([math.log(p) for p in paths]))
+    return math.sqrt(statistics.fmean(variances)) if variances else math.nan
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="acceptance run folders")
+    p.add_argument("--goal-tol", type=float, default=0.3, help="goals this close agree, m")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the pairs and the pooled figures; 1 when no pair was found."""
+    args = _parser().parse_args(argv)
+    flights: list[Flight] = []
+    rows: list[dict[str, Any]] = []
+    for run in args.runs:
+        acc = run / "acceptance.json"
+        if acc.exists():
+            data = json.loads(acc.read_text())
+            rows += data["rows"] if isinstance(data, dict) else data
+        flights += [f for d in sorted(run.iterdir()) if d.is_dir() and (f := load_flight(d))]
+    found = pairs(flights)
+    if not found:
+        print("no world was flown twice in these runs", file=sys.stderr)
+        return 1
+    print(f"{'density':8} {'selector':8} {'seed':>4}  {'links':22} {'part':>4} {'of':>7} "
+          f"{'cells':>5} {'pose m':>6} {'front':>5}  {'a m':>6} {'b m':>6} within")  # fmt: skip
+    pooled: dict[str, list[tuple[Divergence, float]]] = {}
+    for a, b in found:
+        d = first_divergence(a.decisions, b.decisions, args.goal_tol)
+        ratio = a.path_m / b.path_m
+        pooled.setdefault(a.key[3], []).append((d, ratio))
+        within = agree(ratio)
+        of = f"{len(a.decisions)}/{len(b.decisions)}"
+        print(f"{a.key[1]:8} {a.key[3]:8} {a.key[2]:4d}  {a.link + '/' + b.link:22} "
+              f"{d.index:4d} {of:>7} {d.cells:5d} {d.pose_m:6.2f} "
+              f"{d.frontiers[0]:2d}/{d.frontiers[1]:<2d}  {a.path_m:6.1f} {b.path_m:6.1f} "
+              f"{'yes' if within else 'no'}")  # fmt: skip
+    print()
+    for selector, items in sorted(pooled.items()):
+        ratios = [r for _, r in items]
+        agreed = sum(agree(r) for r in ratios)
+        parted = [d for d, _ in items if d.cells >= 0]
+        at0 = sum(d.index == 0 for d in parted)
+        cells = statistics.median(d.cells for d in parted) if parted else math.nan
+        index = statistics.median(d.index for d, _ in items)
+        env = env_sd([r for r in rows if r.get("selector") == selector])
+        print(f"{selector}: {len(items)} pairs, {agreed} within 15 % of each other; per-flight "
+              f"log-sd {flight_sd(ratios):.3f} (the env's own, noise draws only: {env:.3f}; "
+              f"95 % within 15 % needs <= {PATH_TOLERANCE / 1.96:.3f}); they part at decision "
+              f"{index:g} (median), {at0} of {len(parted)} at the first, over a median "
+              f"{cells:g} map cells")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

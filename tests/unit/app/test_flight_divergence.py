@@ -1,0 +1,106 @@
+"""scripts/flight_divergence.py: where two flights part, and the spreads (hand-made cases)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from flightstack.app.schemas import pack_states
+from tests.script_loader import load_script
+
+ROWS, COLS = 4, 5
+
+
+def _script() -> Any:
+    return load_script("flight_divergence")
+
+
+def _decision(
+    goal: tuple[float, float] | None,
+    changed: int = 0,
+    pose: tuple[float, float] = (0.0, 0.0),
+    frontiers: int = 2,
+) -> dict[str, Any]:
+    states = np.zeros((ROWS, COLS), np.int8)
+    states.flat[:changed] = 1
+    return {
+        "goal_xy": None if goal is None else list(goal),
+        "spec": {"rows": ROWS, "cols": COLS},
+        "states": pack_states(states),
+        "pose": {"x": pose[0], "y": pose[1]},
+        "frontiers": [{}] * frontiers,
+    }
+
+
+def test_the_first_decision_whose_goals_lie_apart_is_found_with_what_differed() -> None:
+    fd = _script()
+    a = [_decision((1.0, 1.0)), _decision((2.0, 0.0)), _decision((3.0, 0.0))]
+    # Decision 0 within the tolerance (0.1 m apart); decision 1 a metre apart, from a map
+    # with 3 cells changed and a pose 0.2 m away, having seen 3 frontiers.
+    b = [
+        _decision((1.1, 1.0)),
+        _decision((2.0, 1.0), changed=3, pose=(0.0, 0.2), frontiers=3),
+        _decision((3.0, 0.0)),
+    ]
+    d = fd.first_divergence(a, b, 0.3)
+    assert d.index == 1
+    assert d.cells == 3
+    assert d.pose_m == pytest.approx(0.2)
+    assert d.frontiers == (2, 3)
+
+
+def test_flights_that_never_part_report_the_shorter_count() -> None:
+    fd = _script()
+    a = [_decision((1.0, 1.0)), _decision(None)]
+    b = [_decision((1.0, 1.0)), _decision(None), _decision((5.0, 5.0))]
+    d = fd.first_divergence(a, b, 0.3)
+    assert d.index == 2
+    assert d.cells == -1
+    assert math.isnan(d.pose_m)
+    # One flight chose and the other did not: that is parting too.
+    assert fd.first_divergence([_decision(None)], [_decision((1.0, 1.0))], 0.3).index == 0
+
+
+def test_agreement_and_spreads() -> None:
+    fd = _script()
+    assert fd.agree(1.15)
+    assert fd.agree(1.0 / 1.15)
+    assert not fd.agree(1.16)
+    assert not fd.agree(1.0 / 1.16)
+    # ln r = +-0.1 per pair: each flight spreads 0.1 / sqrt(2).
+    assert fd.flight_sd([math.exp(0.1), math.exp(-0.1)]) == pytest.approx(0.1 / math.sqrt(2))
+    assert math.isnan(fd.flight_sd([]))
+    row = {"profile": "arena", "density": "low", "seed": 1, "selector": "policy"}
+    rows = [
+        {**row, "env_paths_m": [1.0, math.exp(0.2)]},
+        {**row, "link": "mavlink", "env_paths_m": [1.0, math.exp(0.2)]},  # same world: once
+        {**row, "seed": 2, "env_paths_m": [2.0]},  # one draw: no spread to count
+    ]
+    assert fd.env_sd(rows) == pytest.approx(math.sqrt(0.02))
+
+
+def test_flights_pair_by_world_and_selector_and_a_folder_without_a_log_is_skipped(
+    tmp_path: Path,
+) -> None:
+    fd = _script()
+
+    def flight(seed: int, selector: str, link: str) -> Any:
+        return fd.Flight(tmp_path, ("arena", "low", seed, selector), link, 20.0, [])
+
+    flights = [
+        flight(1, "policy", "crazyflie"),
+        flight(1, "policy", "mavlink"),
+        flight(1, "nearest", "crazyflie"),
+        flight(2, "policy", "crazyflie"),
+        flight(2, "policy", "mavlink"),
+        flight(2, "policy", "crazyflie"),
+    ]
+    found = fd.pairs(flights)
+    assert len(found) == 1 + 3
+    assert all(a.key == b.key for a, b in found)
+    (tmp_path / "summary.json").write_text("{}")
+    assert fd.load_flight(tmp_path) is None
