@@ -44,6 +44,10 @@ class MapperConfig:
         max_range_m: Range clip, m: a return beyond it counts as "no hit" at this distance;
             ``None`` uses each scan's own ``max_range_m``.
         fusions_per_scan: How many times ``integrate`` fuses each scan (>= 1).
+        free_within_range: A beam without a return frees only the cells whose centre lies
+            within its length, not every cell it touches: whether a beam clipped at 1.0 m
+            touches a cell whose centre is 1.05 m away depends on its exact angle, and such
+            cells were most of what two flights' first maps of one world differ in.
     """
 
     log_odds_hit: float = 0.85
@@ -55,6 +59,7 @@ class MapperConfig:
     permanent_above: float | None = None
     max_range_m: float | None = 3.0
     fusions_per_scan: int = 1
+    free_within_range: bool = False
 
     def __post_init__(self) -> None:
         """Validate the values; raise ``ConfigError`` on any inconsistency."""

@@ -156,6 +156,7 @@ class OccupancyGrid:
                 is_hit,
                 self._increments,
                 self._params,
+                self._config.free_within_range,
             )
         self._observed += newly
         self._version += 1

@@ -11,7 +11,9 @@ Rules (see ``grid.py`` for the cell semantics):
 * Only valid beams are used. A beam with a return ("hit") closer than the range clip marks
   its end cell with ``log_odds_hit``; every other cell it crosses, including the sensor's
   own cell, gets ``log_odds_free``. A beam without a return (or clipped) frees every cell up
-  to and including its end cell.
+  to and including its end cell; with ``MapperConfig.free_within_range`` only the cells
+  whose centre lies within its length (the edge of the known disc then does not hinge on
+  the exact beam angle).
 * A beam leaving the grid is truncated at the grid edge; a sensor outside the grid is fine
   (the beam is clipped to the grid box first). A hit outside the grid marks nothing.
 * Within one fusion a cell gets at most one update and a hit beats free: hits are applied in
@@ -158,6 +160,7 @@ def integrate_beams(
     is_hit: npt.NDArray[np.bool_],
     increments: tuple[float, float],
     params: npt.NDArray[np.float64],
+    within_range: bool = False,
 ) -> int:
     """Fuse one set of beams into the grid, in place.
 
@@ -174,14 +177,16 @@ def integrate_beams(
         is_hit: (n,) True where the beam ends on a return.
         increments: (log_odds_hit, log_odds_free).
         params: [log_odds_min, log_odds_max, permanent_above (inf = off), occupied_threshold].
+        within_range: A no-return beam frees only cells whose centre lies within its length.
 
     Returns:
         The number of cells that were unknown before and are observed now.
     """
     newly = _apply_hits(log_odds, states, stamp, mark, eu, ev, is_hit, increments[0], params)
     newly += _apply_free(
-        log_odds, states, stamp, mark, (su, sv), eu, ev, is_hit, increments[1], params
-    )
+        log_odds, states, stamp, mark, (su, sv), eu, ev, is_hit, increments[1], params,
+        within_range,
+    )  # fmt: skip
     return newly
 
 
@@ -228,6 +233,7 @@ def _apply_free(
     is_hit: npt.NDArray[np.bool_],
     delta: float,
     params: npt.NDArray[np.float64],
+    within_range: bool,
 ) -> int:
     """Second pass: free cells along each beam, skipping cells this fusion already touched."""
     rows, cols = log_odds.shape
@@ -247,9 +253,12 @@ def _apply_free(
         n = _walk(u0, v0, u1, v1, rows, cols, buf_r, buf_c)
         if is_hit[i] and _end_inside(eu[i], ev[i], rows, cols):
             n -= 1  # the end cell holds the hit, written in the first pass
+        limit_sq = du * du + dv * dv if within_range and not is_hit[i] else math.inf
         for k in range(n):
             r = buf_r[k]
             c = buf_c[k]
+            if (c + 0.5 - su) ** 2 + (r + 0.5 - sv) ** 2 > limit_sq:
+                continue
             if stamp[r, c] != mark and stamp[r, c] != mark + 1:
                 stamp[r, c] = mark + 1
                 newly += _update_cell(log_odds, states, r, c, delta, params)

@@ -5,7 +5,11 @@ Each tick the tracker runs the path follower and the PID and checks, in this ord
 1. arrival (within the follower's tolerance of the last waypoint);
 2. proximity: a range reading below ``safety_distance_m`` on a beam pointing along the
    commanded motion, or a mapped obstacle that close ahead (the 4 beams do not see
-   diagonals), stops the vehicle (it holds where it is) and asks for a replan;
+   diagonals), stops the vehicle (it holds where it is) and asks for a replan. When every
+   motion along the path is stopped so, a crawl at ``crawl_speed_m_s`` is allowed while the
+   path ahead keeps ``crawl_floor_m`` (the way out of a gap between a pole row and the
+   geofence). The measured velocity is judged by the same rules as the command: a heavy
+   vehicle's momentum can carry it where the command does not point;
 3. the map: every ``replan_check_period_s``, if the map changed, the rest of the path is
    tested against the current flight mask (planner radius less ``path_check_margin_m``); a
    blocked segment asks for a replan.

@@ -281,3 +281,41 @@ def test_from_states_holds_a_logged_map_and_refuses_a_bad_one() -> None:
     bad[0, 0] = 7
     with pytest.raises(InvalidInput, match="codes"):
         OccupancyGrid.from_states(spec, bad)
+
+
+def test_free_within_range_frees_only_cells_whose_centre_the_clipped_beam_reaches() -> None:
+    # 0.1 m cells, the sensor at x = 0.03 m, the beam clipped at 1.0 m along +x: it ends at
+    # x = 1.03 m, in the cell whose centre (1.05 m) lies 1.02 m from the sensor.
+    spec = GridSpec(0.0, 0.0, 0.1, 5, 30)
+    pose = Pose(0.03, 0.25)
+    touched = OccupancyGrid(spec, MapperConfig(max_range_m=1.0))
+    touched.integrate(one_beam(3.0), pose)
+    within = OccupancyGrid(spec, MapperConfig(max_range_m=1.0, free_within_range=True))
+    within.integrate(one_beam(3.0), pose)
+    row = touched.states()[2]
+    assert np.all(row[:11] == FREE)
+    assert np.all(row[11:] == UNK)
+    row = within.states()[2]
+    assert np.all(row[:10] == FREE)  # centres up to 0.95 m: 0.92 m from the sensor
+    assert np.all(row[10:] == UNK)  # the end cell is only grazed
+    # A return is not affected: its cells up to the hit are free, the hit cell occupied.
+    hit = OccupancyGrid(spec, MapperConfig(max_range_m=1.0, free_within_range=True))
+    hit.integrate(one_beam(0.72), pose)
+    assert np.all(hit.states()[2, :7] == FREE)
+    assert hit.states()[2, 7] == OCC
+
+
+def test_free_within_range_makes_a_spins_edge_independent_of_the_beam_angles() -> None:
+    # Two spins of one beam at 1.0 m, sampled at angles offset by half a step: the cells the
+    # clipped beams touch differ at the edge of the disc; the cells within range do not.
+    spec = GridSpec(0.0, 0.0, 0.1, 40, 40)
+    pose = Pose(2.0, 2.0)
+
+    def spin(offset: float, within: bool) -> np.ndarray:
+        grid = OccupancyGrid(spec, MapperConfig(max_range_m=1.0, free_within_range=within))
+        for a in np.arange(0.0, 2.0 * np.pi, 0.06) + offset:
+            grid.integrate(one_beam(3.0, float(a)), pose)
+        return grid.states()
+
+    assert np.count_nonzero(spin(0.0, False) != spin(0.03, False)) > 0
+    assert np.count_nonzero(spin(0.0, True) != spin(0.03, True)) == 0
