@@ -64,6 +64,7 @@ of about 1/s gain then flies it at about the crawl speed), s."""
 _CRAWL_CHECK_M = 0.3
 """A crawl checks this much of the path ahead against its floor, m."""
 _CRAWL_SAMPLE_M = 0.02
+"""Spacing of the points a crawl checks along the path ahead, m."""
 _CLOSER_M = 0.005
 """A line of motion passing an obstacle this much nearer than the vehicle's present clearance
 still counts as keeping it (rounding, and a path's slight slant along a wall), m."""
@@ -294,7 +295,6 @@ class PathTracker:
         speed = math.hypot(*velocity_xy)
         if speed < _MOVING_M_S:
             return False
-        spec = ctx.spec
         fs = ctx.config.failsafe
         safety = fs.safety_distance_m if floor is None else floor
         pose = ctx.pose
@@ -302,14 +302,9 @@ class PathTracker:
         v = math.hypot(est.twist.vx, est.twist.vy) if est is not None else speed
         stop_m = safety + v * fs.stop_reaction_s + v * v / (2.0 * fs.brake_decel_m_s2)
         reach = min(stop_m, safety + _MAX_STOP_EXTRA_M)
-        r = math.ceil(reach / spec.resolution_m)
-        row, col = spec.cell_of(pose.x, pose.y)
-        r0, c0 = max(0, row - r), max(0, col - r)
-        window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
-        rows, cols = np.nonzero(window == CellState.OCCUPIED)
-        if rows.size == 0:
+        x, y = _occupied_near(ctx, reach)
+        if x.size == 0:
             return False
-        x, y = spec.cell_to_world(rows + r0, cols + c0)
         dx, dy = x - pose.x, y - pose.y
         dist = np.hypot(dx, dy)
         along = (dx * velocity_xy[0] + dy * velocity_xy[1]) / speed
@@ -370,6 +365,22 @@ class PathTracker:
         return not clear
 
 
+def _occupied_near(ctx: MissionContext, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """World centres (x, y), m, of the occupied cells near the vehicle.
+
+    The cells of the square of half-side ``radius_m`` around it (whole cells, clipped to the
+    grid).
+    """
+    spec = ctx.spec
+    r = math.ceil(radius_m / spec.resolution_m)
+    row, col = spec.cell_of(ctx.pose.x, ctx.pose.y)
+    r0, c0 = max(0, row - r), max(0, col - r)
+    window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
+    rows, cols = np.nonzero(window == CellState.OCCUPIED)
+    x, y = spec.cell_to_world(rows + r0, cols + c0)
+    return np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+
+
 def _polyline_ahead(
     start_xy: tuple[float, float], follower: PathFollower | None, length_m: float
 ) -> np.ndarray:
@@ -392,15 +403,9 @@ def _nearest_obstacle_m(ctx: MissionContext, points: np.ndarray, radius_m: float
 
     Only cells within ``radius_m`` of the vehicle count (inf when there is none).
     """
-    spec = ctx.spec
-    r = math.ceil(radius_m / spec.resolution_m)
-    row, col = spec.cell_of(ctx.pose.x, ctx.pose.y)
-    r0, c0 = max(0, row - r), max(0, col - r)
-    window = ctx.grid.states()[r0 : row + r + 1, c0 : col + r + 1]
-    rows, cols = np.nonzero(window == CellState.OCCUPIED)
-    if rows.size == 0:
+    x, y = _occupied_near(ctx, radius_m)
+    if x.size == 0:
         return math.inf
-    x, y = spec.cell_to_world(rows + r0, cols + c0)
     d = np.hypot(points[:, 0, None] - x[None, :], points[:, 1, None] - y[None, :])
     return float(d.min())
 
