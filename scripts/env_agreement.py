@@ -71,17 +71,23 @@ def env_episode(key: Key, model: Path, overrides: dict[str, Any], draw: int) -> 
     return float(info["total_path_m"]), int(env.episode.steps)
 
 
-def _key(row: dict[str, Any]) -> Key:
+def row_key(row: dict[str, Any]) -> Key:
+    """The (profile, density, seed, selector) of an acceptance row or a mission summary."""
     return (str(row["profile"]), str(row["density"]), int(row["seed"]), str(row["selector"]))
+
+
+def paths_agree(a_m: float, b_m: float) -> bool:
+    """Two flights' paths agree when the longer is at most 15 % longer than the shorter."""
+    return max(a_m, b_m) / min(a_m, b_m) - 1.0 <= PATH_TOLERANCE
 
 
 def figures(rows: list[dict[str, Any]], env: dict[Key, tuple[float, float]]) -> str:
     """One selector's agreement figures against one variant's env paths."""
-    logs = [math.log(r["exploration_path_m"] / env[_key(r)][0]) for r in rows]
+    logs = [math.log(r["exploration_path_m"] / env[row_key(r)][0]) for r in rows]
     within = sum(abs(math.exp(x) - 1.0) <= PATH_TOLERANCE for x in logs)
     rms = math.sqrt(statistics.fmean(x * x for x in logs))
     mean = statistics.fmean(math.exp(x) for x in logs)
-    steps = statistics.fmean(env[_key(r)][1] for r in rows)
+    steps = statistics.fmean(env[row_key(r)][1] for r in rows)
     return f"{within}/{len(rows)} within, rms {rms:.3f}, mean {mean:.3f}, env decisions {steps:.1f}"
 
 
@@ -92,9 +98,9 @@ def pair_agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
     """
     by: dict[Key, list[float]] = {}
     for r in rows:
-        by.setdefault(_key(r), []).append(float(r["exploration_path_m"]))
+        by.setdefault(row_key(r), []).append(float(r["exploration_path_m"]))
     pairs = [(a, b) for paths in by.values() for a, b in itertools.combinations(paths, 2)]
-    return sum(max(a, b) / min(a, b) - 1.0 <= PATH_TOLERANCE for a, b in pairs), len(pairs)
+    return sum(paths_agree(a, b) for a, b in pairs), len(pairs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     if not rows:
         raise SystemExit("no complete row with an exploration path in these runs")
-    keys = sorted({_key(r) for r in rows})
+    keys = sorted({row_key(r) for r in rows})
     selectors = sorted({k[3] for k in keys})
     print(f"{len(rows)} complete rows over {len(keys)} (world, selector) pairs")
     for sel in selectors:

@@ -36,9 +36,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sitl_acceptance import PATH_TOLERANCE  # a sibling script, not a package
-
-Key = tuple[str, str, int, str]  # profile, density, seed, selector
+# Sibling scripts, not a package: one key of a flown row, one agreement rule for two flights.
+from env_agreement import Key, paths_agree, row_key
+from sitl_acceptance import PATH_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -110,8 +110,7 @@ def load_flight(folder: Path) -> Flight | None:
     if path is None:
         return None
     decisions = flightlog.read_log(log, topics=["/decision"]).topic("/decision")
-    key = (str(s["profile"]), str(s["density"]), int(s["seed"]), str(s["selector"]))
-    return Flight(folder, key, str(s["link"]), float(path), decisions)
+    return Flight(folder, row_key(s), str(s["link"]), float(path), decisions)
 
 
 def pairs(flights: list[Flight]) -> list[tuple[Flight, Flight]]:
@@ -120,11 +119,6 @@ def pairs(flights: list[Flight]) -> list[tuple[Flight, Flight]]:
     for f in flights:
         by.setdefault(f.key, []).append(f)
     return [p for key in sorted(by) for p in itertools.combinations(by[key], 2)]
-
-
-def agree(ratio: float) -> bool:
-    """Two flights agree when the longer is at most 15 % longer than the shorter."""
-    return max(ratio, 1.0 / ratio) - 1.0 <= PATH_TOLERANCE
 
 
 def flight_sd(ratios: list[float]) -> float:
@@ -139,7 +133,7 @@ def env_sd(rows: list[dict[str, Any]]) -> float:
     variances = []
     seen: set[Key] = set()
     for r in rows:
-        key = (str(r["profile"]), str(r["density"]), int(r["seed"]), str(r["selector"]))
+        key = row_key(r)
         paths = [p for p in r.get("env_paths_m") or [] if p]
         if key in seen or len(paths) < 2:
             continue
@@ -172,12 +166,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     print(f"{'density':8} {'selector':8} {'seed':>4}  {'links':22} {'part':>4} {'of':>7} "
           f"{'cells':>5} {'pose m':>6} {'front':>5}  {'a m':>6} {'b m':>6} within")  # fmt: skip
-    pooled: dict[str, list[tuple[Divergence, float]]] = {}
+    pooled: dict[str, list[tuple[Divergence, float, bool]]] = {}
     for a, b in found:
         d = first_divergence(a.decisions, b.decisions, args.goal_tol)
-        ratio = a.path_m / b.path_m
-        pooled.setdefault(a.key[3], []).append((d, ratio))
-        within = agree(ratio)
+        within = paths_agree(a.path_m, b.path_m)
+        pooled.setdefault(a.key[3], []).append((d, a.path_m / b.path_m, within))
         of = f"{len(a.decisions)}/{len(b.decisions)}"
         print(f"{a.key[1]:8} {a.key[3]:8} {a.key[2]:4d}  {a.link + '/' + b.link:22} "
               f"{d.index:4d} {of:>7} {d.cells:5d} {d.pose_m:6.2f} "
@@ -185,12 +178,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{'yes' if within else 'no'}")  # fmt: skip
     print()
     for selector, items in sorted(pooled.items()):
-        ratios = [r for _, r in items]
-        agreed = sum(agree(r) for r in ratios)
-        parted = [d for d, _ in items if d.cells >= 0]
+        ratios = [r for _, r, _ in items]
+        agreed = sum(w for _, _, w in items)
+        parted = [d for d, _, _ in items if d.cells >= 0]
         at0 = sum(d.index == 0 for d in parted)
         cells = statistics.median(d.cells for d in parted) if parted else math.nan
-        index = statistics.median(d.index for d, _ in items)
+        index = statistics.median(d.index for d, _, _ in items)
         env = env_sd([r for r in rows if r.get("selector") == selector])
         print(f"{selector}: {len(items)} pairs, {agreed} within 15 % of each other; per-flight "
               f"log-sd {flight_sd(ratios):.3f} (the env's own, noise draws only: {env:.3f}; "

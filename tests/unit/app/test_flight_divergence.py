@@ -67,10 +67,10 @@ def test_flights_that_never_part_report_the_shorter_count() -> None:
 
 def test_agreement_and_spreads() -> None:
     fd = _script()
-    assert fd.agree(1.15)
-    assert fd.agree(1.0 / 1.15)
-    assert not fd.agree(1.16)
-    assert not fd.agree(1.0 / 1.16)
+    assert fd.paths_agree(1.15, 1.0)
+    assert fd.paths_agree(1.0, 1.15)
+    assert not fd.paths_agree(1.16, 1.0)
+    assert not fd.paths_agree(1.0, 1.16)
     # ln r = +-0.1 per pair: each flight spreads 0.1 / sqrt(2).
     assert fd.flight_sd([math.exp(0.1), math.exp(-0.1)]) == pytest.approx(0.1 / math.sqrt(2))
     assert math.isnan(fd.flight_sd([]))
