@@ -131,26 +131,12 @@ class PathTracker:
                 ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
             return Track.ARRIVED
-        floor = None
-        if self._too_close(ctx, cmd.velocity_xy):
-            # The carrot may lie past the next corner, so the command cuts it; near an
-            # obstacle that line can pass closer than the planned path does. Follow the
-            # path itself (the carrot kept on the current segment) if that motion is clear:
-            # a vehicle between a pole and the geofence otherwise never leaves.
-            tight = follower.update(pose.x, pose.y, corner_m=0.0)
-            if tight.velocity_xy != cmd.velocity_xy and not self._too_close(ctx, tight.velocity_xy):
-                cmd = tight
-            else:
-                crawl = self._crawl(ctx, tight)
-                if crawl is None:
-                    self._back_off(ctx)
-                    ctx.hover()
-                    return Track.PROXIMITY
-                cmd, floor = crawl, ctx.config.failsafe.crawl_floor_m
-        if self._drifting_in(ctx, cmd.velocity_xy, floor):
+        safe = self._safe_command(ctx, follower, cmd)
+        if safe is None:
             self._back_off(ctx)
             ctx.hover()
             return Track.PROXIMITY
+        cmd = safe
         if self._map_blocks(ctx):
             ctx.capture_hold(yaw=self._yaw)
             ctx.hover()
@@ -193,6 +179,32 @@ class PathTracker:
             self._yaw = wrap_angle(pose.yaw + min(ahead, yaw_rate * _YAW_LEAD_S))
         ctx.track(Target(rx, ry, ctx.cruise_z, self._yaw, vx, vy, yaw_rate=yaw_rate))
         return Track.RUNNING
+
+    def _safe_command(
+        self, ctx: MissionContext, follower: PathFollower, cmd: FollowCommand
+    ) -> FollowCommand | None:
+        """The command to fly this tick, or None when the vehicle must stop (rule 2).
+
+        The follower's command; else the path's own segment; else a crawl along it. Whichever
+        it is, the measured motion must keep clear too (at the crawl's floor when crawling).
+        """
+        floor = None
+        if self._too_close(ctx, cmd.velocity_xy):
+            # The carrot may lie past the next corner, so the command cuts it; near an
+            # obstacle that line can pass closer than the planned path does. Follow the
+            # path itself (the carrot kept on the current segment) if that motion is clear:
+            # a vehicle between a pole and the geofence otherwise never leaves.
+            tight = follower.update(ctx.pose.x, ctx.pose.y, corner_m=0.0)
+            if tight.velocity_xy != cmd.velocity_xy and not self._too_close(ctx, tight.velocity_xy):
+                cmd = tight
+            else:
+                crawl = self._crawl(ctx, tight)
+                if crawl is None:
+                    return None
+                cmd, floor = crawl, ctx.config.failsafe.crawl_floor_m
+        if self._drifting_in(ctx, cmd.velocity_xy, floor):
+            return None
+        return cmd
 
     def _too_close(
         self, ctx: MissionContext, velocity_xy: tuple[float, float], floor: float | None = None
