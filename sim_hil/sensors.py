@@ -9,8 +9,9 @@ vehicle's (x, y).
 Lidar (``shared/reference_spec.md`` 2.1): the reference's Gazebo ``planar_lidar`` has 720 beams
 ``linspace(-pi, pi, 720)`` (the first and last beam point the same way), range 0.04-30 m with
 Gaussian noise sigma 0.01 m, clipped by the mapper to 3.0 m, 0.5 m below the drone. ``default``
-spreads 720 beams over [-pi, pi) without the duplicate; ``arena`` clips at 1.0 m like the real
-configuration.
+spreads 720 beams over [-pi, pi) without the duplicate; ``arena`` reaches
+``ARENA_RANGE_M`` (1.07 m), the mapping range that stands for the real configuration's 1.0 m
+clip.
 
 Multi-ranger (``shared/protocol_notes.md`` section 1, firmware ``range.c``): five VL53L1x
 time-of-flight sensors (front, back, left, right, up) logged as ``range.<dir>`` uint16 in mm at
@@ -33,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from flightstack.core.errors import ConfigError
-from flightstack.core.profiles import check_profile
+from flightstack.core.profiles import ARENA_RANGE_M, check_profile
 from flightstack.core.types import FloatArray, Pose, RangeScan
 from sim_hil.world import World
 
@@ -165,12 +166,12 @@ class LidarConfig:
 
     @classmethod
     def for_profile(cls, name: str) -> LidarConfig:
-        """``paper``: the reference lidar; ``default``: no duplicate beam; ``arena``: 1 m clip."""
+        """``paper``: the reference lidar; ``default``: no duplicate beam; ``arena``: 1.07 m."""
         profile = check_profile(name)
         if profile == "paper":
             return cls(endpoint=True, mount_z_offset_m=-0.5)
         if profile == "arena":
-            return cls(max_range_m=1.0)
+            return cls(max_range_m=ARENA_RANGE_M)
         return cls()
 
     def angles_rad(self) -> FloatArray:

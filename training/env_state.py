@@ -18,7 +18,7 @@ from flightstack.core.types import Frontier, GridSpec, Pose
 from flightstack.exploration.frontiers import detect_frontiers
 from flightstack.exploration.observation import Observation, encode
 from flightstack.mapping import CellState, OccupancyGrid
-from flightstack.mission.decision import Survey, flight_mask, plan_path, safe_mask
+from flightstack.mission.decision import Survey, arena_fence, flight_mask, plan_path, safe_mask
 from flightstack.planning import (
     POCKET_MAX_CELLS,
     astar,
@@ -181,6 +181,12 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     spec = ep.grid.spec
     rc = robot_cell(spec, ep.pose)
     trav = traversable_mask(states, spec, cfg.planner, rc)
+    passable = states == CellState.FREE
+    if cfg.fence_margin_m > 0.0:  # as the flight's mask (``flight_mask``)
+        inside = arena_fence(spec, cfg.fence_margin_m)
+        trav &= inside
+        passable &= inside
+        trav[rc] = True  # the robot can always leave its cell
     cut = cfg.planner.allow_corner_cutting
     comp = reachable_component(trav, rc, cut)
     # Only a pocket needs a way out: a component of at most POCKET_MAX_CELLS, or one that
@@ -191,7 +197,7 @@ def observe(ep: Episode, cfg: EnvConfig) -> Decision:
     if (
         cfg.escape_pockets
         and (own <= POCKET_MAX_CELLS or 2 * own <= np.count_nonzero(trav))
-        and connect_pocket(trav, states == CellState.FREE, rc, cut)
+        and connect_pocket(trav, passable, rc, cut)
     ):
         comp = reachable_component(trav, rc, cut)
     comp[rc] = False  # a goal on the robot's own cell is no move at all
@@ -243,8 +249,10 @@ def plan_standoff_move(
     if cfg.standoff_max_m <= 0.0 or not dec.is_reachable(goal.goal_cell):
         return None
     spec, rc = ep.grid.spec, dec.robot_cell
-    base = flight_mask(dec.states, spec, cfg.planner, rc, None, cfg.standoff_shadow_m, True)
-    radius = cfg.planner.robot_radius_m
+    fence = arena_fence(spec, cfg.fence_margin_m) if cfg.fence_margin_m > 0.0 else None
+    base = flight_mask(dec.states, spec, cfg.planner, rc, fence, cfg.standoff_shadow_m, True)
+    clearance = cfg.standoff_clearance_m
+    radius = cfg.planner.robot_radius_m if clearance is None else clearance
     safe = safe_mask(dec.states, spec, cfg.planner, rc, dec.traversable, base, radius)
     s = Survey(0.0, ep.pose, dec.states, spec, dec.traversable, safe, rc, [], [], 0, 0.0)
     try:

@@ -63,6 +63,9 @@ class EnvConfig:
             cell itself (the reference's move). In the 5x5 m arena with its 1 m range the
             0.2-0.3 m a stand-off stops short is a quarter of what a scan can reveal: the
             flights took 19-22 decisions where the teleporting env took 15-16 (issue 19).
+        standoff_clearance_m: How far the stand-off's safe mask keeps from unknown space, m (the
+            flight's ``MissionConfig.path_clearance_m``; SITL's Crazyflie flies 0.20 m); None:
+            the planner's robot radius (every profile).
         standoff_shadow_m: The unseen side of seen obstacles that the stand-off's safe mask
             keeps clear of (the flight's ``obstacle_shadow_m``), m.
         path_measure: How a move's length counts: ``cells``, the A* cell path's (the
@@ -81,6 +84,13 @@ class EnvConfig:
             (``oscillation_radius_m``); 0: fly every move to its end.
         route_check_m: Path distance between two such tests, m (the flight's
             ``replan_check_period_s`` at its speed).
+        fence_margin_m: The flight's geofence (``FailsafeConfig.geofence_margin_m``): goals and
+            paths keep to the cells whose centre lies this far inside the map's edge, m, as
+            ``flightstack.mission.decision.flight_mask`` keeps the flight's; 0: no fence (the
+            reference, and every profile). In the 5x5 m arena the flight's 0.2 m margin
+            leaves 15 % of the map outside; with it the arena env's policy / Nearest reads
+            0.943 / 0.950 / 0.934 (0.916 / 0.947 / 0.914 without, ``docs/arena.md``, session 17):
+            Nearest gains more from the detours it no longer makes.
         escape_pockets: When new readings close the inflation over the robot and leave it in
             a pocket of the traversable mask, open a straight way out over known-free cells
             (``flightstack.planning.connect_pocket``, as the flight does); otherwise (``paper``,
@@ -104,6 +114,8 @@ class EnvConfig:
     max_reset_attempts: int = 20
     standoff_max_m: float = 0.0
     standoff_shadow_m: float = 0.0
+    standoff_clearance_m: float | None = None
+    fence_margin_m: float = 0.0
     escape_pockets: bool = True
     path_measure: str = "cells"
     route_beams: int = 0
@@ -124,10 +136,14 @@ class EnvConfig:
         for name in ("unreachable_penalty", "invalid_action_penalty"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"EnvConfig.{name} must be finite")
-        for name in ("standoff_max_m", "standoff_shadow_m", "route_seen_radius_m"):
+        nonneg = ("standoff_max_m", "standoff_shadow_m", "route_seen_radius_m", "fence_margin_m")
+        for name in nonneg:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"EnvConfig.{name} must be finite and >= 0, got {value}")
+        clearance = self.standoff_clearance_m
+        if clearance is not None and not (math.isfinite(clearance) and clearance >= 0.0):
+            raise ConfigError(f"EnvConfig.standoff_clearance_m must be >= 0, got {clearance}")
         self._check_move_fields()
 
     def _check_move_fields(self) -> None:

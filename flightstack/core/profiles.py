@@ -17,6 +17,18 @@ from flightstack.core.errors import ConfigError
 ProfileName = Literal["paper", "default", "arena"]
 PROFILES: Final[tuple[str, ...]] = ("paper", "default", "arena")
 DENSITIES: Final[tuple[str, ...]] = ("low", "medium", "high")
+ARENA_RANGE_M: Final[float] = 1.07
+"""The arena's mapping range, m: a beam frees the cells whose centre lies this close.
+
+The reference clips its ranges at 1.0 m and frees every cell a clipped beam touches
+(``shared/reference_spec.md`` 2.2); whether a beam touches a cell whose centre is 1.05 m away
+depends on its exact angle, and such cells were most of what two flights' first maps of one
+world differed in (``docs/arena.md``, session 16). Freeing by cell centre
+(``MapperConfig.free_within_range``) makes the disc a function of the pose alone; at 1.07 m it
+holds about as many cells as the touched disc at 1.0 m (330 against 321 known at the first
+decision of 120 logged arena flights), so the policy sees maps of the size it was trained on.
+The env's lidar and the flight's mapper both use it.
+"""
 
 
 def check_profile(name: str) -> ProfileName:

@@ -16,7 +16,9 @@ Profiles (``for_profile``):
 * ``default`` is a probabilistic log-odds map: p(hit) = 0.7 (+0.85), p(free) = 0.4 (-0.40),
   clamped to [-2.0, 3.5] so that a confirmed obstacle can be cleared by about nine free
   observations but not by one grazing beam; range clipped at 3.0 m.
-* ``arena`` is ``default`` with the real Crazyflie clip of 1.0 m (reference_spec.md 2.2).
+* ``arena`` is ``default`` with the real Crazyflie's short range (reference_spec.md 2.2 clips at
+  1.0 m): cells are freed by their centre up to ``ARENA_RANGE_M`` (1.07 m), so that a map does
+  not depend on the exact angles of the 4 Multi-ranger beams (``free_within_range``).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 from flightstack.core.errors import ConfigError
-from flightstack.core.profiles import check_profile
+from flightstack.core.profiles import ARENA_RANGE_M, check_profile
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,5 +123,5 @@ class MapperConfig:
                 fusions_per_scan=3,
             )
         if profile == "arena":
-            return cls(max_range_m=1.0)
+            return cls(max_range_m=ARENA_RANGE_M, free_within_range=True)
         return cls()

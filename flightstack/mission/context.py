@@ -24,7 +24,7 @@ from flightstack.mapping import OccupancyGrid
 from flightstack.mission.beam_health import BeamHealth
 from flightstack.mission.blacklist import FrontierBlacklist
 from flightstack.mission.config import MissionConfig
-from flightstack.mission.decision import FlightPath, Survey, survey
+from flightstack.mission.decision import FlightPath, Survey, fence_cells, survey
 from flightstack.mission.events import MissionObserver, NullObserver
 from flightstack.mission.selection import Choice, GoalSelector, SelectorFactory
 from flightstack.policy.registry import make_selector
@@ -67,9 +67,7 @@ def geofence_for(config: MissionConfig, spec: GridSpec) -> tuple[Geofence, npt.N
     m = config.map
     half = m.side_m / 2.0 - config.failsafe.geofence_margin_m
     fence = Geofence(m.center_x - half, m.center_x + half, m.center_y - half, m.center_y + half)
-    xs, ys = spec.cell_to_world(np.arange(spec.rows)[:, None], np.arange(spec.cols)[None, :])
-    inside = (xs >= fence.x_min) & (xs <= fence.x_max) & (ys >= fence.y_min) & (ys <= fence.y_max)
-    return fence, np.asarray(inside)
+    return fence, fence_cells(spec, fence.x_min, fence.x_max, fence.y_min, fence.y_max)
 
 
 def mission_survey(

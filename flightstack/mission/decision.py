@@ -137,6 +137,29 @@ def with_shadows(
     return out
 
 
+def fence_cells(
+    spec: GridSpec, x_min: float, x_max: float, y_min: float, y_max: float
+) -> BoolArray:
+    """The cells whose centre lies in the box [x_min, x_max] x [y_min, y_max], m, ENU.
+
+    The flight's geofence mask (``geofence_for``); the training env of a profile that models
+    the fence (``EnvConfig.fence_margin_m``) builds the same cells with ``arena_fence``.
+    """
+    xs, ys = spec.cell_to_world(np.arange(spec.rows)[:, None], np.arange(spec.cols)[None, :])
+    return np.asarray((xs >= x_min) & (xs <= x_max) & (ys >= y_min) & (ys <= y_max))
+
+
+def arena_fence(spec: GridSpec, margin_m: float) -> BoolArray:
+    """``fence_cells`` of the map's own square shrunk by ``margin_m``, m.
+
+    The map must cover its arena exactly, as the env's and the flight's do.
+    """
+    x_max = spec.origin_x + spec.cols * spec.resolution_m
+    y_max = spec.origin_y + spec.rows * spec.resolution_m
+    return fence_cells(spec, spec.origin_x + margin_m, x_max - margin_m,
+                       spec.origin_y + margin_m, y_max - margin_m)  # fmt: skip
+
+
 def flight_mask(
     states: npt.NDArray[np.int8],
     spec: GridSpec,

@@ -320,6 +320,42 @@ def test_standoff_settings_are_validated() -> None:
         EnvConfig.for_profile("arena", standoff_max_m=-1.0)
     with pytest.raises(ConfigError, match="standoff_shadow_m"):
         EnvConfig.for_profile("arena", standoff_shadow_m=float("nan"))
+    with pytest.raises(ConfigError, match="standoff_clearance_m"):
+        EnvConfig.for_profile("arena", standoff_clearance_m=-0.1)
+    with pytest.raises(ConfigError, match="fence_margin_m"):
+        EnvConfig.for_profile("arena", fence_margin_m=-0.2)
+
+
+def test_a_fenced_env_offers_and_flies_to_no_cell_outside_the_fence() -> None:
+    # fence_margin_m: as the flight's geofence, no frontier goal and no point of a move lies
+    # on a cell whose centre is outside the map's square shrunk by the margin.
+    margin = 0.2
+    env = FrontierSelectionEnv(
+        profile="arena", density="low", config=EnvConfig.for_profile("arena", fence_margin_m=margin)
+    )
+    plain = FrontierSelectionEnv(profile="arena", density="low")
+    half = env.config.world.arena_side_m / 2.0 - margin
+    outside_offered = 0
+    for seed in range(4):
+        plain.reset(seed=seed)
+        for _ in range(8):
+            outside_offered += sum(
+                max(abs(f.goal_xy[0]), abs(f.goal_xy[1])) > half + 1e-9 for f in plain.frontiers
+            )
+            if not plain.frontiers or any(plain.step(0)[2:4]):
+                break
+        env.reset(seed=seed)
+        for _ in range(8):
+            if not env.frontiers:
+                break
+            for f in env.frontiers:
+                assert max(abs(f.goal_xy[0]), abs(f.goal_xy[1])) <= half + 1e-9
+            *_, terminated, truncated, _info = env.step(0)
+            xy = np.asarray(env.episode.trajectory)
+            assert np.all(np.abs(xy) <= half + 1e-9)
+            if terminated or truncated:
+                break
+    assert outside_offered > 0  # without the fence the env does offer such goals
 
 
 def _nearest_known_fraction(config: EnvConfig, seed: int, density: str) -> float:

@@ -48,7 +48,8 @@ def test_flight_file_is_read_onto_the_profile_defaults(tmp_path: Path) -> None:
     assert m.spin.stop_threshold_rad == pytest.approx(0.15)  # untouched default
     assert m.controller.xy.kp == 1.2
     assert m.controller.xy.ki == pytest.approx(0.01)
-    assert m.mapper.max_range_m == 1.0  # the arena's 1 m clip
+    assert m.mapper.max_range_m == 1.07  # the arena's range (cells freed by their centre)
+    assert m.mapper.free_within_range
 
 
 @pytest.mark.parametrize(
@@ -100,3 +101,24 @@ def test_the_example_flight_file_loads_with_its_stopping_model() -> None:
     fs = cfg.mission.failsafe
     assert (fs.stop_reaction_s, fs.brake_decel_m_s2) == (0.4, 1.6)
     assert fs.safety_distance_m == pytest.approx(0.17)
+
+
+def test_the_example_flight_file_flies_the_values_sitl_gives_the_crazyflie() -> None:
+    # The file says its mission values are `flightstack sitl`'s for this airframe; a value
+    # changed in one place only would make `flightstack fly` and the SITL tables disagree.
+    from flightstack.app.sitl import (
+        AIRFRAME_RADIUS_M,
+        CRAWL_MARGIN_M,
+        SAFETY_MARGIN_M,
+        UNKNOWN_MARGIN_M,
+        planner_radius_m,
+    )
+
+    example = Path(__file__).resolve().parents[3] / "docs" / "examples" / "flight_arena_sitl.toml"
+    m = load_flight_config(example).mission
+    body = AIRFRAME_RADIUS_M["crazyflie"]
+    assert m.planner.robot_radius_m == pytest.approx(planner_radius_m("arena", "crazyflie"))
+    assert m.path_clearance_m == pytest.approx(body + UNKNOWN_MARGIN_M)
+    assert m.failsafe.safety_distance_m == pytest.approx(body + SAFETY_MARGIN_M)
+    assert m.failsafe.crawl_floor_m == pytest.approx(body + CRAWL_MARGIN_M)
+    assert m.standoff_max_m == 1.5

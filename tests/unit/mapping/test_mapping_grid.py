@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flightstack.core.errors import ConfigError, InvalidInput
+from flightstack.core.profiles import ARENA_RANGE_M
 from flightstack.core.types import GridSpec, Pose, RangeScan
 from flightstack.mapping import CellState, MapperConfig, OccupancyGrid
 
@@ -99,7 +100,9 @@ def test_paper_profile_single_fusion_matches_reference_chain() -> None:
 def test_profiles_and_validation() -> None:
     assert MapperConfig.for_profile("paper").max_range_m == 3.0
     assert MapperConfig.for_profile("default").max_range_m == 3.0
-    assert MapperConfig.for_profile("arena").max_range_m == 1.0
+    arena = MapperConfig.for_profile("arena")
+    assert arena.max_range_m == ARENA_RANGE_M == 1.07
+    assert arena.free_within_range
     with pytest.raises(ConfigError):
         MapperConfig.for_profile("nope")
     with pytest.raises(ConfigError):
@@ -319,3 +322,26 @@ def test_free_within_range_makes_a_spins_edge_independent_of_the_beam_angles() -
 
     assert np.count_nonzero(spin(0.0, False) != spin(0.03, False)) > 0
     assert np.count_nonzero(spin(0.0, True) != spin(0.03, True)) == 0
+
+
+def test_the_arena_disc_is_as_large_as_the_touched_1_m_disc_and_independent_of_the_angles() -> None:
+    # The arena frees cells by their centre up to 1.07 m (ARENA_RANGE_M): a spin of one
+    # beam sampled at two angle offsets maps the same cells, and about as many as the
+    # reference's 1.0 m clip touches (which depends on the offset).
+    spec = GridSpec(0.0, 0.0, 0.1, 40, 40)
+    pose = Pose(2.03, 1.98)
+
+    def spin(config: MapperConfig, offset: float) -> np.ndarray:
+        grid = OccupancyGrid(spec, config)
+        for a in np.arange(0.0, 2.0 * np.pi, 0.05) + offset:
+            grid.integrate(one_beam(3.0, float(a)), pose)
+        return grid.states()
+
+    arena = MapperConfig.for_profile("arena")
+    a, b = spin(arena, 0.0), spin(arena, 0.025)
+    assert np.count_nonzero(a != b) == 0
+    touched = [np.count_nonzero(spin(MapperConfig(max_range_m=1.0), o) == FREE)
+               for o in (0.0, 0.025)]  # fmt: skip
+    assert touched[0] != touched[1]
+    free = np.count_nonzero(a == FREE)
+    assert abs(free - np.mean(touched)) <= 0.05 * np.mean(touched)

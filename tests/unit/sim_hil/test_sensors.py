@@ -164,7 +164,7 @@ def test_lidar_profiles() -> None:
     assert default.angles_rad().shape == (720,)
     np.testing.assert_allclose(step, 2 * math.pi / 720)
     assert default.angles_rad()[-1] < math.pi
-    assert (paper.max_range_m, default.max_range_m, arena.max_range_m) == (3.0, 3.0, 1.0)
+    assert (paper.max_range_m, default.max_range_m, arena.max_range_m) == (3.0, 3.0, 1.07)
     assert paper.noise_sigma_m == default.noise_sigma_m == 0.01
     assert default.min_range_m == 0.04
 
