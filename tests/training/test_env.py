@@ -365,11 +365,12 @@ def _nearest_known_fraction(config: EnvConfig, seed: int, density: str) -> float
 
 
 def test_arena_gaps_between_poles_keep_their_short_frontiers() -> None:
-    # Arena high seed 6: four poles in a line; the gaps between them offer clusters of 4-7
-    # frontier cells onto half the arena. Under min_cells = 8 alone the episode ended there.
+    # Arena high seed 33 (seed 6 until the arena's 1.07 m range of session 17 mapped past its
+    # line of four poles): the gaps between poles offer only clusters of fewer than 8
+    # frontier cells onto most of the arena. Under min_cells = 8 alone the episode ends there.
     arena = EnvConfig.for_profile("arena")
     without = dataclasses.replace(
         arena, frontier=dataclasses.replace(arena.frontier, open_unknown_cells=0)
     )
-    assert _nearest_known_fraction(without, 6, "high") < 0.65
-    assert _nearest_known_fraction(arena, 6, "high") > 0.94
+    assert _nearest_known_fraction(without, 33, "high") < 0.65
+    assert _nearest_known_fraction(arena, 33, "high") > 0.94

@@ -35,9 +35,11 @@ def _ctx(profile: str) -> Any:
 
 
 def test_the_radius_follows_the_sensor_range() -> None:
-    # 20 m forest, 3 m range: the stand-off reach (1.0 m) as before; arena, 1 m: 0.4 m
+    # 20 m forest, 3 m range: the stand-off reach (1.0 m) as before; arena, 1.07 m: 0.428 m
     assert MissionConfig.for_profile("default").unobservable_radius_m == pytest.approx(1.0)
-    assert MissionConfig.for_profile("arena").unobservable_radius_m == pytest.approx(0.4)
+    arena = MissionConfig.for_profile("arena")
+    assert arena.sensor_range_m == pytest.approx(1.07)
+    assert arena.unobservable_radius_m == pytest.approx(0.4 * 1.07)
 
 
 def test_a_frontier_pushed_out_by_the_scan_is_not_taken_for_the_same_one() -> None:
