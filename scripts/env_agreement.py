@@ -50,8 +50,18 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
     return name, overrides
 
 
-def env_episode(key: Key, model: Path, overrides: dict[str, Any], draw: int) -> tuple[float, int]:
-    """(total path m, decisions) of the env's episode for one flown row's world and selector."""
+def env_episode(
+    key: Key,
+    model: Path,
+    overrides: dict[str, Any],
+    draw: int,
+    record: list[dict[str, Any]] | None = None,
+) -> tuple[float, int]:
+    """(total path m, decisions) of the env's episode for one flown row's world and selector.
+
+    ``record``, when given, receives each decision as a flight log's ``/decision`` message
+    holds it (``env_decision``), so that an env episode can be laid next to a flight.
+    """
     from flightstack.policy.registry import make_selector
     from training.env import FrontierSelectionEnv
     from training.profiles import EnvConfig
@@ -65,10 +75,31 @@ def env_episode(key: Key, model: Path, overrides: dict[str, Any], draw: int) -> 
     rng = np.random.default_rng(seed)  # as sitl_acceptance.env_path_m
     info: dict[str, Any] = {}
     for _ in range(config.max_steps):
-        _obs, _r, terminated, truncated, info = env.run_selector(sel, rng)
+        # env.run_selector(sel, rng), with the context kept for the record
+        ctx = env.selection_context(rng)
+        index = sel.select(ctx)
+        if record is not None:
+            record.append(env_decision(ctx, index))
+        _obs, _r, terminated, truncated, info = env.step_selection(index)
         if terminated or truncated:
             break
     return float(info["total_path_m"]), int(env.episode.steps)
+
+
+def env_decision(ctx: Any, index: int) -> dict[str, Any]:
+    """One env decision (a ``SelectionContext`` and the index chosen) as a ``/decision``."""
+    from flightstack.app.schemas import pack_states
+
+    spec = ctx.spec
+    goal = ctx.frontiers[index].goal_xy
+    return {
+        "goal_xy": [float(goal[0]), float(goal[1])],
+        "spec": {"origin_x": spec.origin_x, "origin_y": spec.origin_y,
+                 "resolution_m": spec.resolution_m, "rows": spec.rows, "cols": spec.cols},
+        "states": pack_states(ctx.states),
+        "pose": {"x": float(ctx.pose.x), "y": float(ctx.pose.y)},
+        "frontiers": [{"goal_xy": list(f.goal_xy)} for f in ctx.frontiers],
+    }  # fmt: skip
 
 
 def row_key(row: dict[str, Any]) -> Key:

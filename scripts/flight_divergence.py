@@ -18,6 +18,15 @@ selector:
 A row-by-row criterion "95 % of rows within 15 % of the env" needs a per-flight spread of at
 most ``0.15 / 1.96 = 0.077``: flights that part ways more than that, whatever the env, cannot
 meet it.
+
+    python scripts/flight_divergence.py runs/A --env [--variant NAME:field=value,...]
+
+``--env`` lays every flight next to the training env's episode of its world and selector
+(lidar-noise draw 0; ``--variant`` overrides ``EnvConfig`` fields as ``env_agreement.py``
+does) and prints where they part, in the same terms, plus how far the flight's map reaches
+past the env's there (cells the flight knows and the env does not) and whether the env's goal
+lies outside the flight's geofence. Pooled per selector: the mean flown / env ratio, the rows
+within 15 %, and the median parting decision.
 """
 
 from __future__ import annotations
@@ -37,7 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 # Sibling scripts, not a package: one key of a flown row, one agreement rule for two flights.
-from env_agreement import Key, paths_agree, row_key
+from env_agreement import Key, env_episode, parse_variant, paths_agree, row_key
 from sitl_acceptance import PATH_TOLERANCE
 
 
@@ -146,7 +155,76 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="acceptance run folders")
     p.add_argument("--goal-tol", type=float, default=0.3, help="goals this close agree, m")
+    p.add_argument("--env", action="store_true", help="each flight against its env episode")
+    p.add_argument("--variant", default="base", help="EnvConfig overrides, NAME:field=value,...")
+    p.add_argument("--model", type=Path, default=Path("models/frontier_policy.onnx"))
     return p
+
+
+def extra_cells(env: dict[str, Any], flight: dict[str, Any]) -> tuple[int, int]:
+    """(cells the flight's map knows and the env's does not, and the reverse) at a decision."""
+    from flightstack.app.schemas import unpack_states
+
+    se, sf = env["spec"], flight["spec"]
+    if (se["rows"], se["cols"]) != (sf["rows"], sf["cols"]):
+        return -1, -1
+    known_e = unpack_states(env["states"], se["rows"], se["cols"]) != -1
+    known_f = unpack_states(flight["states"], sf["rows"], sf["cols"]) != -1
+    return int(np.count_nonzero(known_f & ~known_e)), int(np.count_nonzero(known_e & ~known_f))
+
+
+def outside_fence(decision: dict[str, Any], margin_m: float) -> bool:
+    """True when the decision's goal lies outside the map's square shrunk by ``margin_m``."""
+    goal, sp = _goal(decision), decision["spec"]
+    if goal is None:
+        return False
+    x0, y0 = sp["origin_x"] + margin_m, sp["origin_y"] + margin_m
+    x1 = sp["origin_x"] + sp["cols"] * sp["resolution_m"] - margin_m
+    y1 = sp["origin_y"] + sp["rows"] * sp["resolution_m"] - margin_m
+    return not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1)
+
+
+def against_env(flights: list[Flight], args: argparse.Namespace) -> int:
+    """Print each flight against its env episode, and the pooled figures per selector."""
+    from flightstack.mission.config import MissionConfig
+
+    name, overrides = parse_variant(args.variant)
+    print(f"env variant {name} {overrides}")
+    head = (
+        f"{'density':8} {'selector':8} {'seed':>4}  {'link':10} {'part':>4} {'of':>7} "
+        f"{'cells':>5} {'pose m':>6} {'+fl/+env':>8} {'fence':>5}  {'flown':>6} {'env':>6}"
+    )
+    print(head)
+    pooled: dict[str, list[tuple[Divergence, float]]] = {}
+    envs: dict[Key, tuple[list[dict[str, Any]], float]] = {}
+    for f in flights:
+        if f.key not in envs:
+            record: list[dict[str, Any]] = []
+            path_m, _ = env_episode(f.key, args.model, overrides, 0, record)
+            envs[f.key] = (record, path_m)
+        record, env_m = envs[f.key]
+        d = first_divergence(record, f.decisions, args.goal_tol)
+        more = (-1, -1)
+        fence = ""
+        if d.index < min(len(record), len(f.decisions)):
+            more = extra_cells(record[d.index], f.decisions[d.index])
+            margin = MissionConfig.for_profile(f.key[0]).failsafe.geofence_margin_m
+            fence = "out" if outside_fence(record[d.index], margin) else "in"
+        pooled.setdefault(f.key[3], []).append((d, f.path_m / env_m))
+        of = f"{len(f.decisions)}/{len(record)}"
+        print(f"{f.key[1]:8} {f.key[3]:8} {f.key[2]:4d}  {f.link:10} {d.index:4d} {of:>7} "
+              f"{d.cells:5d} {d.pose_m:6.2f} {more[0]:>4d}/{more[1]:<3d} {fence:>5}  "
+              f"{f.path_m:6.1f} {env_m:6.1f}")  # fmt: skip
+    print()
+    for selector, items in sorted(pooled.items()):
+        ratios = [r for _, r in items]
+        within = sum(abs(r - 1.0) <= PATH_TOLERANCE for r in ratios)
+        index = statistics.median(d.index for d, _ in items)
+        at0 = sum(d.index == 0 for d, _ in items)
+        print(f"{selector}: {len(items)} flights, {within} within 15 % of the env (draw 0), mean "
+              f"flown / env {statistics.fmean(ratios):.3f}; they part at decision {index:g} "
+              f"(median), {at0} at the first")  # fmt: skip
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -160,6 +238,11 @@ def main(argv: list[str] | None = None) -> int:
             data = json.loads(acc.read_text())
             rows += data["rows"] if isinstance(data, dict) else data
         flights += [f for d in sorted(run.iterdir()) if d.is_dir() and (f := load_flight(d))]
+    if args.env:
+        if not flights:
+            print("no flight with a summary and a log in these runs", file=sys.stderr)
+            return 1
+        return against_env(flights, args)
     found = pairs(flights)
     if not found:
         print("no world was flown twice in these runs", file=sys.stderr)

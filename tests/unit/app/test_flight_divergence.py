@@ -104,3 +104,39 @@ def test_flights_pair_by_world_and_selector_and_a_folder_without_a_log_is_skippe
     assert all(a.key == b.key for a, b in found)
     (tmp_path / "summary.json").write_text("{}")
     assert fd.load_flight(tmp_path) is None
+
+
+def test_the_flights_extra_cells_and_a_goal_outside_the_fence() -> None:
+    fd = _script()
+    spec = {"origin_x": 0.0, "origin_y": 0.0, "resolution_m": 0.1, "rows": ROWS, "cols": COLS}
+    env_states = np.full((ROWS, COLS), -1, np.int8)
+    env_states[0, :3] = 0
+    flight_states = env_states.copy()
+    flight_states[1, :2] = 0  # two cells only the flight knows
+    flight_states[0, 2] = -1  # one only the env knows
+    env = {"spec": spec, "states": pack_states(env_states), "goal_xy": [0.45, 0.2]}
+    flight = {"spec": spec, "states": pack_states(flight_states), "goal_xy": [0.25, 0.2]}
+    assert fd.extra_cells(env, flight) == (2, 1)
+    # The map is 0.5 x 0.4 m: with a 0.1 m margin, x = 0.45 lies outside, x = 0.25 inside.
+    assert fd.outside_fence(env, 0.1)
+    assert not fd.outside_fence(flight, 0.1)
+    assert not fd.outside_fence({**env, "goal_xy": None}, 0.1)
+
+
+def test_an_env_episode_recorded_as_decisions_is_the_one_whose_path_it_reports() -> None:
+    pytest.importorskip("gymnasium")
+    from flightstack.app.schemas import unpack_states
+
+    fd = _script()
+    record: list[dict[str, Any]] = []
+    key = ("arena", "low", 3, "nearest")
+    path_m, steps = fd.env_episode(key, Path("unused.onnx"), {}, 0, record)
+    again, _ = fd.env_episode(key, Path("unused.onnx"), {}, 0)
+    assert path_m == pytest.approx(again)  # recording does not change the episode
+    assert len(record) == steps > 3
+    first = record[0]
+    states = unpack_states(first["states"], first["spec"]["rows"], first["spec"]["cols"])
+    assert states.shape == (50, 50)
+    assert first["goal_xy"] in [f["goal_xy"] for f in first["frontiers"]]
+    # Laid next to itself, an episode never parts.
+    assert fd.first_divergence(record, record, 0.3).index == len(record)
