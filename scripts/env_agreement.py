@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sitl_acceptance import PATH_TOLERANCE  # a sibling script, not a package
+from sitl_acceptance import PATH_TOLERANCE, path_ok  # a sibling script, not a package
 
 Key = tuple[str, str, int, str]  # profile, density, seed, selector
 
@@ -115,7 +115,7 @@ def paths_agree(a_m: float, b_m: float) -> bool:
 def figures(rows: list[dict[str, Any]], env: dict[Key, tuple[float, float]]) -> str:
     """One selector's agreement figures against one variant's env paths."""
     logs = [math.log(r["exploration_path_m"] / env[row_key(r)][0]) for r in rows]
-    within = sum(abs(math.exp(x) - 1.0) <= PATH_TOLERANCE for x in logs)
+    within = sum(path_ok(math.exp(x)) for x in logs)
     rms = math.sqrt(statistics.fmean(x * x for x in logs))
     mean = statistics.fmean(math.exp(x) for x in logs)
     steps = statistics.fmean(env[row_key(r)][1] for r in rows)

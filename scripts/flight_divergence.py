@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 # Sibling scripts, not a package: one key of a flown row, one agreement rule for two flights.
 from env_agreement import Key, env_episode, parse_variant, paths_agree, row_key
-from sitl_acceptance import PATH_TOLERANCE
+from sitl_acceptance import PATH_TOLERANCE, path_ok
 
 
 @dataclass(frozen=True)
@@ -174,14 +174,19 @@ def extra_cells(env: dict[str, Any], flight: dict[str, Any]) -> tuple[int, int]:
 
 
 def outside_fence(decision: dict[str, Any], margin_m: float) -> bool:
-    """True when the decision's goal lies outside the map's square shrunk by ``margin_m``."""
+    """True when the decision's goal cell lies outside the flight's geofence of ``margin_m``.
+
+    The fence is the flight's own mask (``flightstack.mission.decision.arena_fence``).
+    """
+    from flightstack.core.types import GridSpec
+    from flightstack.mission.decision import arena_fence
+
     goal, sp = _goal(decision), decision["spec"]
     if goal is None:
         return False
-    x0, y0 = sp["origin_x"] + margin_m, sp["origin_y"] + margin_m
-    x1 = sp["origin_x"] + sp["cols"] * sp["resolution_m"] - margin_m
-    y1 = sp["origin_y"] + sp["rows"] * sp["resolution_m"] - margin_m
-    return not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1)
+    spec = GridSpec(sp["origin_x"], sp["origin_y"], sp["resolution_m"], sp["rows"], sp["cols"])
+    row, col = spec.cell_of(*goal)
+    return not (spec.contains_cell(row, col) and arena_fence(spec, margin_m)[row, col])
 
 
 def against_env(flights: list[Flight], args: argparse.Namespace) -> int:
@@ -218,7 +223,7 @@ def against_env(flights: list[Flight], args: argparse.Namespace) -> int:
     print()
     for selector, items in sorted(pooled.items()):
         ratios = [r for _, r in items]
-        within = sum(abs(r - 1.0) <= PATH_TOLERANCE for r in ratios)
+        within = sum(path_ok(r) for r in ratios)
         index = statistics.median(d.index for d, _ in items)
         at0 = sum(d.index == 0 for d, _ in items)
         print(f"{selector}: {len(items)} flights, {within} within 15 % of the env (draw 0), mean "
